@@ -1,0 +1,301 @@
+//! A car in a walled room that must reach a goal: the one implementation behind the
+//! `rccar`, `car-sd` and `car-barrier` domains, which differ only in parameters.
+//!
+//! A step: find the dynamics region of the position before the step, move the car
+//! (`car_dynamics`), then decide the outcome in this order: crash (a wall contact or
+//! entering the barrier, where the room ends episodes on crashes), goal, ordinary step.
+//! The crash and goal steps pay their own reward instead of the step cost.
+
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use super::car_dynamics::{CAR_ACTIONS, CarBias, CarModel, Rect};
+use super::{Action, ActionSpace, Domain, ObservationBounds, StepOutcome, check, domain_error};
+use crate::Result;
+use crate::math::PI;
+use crate::seed::{self, SimRng};
+
+/// The cost of an ordinary step as a function of the distance d to the goal after it
+/// (the reward-shaping choices of the paper's discussion).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Shaping {
+    pub kind: ShapingKind,
+    /// c in -c, -c d, -c d^2.
+    pub scale: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ShapingKind {
+    Constant,
+    Linear,
+    Quadratic,
+}
+
+impl Shaping {
+    #[inline]
+    pub fn reward(&self, distance: f64) -> f64 {
+        match self.kind {
+            ShapingKind::Constant => -self.scale,
+            ShapingKind::Linear => -self.scale * distance,
+            ShapingKind::Quadratic => -self.scale * distance * distance,
+        }
+    }
+
+    pub fn validate(&self, key: &str) -> Result<()> {
+        check::non_negative(key, "scale", self.scale)
+    }
+}
+
+/// Which car perturbations apply where.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RegionDynamics {
+    /// One regime over the whole room (region 0).
+    Uniform(CarBias),
+    /// `inside` within `radius` of the goal (region 0), `outside` elsewhere (region 1).
+    AroundGoal {
+        radius: f64,
+        inside: CarBias,
+        outside: CarBias,
+    },
+}
+
+/// Everything that defines a car room; shared by all clones of the domain.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CarRoomSpec {
+    pub name: &'static str,
+    pub model: CarModel,
+    pub start: [f64; 4],
+    /// Uniform start jitter half-widths: x, y, heading.
+    pub jitter: [f64; 3],
+    pub goal: [f64; 2],
+    pub goal_radius: f64,
+    /// Success also needs |v| below this, when set.
+    pub goal_max_speed: Option<f64>,
+    pub barrier: Option<Rect>,
+    pub shaping: Shaping,
+    pub goal_reward: f64,
+    /// When set, a wall contact or barrier entry ends the episode with this reward;
+    /// when not (RLPy's room), a wall contact only stops the car.
+    pub crash_reward: Option<f64>,
+    pub dynamics: RegionDynamics,
+    pub horizon: usize,
+}
+
+/// A running car-room episode.
+#[derive(Clone, Debug)]
+pub struct CarRoom {
+    spec: Arc<CarRoomSpec>,
+    action_space: ActionSpace,
+    state: [f64; 4],
+    elapsed: usize,
+    done: bool,
+    succeeded: bool,
+}
+
+impl CarRoom {
+    pub fn new(spec: CarRoomSpec) -> Self {
+        let state = spec.start;
+        CarRoom {
+            spec: Arc::new(spec),
+            action_space: ActionSpace::Discrete { n: CAR_ACTIONS },
+            state,
+            elapsed: 0,
+            done: false,
+            succeeded: false,
+        }
+    }
+
+    pub fn spec(&self) -> &CarRoomSpec {
+        &self.spec
+    }
+
+    fn distance_to_goal(&self, x: f64, y: f64) -> f64 {
+        let (dx, dy) = (x - self.spec.goal[0], y - self.spec.goal[1]);
+        (dx * dx + dy * dy).sqrt()
+    }
+
+    fn region_of(&self, x: f64, y: f64) -> usize {
+        match self.spec.dynamics {
+            RegionDynamics::Uniform(_) => 0,
+            RegionDynamics::AroundGoal { radius, .. } => {
+                usize::from(self.distance_to_goal(x, y) >= radius)
+            }
+        }
+    }
+
+    fn bias_of(&self, x: f64, y: f64) -> CarBias {
+        match self.spec.dynamics {
+            RegionDynamics::Uniform(b) => b,
+            RegionDynamics::AroundGoal {
+                radius,
+                inside,
+                outside,
+            } => {
+                if self.distance_to_goal(x, y) < radius {
+                    inside
+                } else {
+                    outside
+                }
+            }
+        }
+    }
+
+    fn is_success(&self, s: &[f64; 4]) -> bool {
+        self.distance_to_goal(s[0], s[1]) < self.spec.goal_radius
+            && self.spec.goal_max_speed.is_none_or(|m| s[2].abs() < m)
+    }
+
+    fn in_barrier(&self, x: f64, y: f64) -> bool {
+        self.spec.barrier.is_some_and(|b| b.contains(x, y))
+    }
+
+    fn begin(&mut self, state: [f64; 4]) -> &[f64] {
+        self.state = state;
+        self.elapsed = 0;
+        self.done = false;
+        self.succeeded = false;
+        &self.state
+    }
+}
+
+impl Domain for CarRoom {
+    fn name(&self) -> &'static str {
+        self.spec.name
+    }
+
+    fn obs_dim(&self) -> usize {
+        4
+    }
+
+    fn action_space(&self) -> &ActionSpace {
+        &self.action_space
+    }
+
+    fn horizon(&self) -> usize {
+        self.spec.horizon
+    }
+
+    fn observation_bounds(&self) -> ObservationBounds {
+        let r = &self.spec.model.room;
+        let c = &self.spec.model.constants;
+        ObservationBounds {
+            low: vec![r.xmin, r.ymin, c.vmin, -PI],
+            high: vec![r.xmax, r.ymax, c.vmax, PI],
+            angular: vec![false, false, false, true],
+        }
+    }
+
+    fn reset(&mut self, seed: u64) -> &[f64] {
+        let mut rng = seed::rng(seed);
+        let [jx, jy, jh] = self.spec.jitter;
+        let mut s = self.spec.start;
+        // Draw all three even when a half-width is zero, so the streams line up.
+        let (dx, dy, dh) = (
+            seed::uniform(&mut rng, -1.0, 1.0),
+            seed::uniform(&mut rng, -1.0, 1.0),
+            seed::uniform(&mut rng, -1.0, 1.0),
+        );
+        s[0] += jx * dx;
+        s[1] += jy * dy;
+        s[3] = crate::math::wrap_angle(s[3] + jh * dh);
+        self.begin(s)
+    }
+
+    fn reset_anywhere(&mut self, seed: u64) -> &[f64] {
+        let mut rng: SimRng = seed::rng(seed);
+        let r = self.spec.model.room;
+        let c = self.spec.model.constants.clone();
+        // Keep clear of the walls so a start is never already a crash.
+        let margin = 0.05;
+        let mut s = self.spec.start;
+        for _ in 0..1000 {
+            s = [
+                seed::uniform(&mut rng, r.xmin + margin, r.xmax - margin),
+                seed::uniform(&mut rng, r.ymin + margin, r.ymax - margin),
+                seed::uniform(&mut rng, c.vmin, c.vmax),
+                seed::uniform(&mut rng, -PI, PI),
+            ];
+            if !self.in_barrier(s[0], s[1]) && !self.is_success(&s) {
+                break;
+            }
+        }
+        self.begin(s)
+    }
+
+    fn step(&mut self, action: &Action) -> Result<StepOutcome> {
+        if self.done {
+            return Err(domain_error(
+                self.spec.name,
+                "step after the episode ended; call reset first",
+            ));
+        }
+        self.action_space
+            .check(action)
+            .map_err(|m| domain_error(self.spec.name, m))?;
+        let Action::Discrete(a) = *action else {
+            unreachable!("checked above")
+        };
+        let [x, y, _, _] = self.state;
+        let bias = self.bias_of(x, y);
+        let (next, wall) = self.spec.model.step(self.state, a, bias);
+        self.state = next;
+        self.elapsed += 1;
+
+        let crashed =
+            self.spec.crash_reward.is_some() && (wall || self.in_barrier(next[0], next[1]));
+        let (reward, terminated) = if crashed {
+            (self.spec.crash_reward.unwrap_or_default(), true)
+        } else if self.is_success(&next) {
+            self.succeeded = true;
+            (self.spec.goal_reward, true)
+        } else {
+            (
+                self.spec
+                    .shaping
+                    .reward(self.distance_to_goal(next[0], next[1])),
+                false,
+            )
+        };
+        let truncated = !terminated && self.elapsed >= self.spec.horizon;
+        self.done = terminated || truncated;
+        Ok(StepOutcome {
+            reward,
+            terminated,
+            truncated,
+        })
+    }
+
+    fn observation(&self) -> &[f64] {
+        &self.state
+    }
+
+    fn state(&self) -> &[f64] {
+        &self.state
+    }
+
+    fn elapsed(&self) -> usize {
+        self.elapsed
+    }
+
+    fn succeeded(&self) -> bool {
+        self.succeeded
+    }
+
+    fn region(&self) -> usize {
+        self.region_of(self.state[0], self.state[1])
+    }
+
+    fn region_count(&self) -> usize {
+        match self.spec.dynamics {
+            RegionDynamics::Uniform(_) => 1,
+            RegionDynamics::AroundGoal { .. } => 2,
+        }
+    }
+
+    fn box_clone(&self) -> Box<dyn Domain> {
+        Box::new(self.clone())
+    }
+}

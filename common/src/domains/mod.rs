@@ -1,0 +1,274 @@
+//! The domains: every task a policy can be run on, behind the one [`Domain`] interface.
+//!
+//! - [`car_dynamics`]: RLPy's RC car step, with the slip and steering biases of the
+//!   paper's dynamics regimes.
+//! - [`car_room`]: a car in a walled room with a goal (and maybe a barrier); the three
+//!   car domains are configurations of it: [`rccar`], [`car_sd`], [`car_barrier`].
+//! - [`hybrid`]: Hybrid Control, a point with region-dependent linear dynamics.
+//! - [`sensing_noise`]: wraps any domain and corrupts what the policy observes.
+//!
+//! A domain always computes rewards and dynamics from its true state; `observation()`
+//! is what a policy sees (the state itself unless sensing noise is on).
+
+pub mod car_barrier;
+pub mod car_dynamics;
+pub mod car_room;
+pub mod car_sd;
+pub mod hybrid;
+pub mod rccar;
+pub mod sensing_noise;
+
+use serde::{Deserialize, Serialize};
+
+use crate::{Error, Result};
+
+/// An action: an index for discrete domains, a vector for continuous ones.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Action {
+    Discrete(usize),
+    Continuous(Vec<f64>),
+}
+
+/// The actions a domain accepts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ActionSpace {
+    /// Actions `0..n`.
+    Discrete { n: usize },
+    /// Vectors of `dim` finite numbers; the domain clips their norm to `max_norm`.
+    Continuous { dim: usize, max_norm: f64 },
+}
+
+impl ActionSpace {
+    /// Checks that `action` belongs to this space, naming the problem if not.
+    pub fn check(&self, action: &Action) -> std::result::Result<(), String> {
+        match (self, action) {
+            (ActionSpace::Discrete { n }, Action::Discrete(a)) if a < n => Ok(()),
+            (ActionSpace::Discrete { n }, Action::Discrete(a)) => {
+                Err(format!("action {a} is out of range 0..{n}"))
+            }
+            (ActionSpace::Continuous { dim, .. }, Action::Continuous(u)) => {
+                if u.len() != *dim {
+                    Err(format!("action has {} components, expected {dim}", u.len()))
+                } else if u.iter().any(|x| !x.is_finite()) {
+                    Err(format!("action {u:?} has a non-finite component"))
+                } else {
+                    Ok(())
+                }
+            }
+            (ActionSpace::Discrete { .. }, Action::Continuous(_)) => {
+                Err("a continuous action was given to a discrete domain".into())
+            }
+            (ActionSpace::Continuous { .. }, Action::Discrete(_)) => {
+                Err("a discrete action was given to a continuous domain".into())
+            }
+        }
+    }
+
+    /// Number of discrete actions (`None` for continuous spaces).
+    pub fn discrete_count(&self) -> Option<usize> {
+        match self {
+            ActionSpace::Discrete { n } => Some(*n),
+            ActionSpace::Continuous { .. } => None,
+        }
+    }
+}
+
+/// What one step returned besides the new observation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepOutcome {
+    pub reward: f64,
+    /// The episode ended inside the task (goal reached, crash).
+    pub terminated: bool,
+    /// The episode was cut at the horizon.
+    pub truncated: bool,
+}
+
+impl StepOutcome {
+    pub fn done(&self) -> bool {
+        self.terminated || self.truncated
+    }
+}
+
+/// Box bounds of the observation, and which dimensions are angles (periodic in 2 pi).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObservationBounds {
+    pub low: Vec<f64>,
+    pub high: Vec<f64>,
+    pub angular: Vec<bool>,
+}
+
+/// A task: reset(seed) -> observation, step(action) -> (reward, terminated, truncated).
+pub trait Domain: Send + Sync {
+    /// The domain's kind, as written in configs (`car-sd`, ...).
+    fn name(&self) -> &'static str;
+    fn obs_dim(&self) -> usize;
+    fn action_space(&self) -> &ActionSpace;
+    /// Steps after which an episode is truncated.
+    fn horizon(&self) -> usize;
+    fn observation_bounds(&self) -> ObservationBounds;
+
+    /// Starts an episode whose randomness comes from `seed` alone.
+    fn reset(&mut self, seed: u64) -> &[f64];
+    /// Starts an episode from a random state anywhere in the domain (exploring starts
+    /// for basis-policy training); `seed` drives the rest of the episode.
+    fn reset_anywhere(&mut self, seed: u64) -> &[f64];
+    /// Advances one step; an invalid action or a step after the end is an error and
+    /// leaves the state unchanged.
+    fn step(&mut self, action: &Action) -> Result<StepOutcome>;
+
+    /// What a policy sees now.
+    fn observation(&self) -> &[f64];
+    /// The true state (never shown to a policy when sensing noise is on).
+    fn state(&self) -> &[f64];
+    /// Steps taken in this episode.
+    fn elapsed(&self) -> usize;
+    /// Whether the episode has ended by reaching the goal (not by a crash or the horizon).
+    fn succeeded(&self) -> bool;
+    /// The dynamics region the true state is in (0 where there is only one).
+    fn region(&self) -> usize;
+    /// Number of dynamics regions.
+    fn region_count(&self) -> usize;
+
+    fn box_clone(&self) -> Box<dyn Domain>;
+}
+
+impl Clone for Box<dyn Domain> {
+    fn clone(&self) -> Self {
+        self.box_clone()
+    }
+}
+
+/// The `[domain]` section of a config: which domain, and its parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum DomainConfig {
+    Rccar(rccar::RcCarConfig),
+    CarSd(car_sd::CarSdConfig),
+    CarBarrier(car_barrier::CarBarrierConfig),
+    Hybrid(hybrid::HybridConfig),
+}
+
+impl DomainConfig {
+    pub fn kind(&self) -> &'static str {
+        match self {
+            DomainConfig::Rccar(_) => "rccar",
+            DomainConfig::CarSd(_) => "car-sd",
+            DomainConfig::CarBarrier(_) => "car-barrier",
+            DomainConfig::Hybrid(_) => "hybrid",
+        }
+    }
+
+    /// Checks every value's range; errors name the key as `domain.<key>`.
+    pub fn validate(&self) -> Result<()> {
+        match self {
+            DomainConfig::Rccar(c) => c.validate("domain"),
+            DomainConfig::CarSd(c) => c.validate("domain"),
+            DomainConfig::CarBarrier(c) => c.validate("domain"),
+            DomainConfig::Hybrid(c) => c.validate("domain"),
+        }?;
+        if let Some(noise) = self.noise() {
+            noise.validate("domain.noise", self.obs_dim())?;
+        }
+        Ok(())
+    }
+
+    fn noise(&self) -> Option<&sensing_noise::NoiseConfig> {
+        match self {
+            DomainConfig::Rccar(c) => c.noise.as_ref(),
+            DomainConfig::CarSd(c) => c.noise.as_ref(),
+            DomainConfig::CarBarrier(c) => c.noise.as_ref(),
+            DomainConfig::Hybrid(c) => c.noise.as_ref(),
+        }
+    }
+
+    /// Dimension of the observation.
+    pub fn obs_dim(&self) -> usize {
+        match self {
+            DomainConfig::Hybrid(_) => 2,
+            _ => 4,
+        }
+    }
+
+    /// Builds the domain (validating first), wrapped in sensing noise if configured.
+    pub fn build(&self) -> Result<Box<dyn Domain>> {
+        self.validate()?;
+        let inner: Box<dyn Domain> = match self {
+            DomainConfig::Rccar(c) => Box::new(c.build()),
+            DomainConfig::CarSd(c) => Box::new(c.build()),
+            DomainConfig::CarBarrier(c) => Box::new(c.build()),
+            DomainConfig::Hybrid(c) => Box::new(c.build()),
+        };
+        Ok(match self.noise() {
+            Some(noise) => Box::new(sensing_noise::SensingNoise::new(inner, noise.clone())),
+            None => inner,
+        })
+    }
+}
+
+/// Range checks shared by the domain configs; each names its key.
+pub(crate) mod check {
+    use crate::{Error, Result};
+
+    pub fn positive(key: &str, name: &str, x: f64) -> Result<()> {
+        if x.is_finite() && x > 0.0 {
+            Ok(())
+        } else {
+            Err(Error::invalid(
+                format!("{key}.{name}"),
+                format!("must be a positive number, got {x}"),
+            ))
+        }
+    }
+
+    pub fn non_negative(key: &str, name: &str, x: f64) -> Result<()> {
+        if x.is_finite() && x >= 0.0 {
+            Ok(())
+        } else {
+            Err(Error::invalid(
+                format!("{key}.{name}"),
+                format!("must be >= 0, got {x}"),
+            ))
+        }
+    }
+
+    pub fn finite(key: &str, name: &str, xs: &[f64]) -> Result<()> {
+        match xs.iter().find(|x| !x.is_finite()) {
+            None => Ok(()),
+            Some(x) => Err(Error::invalid(
+                format!("{key}.{name}"),
+                format!("must be finite, got {x}"),
+            )),
+        }
+    }
+
+    pub fn horizon(key: &str, h: i64) -> Result<()> {
+        if (1..=10_000_000).contains(&h) {
+            Ok(())
+        } else {
+            Err(Error::invalid(
+                format!("{key}.horizon"),
+                format!("must be between 1 and 10000000 steps, got {h}"),
+            ))
+        }
+    }
+
+    pub fn probability(key: &str, name: &str, p: f64) -> Result<()> {
+        if (0.0..=1.0).contains(&p) {
+            Ok(())
+        } else {
+            Err(Error::invalid(
+                format!("{key}.{name}"),
+                format!("must be a probability in [0, 1], got {p}"),
+            ))
+        }
+    }
+}
+
+pub(crate) fn domain_error(domain: &'static str, message: impl Into<String>) -> Error {
+    Error::Domain {
+        domain,
+        message: message.into(),
+    }
+}

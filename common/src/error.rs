@@ -1,0 +1,54 @@
+//! The error type of the simulation core: every variant says what was wrong and where.
+
+use std::path::PathBuf;
+
+/// Errors from configs, policy files, and domain or policy calls.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A config file that could not be read or parsed, or that holds a bad value.
+    #[error("config {path}: {message}")]
+    Config { path: PathBuf, message: String },
+    /// A config value out of its allowed range; `key` is the dotted TOML path.
+    #[error("invalid value for `{key}`: {message}")]
+    InvalidValue { key: String, message: String },
+    /// A policy file that is unreadable, truncated, of another format or inconsistent.
+    #[error("policy file {path}: {message}")]
+    PolicyFile { path: PathBuf, message: String },
+    /// A policy that does not fit the domain it is used with.
+    #[error("policy `{policy}` does not fit domain `{domain}`: {message}")]
+    PolicyMismatch {
+        policy: String,
+        domain: String,
+        message: String,
+    },
+    /// An action outside the domain's action space, or a call out of order.
+    #[error("domain `{domain}`: {message}")]
+    Domain {
+        domain: &'static str,
+        message: String,
+    },
+    #[error("{context}: {source}")]
+    Io {
+        context: String,
+        source: std::io::Error,
+    },
+}
+
+/// Result alias for the simulation core.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    pub(crate) fn invalid(key: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::InvalidValue {
+            key: key.into(),
+            message: message.into(),
+        }
+    }
+
+    pub(crate) fn io(context: impl Into<String>, source: std::io::Error) -> Self {
+        Error::Io {
+            context: context.into(),
+            source,
+        }
+    }
+}

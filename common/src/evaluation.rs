@@ -1,0 +1,140 @@
+//! Evaluating policies over many seeded episodes, on all cores.
+//!
+//! Episode i of an evaluation uses the seed `derive(base, [EVALUATION, i])`, and the
+//! results are gathered in episode order, so the figures do not depend on the number
+//! of threads.
+
+use serde::Serialize;
+
+use crate::domains::Domain;
+use crate::policies::{EpisodeResult, Memory, Policy, run_episode};
+use crate::seed::{self, stream};
+use crate::{Error, Result};
+
+/// Success rate and return statistics over a set of episodes.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EvaluationSummary {
+    pub episodes: usize,
+    pub success_rate: f64,
+    pub average_return: f64,
+    pub std_return: f64,
+    pub average_steps: f64,
+}
+
+impl EvaluationSummary {
+    pub fn from_results(results: &[EpisodeResult]) -> Self {
+        let n = results.len().max(1) as f64;
+        let mean = results.iter().map(|r| r.undiscounted_return).sum::<f64>() / n;
+        let var = results
+            .iter()
+            .map(|r| (r.undiscounted_return - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        EvaluationSummary {
+            episodes: results.len(),
+            success_rate: results.iter().filter(|r| r.success).count() as f64 / n,
+            average_return: mean,
+            std_return: var.sqrt(),
+            average_steps: results.iter().map(|r| r.steps as f64).sum::<f64>() / n,
+        }
+    }
+}
+
+/// The seed of evaluation episode `i`.
+pub fn episode_seed(base: u64, i: usize) -> u64 {
+    seed::derive(base, &[stream::EVALUATION, i as u64])
+}
+
+/// Runs `episodes` episodes of `run` (one per seed) on up to `threads` threads and
+/// returns the results in episode order.
+pub fn run_parallel<F>(episodes: usize, threads: usize, run: F) -> Result<Vec<EpisodeResult>>
+where
+    F: Fn(usize) -> Result<EpisodeResult> + Sync,
+{
+    let threads = threads.clamp(1, episodes.max(1));
+    let chunk = episodes.div_ceil(threads);
+    let parts: Vec<Result<Vec<EpisodeResult>>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let run = &run;
+                scope.spawn(move || {
+                    (t * chunk..((t + 1) * chunk).min(episodes))
+                        .map(run)
+                        .collect()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join().unwrap_or_else(|_| {
+                    Err(Error::Domain {
+                        domain: "evaluation",
+                        message: "an evaluation thread panicked".into(),
+                    })
+                })
+            })
+            .collect()
+    });
+    let mut out = Vec::with_capacity(episodes);
+    for part in parts {
+        out.extend(part?);
+    }
+    Ok(out)
+}
+
+/// Evaluates one policy on `domain` over `episodes` seeded episodes.
+pub fn evaluate(
+    domain: &dyn Domain,
+    policy: &dyn Policy,
+    episodes: usize,
+    base_seed: u64,
+) -> Result<EvaluationSummary> {
+    let results = run_parallel(episodes, available_threads(), |i| {
+        let mut d = domain.box_clone();
+        run_episode(d.as_mut(), policy, episode_seed(base_seed, i))
+    })?;
+    Ok(EvaluationSummary::from_results(&results))
+}
+
+/// Evaluates the oracle composition that lets `policies[domain.region()]` act: the
+/// check that the basis policies *can* be composed into a solution.
+pub fn evaluate_region_matched(
+    domain: &dyn Domain,
+    policies: &[&dyn Policy],
+    episodes: usize,
+    base_seed: u64,
+) -> Result<EvaluationSummary> {
+    let results = run_parallel(episodes, available_threads(), |i| {
+        let mut d = domain.box_clone();
+        let s = episode_seed(base_seed, i);
+        let mut rng = seed::rng(seed::derive(s, &[stream::POLICY]));
+        let mut memories: Vec<Memory> = policies.iter().map(|p| p.initial_memory()).collect();
+        d.reset(s);
+        let mut total = 0.0;
+        loop {
+            let chosen = d.region().min(policies.len() - 1);
+            for (j, p) in policies.iter().enumerate() {
+                if j != chosen && p.is_recurrent() {
+                    p.observe(d.observation(), &mut memories[j]);
+                }
+            }
+            let action = policies[chosen].act(d.observation(), &mut memories[chosen], &mut rng);
+            let out = d.step(&action)?;
+            total += out.reward;
+            if out.done() {
+                return Ok(EpisodeResult {
+                    undiscounted_return: total,
+                    steps: d.elapsed(),
+                    success: d.succeeded(),
+                });
+            }
+        }
+    })?;
+    Ok(EvaluationSummary::from_results(&results))
+}
+
+/// Threads to use for CPU-bound work: the machine's cores.
+pub fn available_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}

@@ -1,0 +1,121 @@
+//! Bit-reproducible transcendental functions.
+//!
+//! The platform `libm` behind `f64::sin` and friends differs between hosts in the last
+//! bits, which would make a run's results depend on which machine simulated which
+//! episode. Every simulation and policy computation goes through these pure-Rust
+//! versions instead (`sqrt` is exact in IEEE 754, so `f64::sqrt` is already safe).
+
+pub use std::f64::consts::PI;
+
+#[inline]
+pub fn sin(x: f64) -> f64 {
+    libm::sin(x)
+}
+
+#[inline]
+pub fn cos(x: f64) -> f64 {
+    libm::cos(x)
+}
+
+#[inline]
+pub fn tan(x: f64) -> f64 {
+    libm::tan(x)
+}
+
+#[inline]
+pub fn exp(x: f64) -> f64 {
+    libm::exp(x)
+}
+
+#[inline]
+pub fn ln(x: f64) -> f64 {
+    libm::log(x)
+}
+
+#[inline]
+pub fn tanh(x: f64) -> f64 {
+    libm::tanh(x)
+}
+
+#[inline]
+pub fn atan2(y: f64, x: f64) -> f64 {
+    libm::atan2(y, x)
+}
+
+/// exp(x) for |x| <= 700, within a few ulps of `exp`, inlined and branch-free: the
+/// RBF features call it for every active kernel, where `libm::exp`'s call and special
+/// cases cost more than the rest of the feature computation. Pure arithmetic, so it
+/// gives the same bits everywhere. Uses exp(x) = 2^m * 2^(j/64) * exp(r), with
+/// x = (64 m + j) ln2/64 + r, |r| <= ln2/128, and a degree-5 polynomial for exp(r).
+#[inline]
+pub fn exp_fast(x: f64) -> f64 {
+    const INV_STEP: f64 = 64.0 / std::f64::consts::LN_2;
+    // ln2/64 split in two; STEP_HI ends in 32 zero bits so k * STEP_HI is exact.
+    const STEP_HI: f64 = 0.010_830_417_275_428_772;
+    const STEP_LO: f64 = 7.420_820_373_486_988e-9;
+    const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
+    let kf = (x * INV_STEP + ROUND) - ROUND;
+    let k = kf as i64;
+    let r = (x - kf * STEP_HI) - kf * STEP_LO;
+    let j = (k & 63) as usize;
+    let m = k >> 6;
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0)))));
+    let scale = f64::from_bits(((m + 1023) as u64) << 52);
+    EXP2[j] * p * scale
+}
+
+include!("exp2_table.rs");
+
+/// Wraps an angle into [-pi, pi] the way RLPy's `wrap` does: add or subtract 2 pi
+/// while outside (not a modulo, so values already inside keep their exact bits).
+#[inline]
+pub fn wrap_angle(mut theta: f64) -> f64 {
+    let period = 2.0 * PI;
+    while theta > PI {
+        theta -= period;
+    }
+    while theta < -PI {
+        theta += period;
+    }
+    theta
+}
+
+/// Clamps `x` into `[lo, hi]` (RLPy's `bound`).
+#[inline]
+pub fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
+    x.max(lo).min(hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wrap_keeps_inside_values_and_wraps_outside_ones() {
+        assert_eq!(wrap_angle(1.0), 1.0);
+        assert!((wrap_angle(PI + 0.5) - (-PI + 0.5)).abs() < 1e-15);
+        assert!((wrap_angle(-PI - 0.5) - (PI - 0.5)).abs() < 1e-15);
+        assert!((wrap_angle(7.0 * PI) - PI).abs() < 1e-12);
+    }
+
+    #[test]
+    fn exp_fast_is_within_a_few_ulps_of_libm() {
+        let mut worst = 0.0f64;
+        for i in 0..200_000 {
+            let x = -700.0 + i as f64 * 0.0070001;
+            let (a, b) = (exp_fast(x), exp(x));
+            worst = worst.max(((a - b) / b).abs());
+        }
+        assert!(worst < 1e-15, "worst relative error {worst}");
+        assert_eq!(exp_fast(0.0), 1.0);
+    }
+
+    #[test]
+    fn libm_matches_std_closely() {
+        for i in 0..1000 {
+            let x = -10.0 + i as f64 * 0.02;
+            assert!((sin(x) - x.sin()).abs() < 1e-15);
+            assert!((exp(x) - x.exp()).abs() <= 1e-15 * x.exp().max(1.0));
+        }
+    }
+}

@@ -1,0 +1,106 @@
+//! Policies: what picks an action from an observation.
+//!
+//! - [`rbf_q`]: a greedy policy over a Gaussian-RBF Q-function, and [`q_lambda`], its
+//!   Q(lambda) trainer.
+//! - [`lqr`]: a discrete-time LQR gain (Riccati iteration), for Hybrid Control.
+//! - [`random`]: uniform random actions, the distractor.
+//! - [`file`]: the self-describing, versioned policy file every policy is saved as.
+//!
+//! The [`Policy`] interface is shaped for recurrent policies too: a policy keeps its
+//! per-episode state in a [`Memory`] that the caller owns, and `observe` lets a
+//! recurrent basis policy see every observation even on steps where the meta-policy
+//! lets another policy act.
+
+pub mod file;
+pub mod lqr;
+pub mod q_lambda;
+pub mod random;
+pub mod rbf_q;
+
+use crate::domains::{Action, ActionSpace, Domain};
+use crate::seed::SimRng;
+
+/// A policy's per-episode state (empty for memoryless policies; a GRU's hidden state).
+pub type Memory = Vec<f64>;
+
+/// Anything that maps observations to actions.
+pub trait Policy: Send + Sync {
+    /// The kind as written in policy files (`rbf-q`, `lqr`, ...).
+    fn kind(&self) -> &'static str;
+    fn obs_dim(&self) -> usize;
+    fn action_space(&self) -> &ActionSpace;
+
+    /// The state to start an episode with.
+    fn initial_memory(&self) -> Memory {
+        Memory::new()
+    }
+
+    /// Sees `obs`, updates `memory`, and picks an action. Stochastic policies draw
+    /// from `rng`, which the caller seeds per episode.
+    fn act(&self, obs: &[f64], memory: &mut Memory, rng: &mut SimRng) -> Action;
+
+    /// Sees `obs` on a step where this policy does not act. Memoryless policies
+    /// ignore it; recurrent ones must update `memory` as `act` would.
+    fn observe(&self, _obs: &[f64], _memory: &mut Memory) {}
+
+    /// Whether `observe` does anything (lets callers skip it for memoryless policies).
+    fn is_recurrent(&self) -> bool {
+        false
+    }
+
+    /// Checks that this policy can act in `domain`, saying why not.
+    fn fits(&self, domain: &dyn Domain) -> Result<(), String> {
+        if self.obs_dim() != domain.obs_dim() {
+            return Err(format!(
+                "the policy observes {} dimensions, the domain gives {}",
+                self.obs_dim(),
+                domain.obs_dim()
+            ));
+        }
+        match (self.action_space(), domain.action_space()) {
+            (ActionSpace::Discrete { n: a }, ActionSpace::Discrete { n: b }) if a == b => Ok(()),
+            (ActionSpace::Continuous { dim: a, .. }, ActionSpace::Continuous { dim: b, .. })
+                if a == b =>
+            {
+                Ok(())
+            }
+            (mine, theirs) => Err(format!(
+                "the policy acts in {mine:?}, the domain takes {theirs:?}"
+            )),
+        }
+    }
+}
+
+/// The outcome of running one policy for one episode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeResult {
+    pub undiscounted_return: f64,
+    pub steps: usize,
+    /// Ended by reaching the goal.
+    pub success: bool,
+}
+
+/// Runs `policy` for one episode of `domain` from `seed` (its own random draws come
+/// from a stream derived from the same seed).
+pub fn run_episode(
+    domain: &mut dyn Domain,
+    policy: &dyn Policy,
+    seed: u64,
+) -> crate::Result<EpisodeResult> {
+    let mut rng = crate::seed::rng(crate::seed::derive(seed, &[crate::seed::stream::POLICY]));
+    let mut memory = policy.initial_memory();
+    let mut total = 0.0;
+    domain.reset(seed);
+    loop {
+        let action = policy.act(domain.observation(), &mut memory, &mut rng);
+        let out = domain.step(&action)?;
+        total += out.reward;
+        if out.done() {
+            return Ok(EpisodeResult {
+                undiscounted_return: total,
+                steps: domain.elapsed(),
+                success: domain.succeeded(),
+            });
+        }
+    }
+}

@@ -1,0 +1,211 @@
+//! Bad configs and policy files give errors that name the problem (key, file, line
+//! where it applies), never a panic.
+
+use std::path::Path;
+
+use common::config::ExperimentConfig;
+use common::domains::ActionSpace;
+use common::domains::car_sd::CarSdConfig;
+use common::domains::hybrid::HybridConfig;
+use common::policies::Policy;
+use common::policies::file::{PolicyFile, PolicyParameters};
+use common::policies::lqr::LqrParameters;
+use common::policies::rbf_q::RbfQParameters;
+
+fn config_error(text: &str) -> String {
+    ExperimentConfig::from_toml(text, Path::new("exp.toml"))
+        .unwrap_err()
+        .to_string()
+}
+
+#[test]
+fn every_example_config_loads() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            ExperimentConfig::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            n += 1;
+        }
+    }
+    assert!(n >= 4, "found only {n} example configs");
+}
+
+#[test]
+fn an_unknown_key_is_named_with_the_file() {
+    let e = config_error("[domain]\nkind = \"car-sd\"\nhorizn = 5\n");
+    assert!(e.contains("exp.toml") && e.contains("horizn"), "{e}");
+    let e = config_error("seed = 1\n[domain]\nkind = \"car-sd\"\n[basis]\nepisodes = 3\n");
+    assert!(e.contains("episodes"), "{e}");
+    let e = config_error("[domain]\nkind = \"car-sd\"\n[domain.car]\nlenght = 0.3\n");
+    assert!(e.contains("lenght"), "{e}");
+    let e = config_error("[domain]\nkind = \"car-sd\"\n[typo]\n");
+    assert!(e.contains("typo"), "{e}");
+}
+
+#[test]
+fn an_unknown_domain_kind_is_named() {
+    let e = config_error("[domain]\nkind = \"car-xx\"\n");
+    assert!(e.contains("car-xx") && e.contains("car-sd"), "{e}");
+}
+
+#[test]
+fn a_wrong_type_names_the_line() {
+    let e = config_error("seed = \"zero\"\n[domain]\nkind = \"car-sd\"\n");
+    assert!(e.contains("seed") && e.contains("line 1"), "{e}");
+    let e = config_error("[domain]\nkind = \"car-sd\"\nhorizon = \"long\"\n");
+    assert!(e.contains("invalid type") && e.contains("string"), "{e}");
+}
+
+#[test]
+fn out_of_range_values_name_the_key() {
+    let e = config_error("[domain]\nkind = \"car-sd\"\nhorizon = -5\n");
+    assert!(e.contains("domain.horizon") && e.contains("-5"), "{e}");
+    let e = config_error("[domain]\nkind = \"car-sd\"\ndt = 0\n");
+    assert!(e.contains("domain.dt"), "{e}");
+    let e = config_error(
+        "[domain]\nkind = \"car-sd\"\n[domain.noise]\nkind = \"gaussian\"\nprobability = 1.5\n",
+    );
+    assert!(e.contains("domain.noise.probability"), "{e}");
+    let e = config_error(
+        "[domain]\nkind = \"car-sd\"\n[domain.noise]\nkind = \"gaussian\"\nprobability = 0.5\nstd = [0.1, 0.1]\n",
+    );
+    assert!(
+        e.contains("domain.noise.std") && e.contains("4 dimensions"),
+        "{e}"
+    );
+    let e = config_error("[domain]\nkind = \"hybrid\"\nmodels = 2\n");
+    assert!(e.contains("domain.models"), "{e}");
+    let e = config_error("[domain]\nkind = \"car-sd\"\n[basis.q_lambda]\nlambda = 2.0\n");
+    assert!(e.contains("basis.q_lambda.lambda"), "{e}");
+    let e = config_error("[domain]\nkind = \"car-barrier\"\nbarrier = [0.1, -0.1, -1.0, 1.0]\n");
+    assert!(e.contains("domain.barrier"), "{e}");
+}
+
+fn lqr_file() -> PolicyFile {
+    let params = LqrParameters {
+        gain: vec![vec![0.5, 0.0], vec![0.0, 0.5]],
+        u_max: 0.5,
+    };
+    PolicyFile::new(
+        "lqr-test",
+        2,
+        ActionSpace::Continuous {
+            dim: 2,
+            max_norm: 0.5,
+        },
+        PolicyParameters::Lqr(params),
+    )
+}
+
+fn rbf_file() -> PolicyFile {
+    let params = RbfQParameters {
+        centres: vec![vec![0.0, 0.0, 0.0, 0.0], vec![1.0, 0.5, 0.1, 3.0]],
+        widths: vec![0.5, 0.5, 0.1, 0.6],
+        angular: vec![false, false, false, true],
+        normalized: true,
+        cutoff: 2.5,
+        actions: 9,
+        weights: (0..18).map(|i| i as f64 * 0.1 + 1.0 / 3.0).collect(),
+    };
+    PolicyFile::new(
+        "rbf-test",
+        4,
+        ActionSpace::Discrete { n: 9 },
+        PolicyParameters::RbfQ(params),
+    )
+}
+
+#[test]
+fn policy_files_round_trip_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    for file in [lqr_file(), rbf_file()] {
+        let path = dir.path().join(format!("{}.policy.json", file.name));
+        file.save(&path).unwrap();
+        let loaded = PolicyFile::load(&path).unwrap();
+        assert_eq!(loaded, file);
+        assert_eq!(loaded.to_bytes(), file.to_bytes());
+    }
+}
+
+#[test]
+fn a_truncated_policy_file_is_an_error_naming_the_file() {
+    let bytes = rbf_file().to_bytes();
+    for cut in [0, 10, bytes.len() / 2, bytes.len() - 1] {
+        let e = PolicyFile::from_bytes(&bytes[..cut], Path::new("p.policy.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("p.policy.json") && (e.contains("EOF") || e.contains("not a valid")),
+            "cut {cut}: {e}"
+        );
+    }
+}
+
+#[test]
+fn a_policy_file_of_another_format_or_version_says_so() {
+    let mut v: serde_json::Value = serde_json::from_slice(&lqr_file().to_bytes()).unwrap();
+    v["version"] = 7.into();
+    let e = PolicyFile::from_bytes(v.to_string().as_bytes(), Path::new("p.json"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("version") && e.contains('7'), "{e}");
+    let e = PolicyFile::from_bytes(br#"{"format": "onnx"}"#, Path::new("p.json"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("format") && e.contains("onnx"), "{e}");
+}
+
+#[test]
+fn inconsistent_policy_parameters_are_named() {
+    let mut f = rbf_file();
+    if let PolicyParameters::RbfQ(p) = &mut f.policy {
+        p.weights.pop();
+    }
+    let e = PolicyFile::from_bytes(&f.to_bytes(), Path::new("p.json"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("17 weights") && e.contains("2 kernels x 9 actions"),
+        "{e}"
+    );
+
+    let mut f = rbf_file();
+    f.obs_dim = 3;
+    let e = PolicyFile::from_bytes(&f.to_bytes(), Path::new("p.json"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("obs_dim 3"), "{e}");
+
+    let mut f = lqr_file();
+    f.action_space = ActionSpace::Discrete { n: 9 };
+    let e = PolicyFile::from_bytes(&f.to_bytes(), Path::new("p.json"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("action space"), "{e}");
+
+    let mut v: serde_json::Value = serde_json::from_slice(&lqr_file().to_bytes()).unwrap();
+    v["policy"]["gain"][0][0] = "x".into();
+    let e = PolicyFile::from_bytes(v.to_string().as_bytes(), Path::new("p.json"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("p.json") && e.contains("invalid type"), "{e}");
+}
+
+#[test]
+fn a_policy_that_does_not_fit_the_domain_says_why() {
+    let car = CarSdConfig::default().build();
+    let hybrid = HybridConfig::default().build();
+    let rbf = rbf_file().build().unwrap();
+    let lqr = lqr_file().build().unwrap();
+    assert!(rbf.fits(&car).is_ok());
+    assert!(lqr.fits(&hybrid).is_ok());
+    let e = lqr.fits(&car).unwrap_err();
+    assert!(
+        e.contains("observes 2 dimensions, the domain gives 4"),
+        "{e}"
+    );
+    let e = rbf.fits(&hybrid).unwrap_err();
+    assert!(e.contains("observes 4"), "{e}");
+}

@@ -1,0 +1,318 @@
+//! `learner train-basis`: make an experiment's basis policies and measure them.
+//!
+//! - Car-SD: an `rbf-q` policy on a D1-only map and one on a D2-only map; each is
+//!   measured on its own map and on the split-dynamics task, and so is the oracle
+//!   composition (D1's policy inside the slip region, D2's outside).
+//! - Car-Barrier: the one viable `rbf-q` policy, measured on the room.
+//! - Hybrid Control: the LQR gain of every model; each controller is measured on a map
+//!   with its model everywhere and on the partitioned map, and so is the oracle
+//!   composition (each region's own controller).
+//!
+//! Writes `<name>.policy.json` per policy and `summary.json` with every rate.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use common::config::{ExperimentConfig, write_atomically};
+use common::domains::car_sd::{CarSdConfig, SplitDynamics};
+use common::domains::hybrid::{HybridConfig, HybridWorld};
+use common::domains::{Domain, DomainConfig};
+use common::evaluation::{EvaluationSummary, evaluate, evaluate_region_matched};
+use common::policies::Policy;
+use common::policies::file::{PolicyFile, PolicyParameters};
+use common::policies::lqr::{LqrPolicy, discrete_lqr};
+use common::policies::q_lambda;
+use common::seed::{self, stream};
+use nalgebra::DMatrix;
+use serde::Serialize;
+use serde_json::json;
+use tracing::info;
+
+/// One trained basis policy and its measurements.
+#[derive(Serialize)]
+struct BasisReport {
+    name: String,
+    file: String,
+    kind: &'static str,
+    training_seconds: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    training: Option<serde_json::Value>,
+    own_map: EvaluationSummary,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mixed_task: Option<EvaluationSummary>,
+}
+
+#[derive(Serialize)]
+struct Summary {
+    domain: &'static str,
+    seed: u64,
+    evaluation_episodes: usize,
+    policies: Vec<BasisReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    region_matched_composition: Option<EvaluationSummary>,
+    /// The conditions of SPEC 3.2 / 3.4, with whether each holds.
+    criteria: Vec<Criterion>,
+    total_seconds: f64,
+}
+
+#[derive(Serialize)]
+struct Criterion {
+    what: String,
+    measured: f64,
+    bound: f64,
+    holds: bool,
+}
+
+impl Criterion {
+    fn at_least(what: impl Into<String>, measured: f64, bound: f64) -> Self {
+        Criterion {
+            what: what.into(),
+            measured,
+            bound,
+            holds: measured >= bound,
+        }
+    }
+
+    fn below(what: impl Into<String>, measured: f64, bound: f64) -> Self {
+        Criterion {
+            what: what.into(),
+            measured,
+            bound,
+            holds: measured < bound,
+        }
+    }
+}
+
+pub fn run(config_path: &Path, out: &Path) -> Result<()> {
+    let cfg = ExperimentConfig::load(config_path)?;
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("creating output directory {}", out.display()))?;
+    let started = Instant::now();
+    let mut summary = match &cfg.domain {
+        DomainConfig::CarSd(sd) => car_sd(&cfg, sd, out)?,
+        DomainConfig::CarBarrier(_) => car_barrier(&cfg, out)?,
+        DomainConfig::Hybrid(h) => hybrid(&cfg, h, out)?,
+        DomainConfig::Rccar(_) => bail!(
+            "{}: train-basis has no basis-policy recipe for `rccar` (it is RLPy's room for cross-checks); use car-sd, car-barrier or hybrid",
+            config_path.display()
+        ),
+    };
+    summary.total_seconds = started.elapsed().as_secs_f64();
+    for c in &summary.criteria {
+        info!(
+            holds = c.holds,
+            measured = c.measured,
+            bound = c.bound,
+            "{}",
+            c.what
+        );
+    }
+    let path = out.join("summary.json");
+    write_atomically(&path, serde_json::to_string_pretty(&summary)?.as_bytes())?;
+    info!(path = %path.display(), seconds = summary.total_seconds, "wrote the basis summary");
+    Ok(())
+}
+
+/// Trains an rbf-q policy on `domain` and saves it as `<name>.policy.json`.
+fn train_rbf_q(
+    cfg: &ExperimentConfig,
+    name: &str,
+    domain: &mut dyn Domain,
+    salt: u64,
+    out: &Path,
+) -> Result<(Box<dyn Policy>, BasisReport)> {
+    // Training depends on the basis seed alone, not on the run seed: the basis
+    // policies are the "previously trained" ones that every meta-policy seed shares.
+    let mut qcfg = cfg.basis.q_lambda.clone();
+    qcfg.seed = seed::derive(qcfg.seed, &[stream::TRAINING, salt]);
+    let started = Instant::now();
+    let outcome = q_lambda::train(domain, &qcfg)?;
+    let seconds = started.elapsed().as_secs_f64();
+    info!(name, seconds, steps = outcome.steps, "trained rbf-q");
+    let mut file = PolicyFile::new(
+        name,
+        domain.obs_dim(),
+        domain.action_space().clone(),
+        PolicyParameters::RbfQ(outcome.parameters),
+    );
+    let training =
+        json!({ "steps": outcome.steps, "success_share_by_tenth": outcome.success_by_tenth });
+    file.metadata = json!({ "trained_on": name, "trainer": "q-lambda", "training": training });
+    let file_name = format!("{name}.policy.json");
+    file.save(&out.join(&file_name))?;
+    let policy = file.build()?;
+    let own_map = evaluate(
+        domain,
+        policy.as_ref(),
+        cfg.basis.evaluation_episodes,
+        seed::derive(cfg.seed, &[stream::EVALUATION, salt]),
+    )?;
+    let report = BasisReport {
+        name: name.into(),
+        file: file_name,
+        kind: "rbf-q",
+        training_seconds: seconds,
+        training: Some(training),
+        own_map,
+        mixed_task: None,
+    };
+    Ok((policy, report))
+}
+
+fn car_sd(cfg: &ExperimentConfig, sd: &CarSdConfig, out: &Path) -> Result<Summary> {
+    let map = |dynamics| {
+        CarSdConfig {
+            dynamics,
+            noise: None,
+            ..sd.clone()
+        }
+        .build()
+    };
+    let mixed = sd.build();
+    // The two basis policies train at once, one per core.
+    let (first, second) = std::thread::scope(|s| {
+        let d1 = s.spawn(|| train_rbf_q(cfg, "car-sd-d1", &mut map(SplitDynamics::D1), 1, out));
+        let d2 = s.spawn(|| train_rbf_q(cfg, "car-sd-d2", &mut map(SplitDynamics::D2), 2, out));
+        (d1.join(), d2.join())
+    });
+    let (p1, mut r1) = first.map_err(|_| anyhow::anyhow!("training thread panicked"))??;
+    let (p2, mut r2) = second.map_err(|_| anyhow::anyhow!("training thread panicked"))??;
+    let n = cfg.basis.evaluation_episodes;
+    let mixed_seed = seed::derive(cfg.seed, &[stream::EVALUATION, 0]);
+    r1.mixed_task = Some(evaluate(&mixed, p1.as_ref(), n, mixed_seed)?);
+    r2.mixed_task = Some(evaluate(&mixed, p2.as_ref(), n, mixed_seed)?);
+    // Region 0 is the slip (D1) region, region 1 the steering-bias (D2) one.
+    let composed = evaluate_region_matched(&mixed, &[p1.as_ref(), p2.as_ref()], n, mixed_seed)?;
+    let mut criteria = Vec::new();
+    for r in [&r1, &r2] {
+        criteria.push(Criterion::at_least(
+            format!("{} reaches the goal on its own map", r.name),
+            r.own_map.success_rate,
+            0.9,
+        ));
+        let mixed = r.mixed_task.as_ref().map_or(0.0, |m| m.success_rate);
+        criteria.push(Criterion::below(
+            format!("{} alone on the split-dynamics task", r.name),
+            mixed,
+            0.4,
+        ));
+    }
+    criteria.push(Criterion::at_least(
+        "the region-matched composition on the split-dynamics task",
+        composed.success_rate,
+        0.9,
+    ));
+    Ok(Summary {
+        domain: "car-sd",
+        seed: cfg.seed,
+        evaluation_episodes: n,
+        policies: vec![r1, r2],
+        region_matched_composition: Some(composed),
+        criteria,
+        total_seconds: 0.0,
+    })
+}
+
+fn car_barrier(cfg: &ExperimentConfig, out: &Path) -> Result<Summary> {
+    let mut domain = cfg.domain.build()?;
+    let (_, report) = train_rbf_q(cfg, "car-barrier-viable", domain.as_mut(), 1, out)?;
+    let criteria = vec![Criterion::at_least(
+        "car-barrier-viable reaches the goal",
+        report.own_map.success_rate,
+        0.9,
+    )];
+    Ok(Summary {
+        domain: "car-barrier",
+        seed: cfg.seed,
+        evaluation_episodes: cfg.basis.evaluation_episodes,
+        policies: vec![report],
+        region_matched_composition: None,
+        criteria,
+        total_seconds: 0.0,
+    })
+}
+
+fn hybrid(cfg: &ExperimentConfig, h: &HybridConfig, out: &Path) -> Result<Summary> {
+    let world = HybridWorld::generate(h);
+    let partitioned = h.build();
+    let n = cfg.basis.evaluation_episodes;
+    let identity = DMatrix::<f64>::identity(2, 2);
+    let mut controllers: Vec<Box<dyn Policy>> = Vec::new();
+    let mut reports = Vec::new();
+    let mut criteria = Vec::new();
+    let mixed_seed = seed::derive(cfg.seed, &[stream::EVALUATION, 0]);
+    for (i, model) in world.models.iter().enumerate() {
+        let started = Instant::now();
+        let a = DMatrix::from_iterator(2, 2, model.a.iter().copied());
+        let b = DMatrix::from_iterator(2, 2, model.b.iter().copied());
+        let gain =
+            discrete_lqr(&a, &b, &identity, &identity).with_context(|| format!("model {i}"))?;
+        let policy = LqrPolicy::new(gain, h.u_max);
+        let name = format!("hybrid-lqr-{i}");
+        let mut file = PolicyFile::new(
+            &name,
+            2,
+            partitioned.action_space().clone(),
+            PolicyParameters::Lqr(policy.parameters()),
+        );
+        file.metadata =
+            json!({ "model": i, "psi_deg": model.psi.to_degrees(), "map_seed": h.map_seed });
+        let file_name = format!("{name}.policy.json");
+        file.save(&out.join(&file_name))?;
+        let own = HybridConfig {
+            single_model: Some(i as i64),
+            noise: None,
+            ..h.clone()
+        }
+        .build();
+        let own_map = evaluate(
+            &own,
+            &policy,
+            n,
+            seed::derive(cfg.seed, &[stream::EVALUATION, 1 + i as u64]),
+        )?;
+        let mixed = evaluate(&partitioned, &policy, n, mixed_seed)?;
+        criteria.push(Criterion::at_least(
+            format!("{name} reaches the goal on its own model's map"),
+            own_map.success_rate,
+            0.9,
+        ));
+        criteria.push(Criterion::below(
+            format!("{name} alone on the partitioned map (at most 20%)"),
+            mixed.success_rate,
+            0.2 + 1e-12,
+        ));
+        reports.push(BasisReport {
+            name,
+            file: file_name,
+            kind: "lqr",
+            training_seconds: started.elapsed().as_secs_f64(),
+            training: None,
+            own_map,
+            mixed_task: Some(mixed),
+        });
+        controllers.push(Box::new(policy));
+    }
+    let partition = h.partition_psi_deg.len();
+    let refs: Vec<&dyn Policy> = controllers
+        .iter()
+        .take(partition)
+        .map(|p| p.as_ref())
+        .collect();
+    let composed = evaluate_region_matched(&partitioned, &refs, n, mixed_seed)?;
+    criteria.push(Criterion::at_least(
+        "the region-matched composition on the partitioned map",
+        composed.success_rate,
+        0.9,
+    ));
+    Ok(Summary {
+        domain: "hybrid",
+        seed: cfg.seed,
+        evaluation_episodes: n,
+        policies: reports,
+        region_matched_composition: Some(composed),
+        criteria,
+        total_seconds: 0.0,
+    })
+}

@@ -1,0 +1,77 @@
+//! The conditions of SPEC 3.2-3.4 hold for the trained basis policies, measured by
+//! `learner train-basis` over 200 seeded episodes each: every basis policy reaches its
+//! own goal in >= 90% of episodes; on the mixed task each alone stays under the
+//! SPEC's bound; the region-matched composition reaches the goal in >= 90%.
+//! These run the example configs with their full training budgets.
+
+use metapolicy_tests::{run_ok, workspace};
+use serde_json::Value;
+
+fn train(config: &str) -> Value {
+    let out = tempfile::tempdir().unwrap();
+    let cfg = workspace().join("configs").join(config);
+    run_ok(
+        "learner",
+        &[
+            "train-basis",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.path().to_str().unwrap(),
+        ],
+    );
+    let summary: Value =
+        serde_json::from_slice(&std::fs::read(out.path().join("summary.json")).unwrap()).unwrap();
+    // Every policy named in the summary was written and loads.
+    for p in summary["policies"].as_array().unwrap() {
+        let path = out.path().join(p["file"].as_str().unwrap());
+        common::policies::file::PolicyFile::load(&path).unwrap();
+    }
+    summary
+}
+
+fn rate(v: &Value) -> f64 {
+    v["success_rate"].as_f64().unwrap()
+}
+
+fn assert_criteria(summary: &Value) {
+    let criteria = summary["criteria"].as_array().unwrap();
+    assert!(!criteria.is_empty());
+    for c in criteria {
+        assert!(c["holds"].as_bool().unwrap(), "criterion failed: {c}");
+    }
+}
+
+#[test]
+fn car_sd_basis_policies_are_competent_alone_on_their_maps_and_not_on_the_split_task() {
+    let s = train("car_sd.toml");
+    let policies = s["policies"].as_array().unwrap();
+    assert_eq!(policies.len(), 2);
+    for p in policies {
+        assert_eq!(p["own_map"]["episodes"], 200);
+        assert!(rate(&p["own_map"]) >= 0.9, "{}", p["name"]);
+        assert!(rate(&p["mixed_task"]) < 0.4, "{}", p["name"]);
+    }
+    assert!(rate(&s["region_matched_composition"]) >= 0.9);
+    assert_criteria(&s);
+}
+
+#[test]
+fn car_barrier_viable_policy_is_competent() {
+    let s = train("car_barrier.toml");
+    assert!(rate(&s["policies"][0]["own_map"]) >= 0.9);
+    assert_criteria(&s);
+}
+
+#[test]
+fn hybrid_lqr_controllers_solve_their_own_model_and_only_together_the_map() {
+    let s = train("hybrid.toml");
+    let policies = s["policies"].as_array().unwrap();
+    assert_eq!(policies.len(), 4);
+    for p in policies {
+        assert!(rate(&p["own_map"]) >= 0.9, "{}", p["name"]);
+        assert!(rate(&p["mixed_task"]) <= 0.2, "{}", p["name"]);
+    }
+    assert!(rate(&s["region_matched_composition"]) >= 0.9);
+    assert_criteria(&s);
+}

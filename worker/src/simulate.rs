@@ -1,0 +1,120 @@
+//! `worker simulate`: one episode of a domain driven by a list of actions, printed as
+//! JSON lines, for users to script, debug and cross-check a domain.
+//!
+//! The first line (`"t": 0`) is the reset; then one line per action with the true
+//! state, what a policy observes, the reward and the end flags.
+
+use std::io::{BufRead, Write};
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use common::config::ExperimentConfig;
+use common::domains::{Action, ActionSpace, Domain};
+use serde_json::json;
+
+pub fn run(config: &Path, seed: u64, actions: Option<&str>) -> Result<()> {
+    let cfg = ExperimentConfig::load(config)?;
+    let mut domain = cfg.domain.build()?;
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    domain.reset(seed);
+    print_line(&mut out, domain.as_ref(), 0, None, None)?;
+
+    // Each action with where it came from, for error messages.
+    let sources: Box<dyn Iterator<Item = Result<(String, String)>>> =
+        match actions {
+            Some(list) => {
+                let separator = match domain.action_space() {
+                    ActionSpace::Discrete { .. } => ',',
+                    ActionSpace::Continuous { .. } => ';',
+                };
+                let items: Vec<_> = list
+                    .split(separator)
+                    .enumerate()
+                    .filter(|(_, s)| !s.trim().is_empty())
+                    .map(|(i, s)| Ok((format!("--actions item {}", i + 1), s.trim().to_string())))
+                    .collect();
+                Box::new(items.into_iter())
+            }
+            None => Box::new(std::io::stdin().lock().lines().enumerate().filter_map(
+                |(i, line)| match line {
+                    Ok(l) if l.trim().is_empty() => None,
+                    Ok(l) => Some(Ok((format!("stdin line {}", i + 1), l.trim().to_string()))),
+                    Err(e) => Some(Err(
+                        anyhow::Error::new(e).context("reading actions from stdin"),
+                    )),
+                },
+            )),
+        };
+
+    let mut ended_at = None;
+    for source in sources {
+        let (origin, text) = source?;
+        if let Some(t) = ended_at {
+            bail!("{origin}: the episode already ended at step {t}; no further actions are taken");
+        }
+        let action = parse_action(&text, domain.action_space())
+            .with_context(|| format!("{origin}: `{text}`"))?;
+        let outcome = domain
+            .step(&action)
+            .with_context(|| format!("{origin}: `{text}`"))?;
+        print_line(
+            &mut out,
+            domain.as_ref(),
+            domain.elapsed(),
+            Some(&action),
+            Some(outcome),
+        )?;
+        if outcome.done() {
+            ended_at = Some(domain.elapsed());
+        }
+    }
+    out.flush()?;
+    Ok(())
+}
+
+fn parse_action(text: &str, space: &ActionSpace) -> Result<Action> {
+    match space {
+        ActionSpace::Discrete { .. } => {
+            let a: i64 = text
+                .parse()
+                .with_context(|| "a discrete action must be a whole number")?;
+            if a < 0 {
+                bail!("action {a} is negative");
+            }
+            Ok(Action::Discrete(a as usize))
+        }
+        ActionSpace::Continuous { .. } => {
+            let parts: Result<Vec<f64>, _> = text
+                .split([',', ' '])
+                .filter(|s| !s.is_empty())
+                .map(str::parse::<f64>)
+                .collect();
+            Ok(Action::Continuous(parts.context(
+                "a continuous action is numbers separated by ',' or spaces",
+            )?))
+        }
+    }
+}
+
+fn print_line(
+    out: &mut impl Write,
+    domain: &dyn Domain,
+    t: usize,
+    action: Option<&Action>,
+    outcome: Option<common::domains::StepOutcome>,
+) -> Result<()> {
+    let line = json!({
+        "t": t,
+        "action": action,
+        "state": domain.state(),
+        "observation": domain.observation(),
+        "region": domain.region(),
+        "reward": outcome.map(|o| o.reward),
+        "terminated": outcome.is_some_and(|o| o.terminated),
+        "truncated": outcome.is_some_and(|o| o.truncated),
+        "success": domain.succeeded(),
+    });
+    writeln!(out, "{line}")?;
+    Ok(())
+}

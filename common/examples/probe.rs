@@ -3,10 +3,22 @@ use common::domains::{Action, Domain};
 use common::policies::file::PolicyFile;
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let policy = PolicyFile::load(std::path::Path::new(&args[1])).unwrap().build().unwrap();
-    let dynamics = match args[2].as_str() { "d1" => SplitDynamics::D1, "d2" => SplitDynamics::D2, _ => SplitDynamics::Split };
+    let policy = PolicyFile::load(std::path::Path::new(&args[1]))
+        .unwrap()
+        .build()
+        .unwrap();
+    let dynamics = match args[2].as_str() {
+        "d1" => SplitDynamics::D1,
+        "d2" => SplitDynamics::D2,
+        _ => SplitDynamics::Split,
+    };
     let slip: f64 = args.get(4).map(|s| s.parse().unwrap()).unwrap_or(-0.03);
-    let mut d = CarSdConfig { dynamics, slip: [0.0, slip], ..Default::default() }.build();
+    let mut d = CarSdConfig {
+        dynamics,
+        slip: [0.0, slip],
+        ..Default::default()
+    }
+    .build();
     let seed: u64 = args[3].parse().unwrap();
     d.reset(seed);
     let mut rng = common::seed::rng(1);
@@ -16,7 +28,21 @@ fn main() {
         let out = d.step(&a).unwrap();
         let s = d.state();
         let Action::Discrete(ai) = a else { panic!() };
-        println!("{:3} a={} acc={:2} turn={:2} x={:6.3} y={:6.3} v={:6.3} th={:6.3} r={:.3} reg={}", d.elapsed(), ai, ai as i32 % 3 - 1, ai as i32 / 3 - 1, s[0], s[1], s[2], s[3], out.reward, d.region());
-        if out.done() { break; }
+        println!(
+            "{:3} a={} acc={:2} turn={:2} x={:6.3} y={:6.3} v={:6.3} th={:6.3} r={:.3} reg={}",
+            d.elapsed(),
+            ai,
+            ai as i32 % 3 - 1,
+            ai as i32 / 3 - 1,
+            s[0],
+            s[1],
+            s[2],
+            s[3],
+            out.reward,
+            d.region()
+        );
+        if out.done() {
+            break;
+        }
     }
 }

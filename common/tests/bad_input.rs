@@ -7,7 +7,6 @@ use common::config::ExperimentConfig;
 use common::domains::ActionSpace;
 use common::domains::car_sd::CarSdConfig;
 use common::domains::hybrid::HybridConfig;
-use common::policies::Policy;
 use common::policies::file::{PolicyFile, PolicyParameters};
 use common::policies::lqr::LqrParameters;
 use common::policies::rbf_q::RbfQParameters;

@@ -8,7 +8,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::car_dynamics::{CarBias, CarConstants, CarModel, Rect};
-use super::car_room::{CarRoom, CarRoomSpec, RegionDynamics, Shaping, ShapingKind};
+use super::car_room::{
+    CarRoom, CarRoomSpec, RegionDynamics, Shaping, ShapingKind, validate_layout,
+};
 use super::check;
 use super::sensing_noise::NoiseConfig;
 use crate::Result;
@@ -66,17 +68,18 @@ impl Default for CarBarrierConfig {
 
 impl CarBarrierConfig {
     pub fn validate(&self, key: &str) -> Result<()> {
-        self.room.validate(&format!("{key}.room"))?;
+        validate_layout(
+            key,
+            &self.room,
+            self.dt,
+            &self.start,
+            &self.jitter,
+            &self.goal,
+            self.goal_radius,
+            self.horizon,
+        )?;
         self.barrier.validate(&format!("{key}.barrier"))?;
-        check::positive(key, "dt", self.dt)?;
-        check::finite(key, "start", &self.start)?;
-        for (i, j) in self.jitter.iter().enumerate() {
-            check::non_negative(key, &format!("jitter[{i}]"), *j)?;
-        }
-        check::finite(key, "goal", &self.goal)?;
-        check::positive(key, "goal_radius", self.goal_radius)?;
         check::finite(key, "goal_reward", &[self.goal_reward, self.crash_reward])?;
-        check::horizon(key, self.horizon)?;
         self.shaping.validate(&format!("{key}.shaping"))?;
         self.car.validate(key)
     }

@@ -84,6 +84,29 @@ pub struct CarRoomSpec {
     pub horizon: usize,
 }
 
+/// The layout checks every car room's config shares; each error names `key.<name>`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn validate_layout(
+    key: &str,
+    room: &Rect,
+    dt: f64,
+    start: &[f64; 4],
+    jitter: &[f64; 3],
+    goal: &[f64; 2],
+    goal_radius: f64,
+    horizon: i64,
+) -> Result<()> {
+    room.validate(&format!("{key}.room"))?;
+    check::positive(key, "dt", dt)?;
+    check::finite(key, "start", start)?;
+    for (i, j) in jitter.iter().enumerate() {
+        check::non_negative(key, &format!("jitter[{i}]"), *j)?;
+    }
+    check::finite(key, "goal", goal)?;
+    check::positive(key, "goal_radius", goal_radius)?;
+    check::horizon(key, horizon)
+}
+
 /// A running car-room episode.
 #[derive(Clone, Debug)]
 pub struct CarRoom {

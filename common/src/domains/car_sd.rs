@@ -9,7 +9,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::car_dynamics::{CarBias, CarConstants, CarModel, Rect};
-use super::car_room::{CarRoom, CarRoomSpec, RegionDynamics, Shaping, ShapingKind};
+use super::car_room::{
+    CarRoom, CarRoomSpec, RegionDynamics, Shaping, ShapingKind, validate_layout,
+};
 use super::check;
 use super::sensing_noise::NoiseConfig;
 use crate::Result;
@@ -91,18 +93,19 @@ impl Default for CarSdConfig {
 
 impl CarSdConfig {
     pub fn validate(&self, key: &str) -> Result<()> {
-        self.room.validate(&format!("{key}.room"))?;
-        check::positive(key, "dt", self.dt)?;
-        check::finite(key, "start", &self.start)?;
-        for (i, j) in self.jitter.iter().enumerate() {
-            check::non_negative(key, &format!("jitter[{i}]"), *j)?;
-        }
-        check::finite(key, "goal", &self.goal)?;
-        check::positive(key, "goal_radius", self.goal_radius)?;
+        validate_layout(
+            key,
+            &self.room,
+            self.dt,
+            &self.start,
+            &self.jitter,
+            &self.goal,
+            self.goal_radius,
+            self.horizon,
+        )?;
         check::positive(key, "goal_max_speed", self.goal_max_speed)?;
         check::finite(key, "goal_reward", &[self.goal_reward])?;
         check::finite(key, "wall_reward", &[self.wall_reward])?;
-        check::horizon(key, self.horizon)?;
         self.shaping.validate(&format!("{key}.shaping"))?;
         check::finite(key, "slip", &self.slip)?;
         check::non_negative(key, "slip_radius", self.slip_radius)?;

@@ -7,7 +7,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::car_dynamics::{CarBias, CarConstants, CarModel, Rect};
-use super::car_room::{CarRoom, CarRoomSpec, RegionDynamics, Shaping, ShapingKind};
+use super::car_room::{
+    CarRoom, CarRoomSpec, RegionDynamics, Shaping, ShapingKind, validate_layout,
+};
 use super::check;
 use super::sensing_noise::NoiseConfig;
 use crate::Result;
@@ -51,13 +53,17 @@ impl Default for RcCarConfig {
 
 impl RcCarConfig {
     pub fn validate(&self, key: &str) -> Result<()> {
-        self.room.validate(&format!("{key}.room"))?;
-        check::positive(key, "dt", self.dt)?;
-        check::finite(key, "start", &self.start)?;
-        check::finite(key, "goal", &self.goal)?;
-        check::positive(key, "goal_radius", self.goal_radius)?;
+        validate_layout(
+            key,
+            &self.room,
+            self.dt,
+            &self.start,
+            &[0.0; 3],
+            &self.goal,
+            self.goal_radius,
+            self.horizon,
+        )?;
         check::finite(key, "step_reward", &[self.step_reward, self.goal_reward])?;
-        check::horizon(key, self.horizon)?;
         self.car.validate(key)
     }
 

@@ -22,13 +22,11 @@ fn bits(xs: &[f64]) -> Vec<u64> {
     xs.iter().map(|x| x.to_bits()).collect()
 }
 
+/// A check run after every step: (domain after the step, state before it, outcome).
+type StepCheck<'a> = dyn FnMut(&dyn Domain, &[f64], StepOutcome) + 'a;
+
 /// Runs `actions` (stopping at the episode's end), checking `check` after each step.
-fn run(
-    cfg: &DomainConfig,
-    seed: u64,
-    actions: &[Action],
-    check: &mut dyn FnMut(&dyn Domain, &[f64], StepOutcome),
-) -> Trace {
+fn run(cfg: &DomainConfig, seed: u64, actions: &[Action], check: &mut StepCheck) -> Trace {
     let mut d = cfg.build().unwrap();
     d.reset(seed);
     let mut trace = Trace {

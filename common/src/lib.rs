@@ -13,6 +13,7 @@ pub mod domains;
 pub mod error;
 pub mod evaluation;
 pub mod math;
+pub mod networks;
 pub mod policies;
 pub mod seed;
 

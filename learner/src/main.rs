@@ -3,7 +3,7 @@
 //! `learner train-basis --config FILE --out DIR` trains an experiment's basis policies
 //! and writes their policy files and a summary of how well each does.
 
-mod train_basis;
+use learner::train_basis;
 
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -1,0 +1,13 @@
+//! The metapolicy learner: basis-policy training, and the pieces of TRPO meta-policy
+//! learning, one file per algorithm piece.
+//!
+//! - [`baseline`]: rllab's linear feature baseline.
+//! - [`advantages`]: discounted returns and GAE.
+//! - [`trpo`]: the TRPO update (surrogate, exact Fisher-vector product, conjugate
+//!   gradient, line search).
+//! - [`train_basis`]: `learner train-basis`.
+
+pub mod advantages;
+pub mod baseline;
+pub mod train_basis;
+pub mod trpo;

@@ -53,3 +53,67 @@ pub fn run_ok(name: &str, args: &[&str]) -> String {
     );
     String::from_utf8(out.stdout).expect("utf-8 output")
 }
+
+/// The Car-SD basis policies of `configs/car_sd.toml`, trained once per test process
+/// (by the real `learner train-basis`) into a directory that lives as long as it.
+pub fn car_sd_basis() -> &'static Path {
+    static DIR: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let cfg = workspace().join("configs/car_sd.toml");
+        run_ok(
+            "learner",
+            &[
+                "train-basis",
+                "--config",
+                cfg.to_str().unwrap(),
+                "--out",
+                dir.path().to_str().unwrap(),
+            ],
+        );
+        dir
+    })
+    .path()
+}
+
+/// A Car-SD meta-policy config using the pre-trained basis policies, with `extra`
+/// lines appended to its `[train]` section, writing its run to `run_dir`.
+pub fn car_sd_meta_config(
+    dir: &Path,
+    name: &str,
+    seed: u64,
+    train: &str,
+    run_dir: &Path,
+) -> PathBuf {
+    let basis = car_sd_basis();
+    let text = format!(
+        "seed = {seed}\n[domain]\nkind = \"car-sd\"\nslip = [0.0, 0.05]\nsteer_bias_deg = 30.0\n\n[basis]\nfiles = [{:?}, {:?}]\n\n[train]\npolicy = \"meta\"\nbatch_size = 1000\n{train}\n\n[run]\ndir = {:?}\n",
+        basis.join("car-sd-d1.policy.json"),
+        basis.join("car-sd-d2.policy.json"),
+        run_dir,
+    );
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).expect("writing a config");
+    path
+}
+
+/// progress.csv without the time columns (Time, ItrTime, SamplesPerSecond).
+pub fn progress_without_time(run_dir: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(run_dir.join("progress.csv")).expect("progress.csv");
+    text.lines()
+        .map(|l| l.split(',').take(13).collect::<Vec<_>>().join(","))
+        .collect()
+}
+
+/// The final policy's parameters.
+pub fn final_parameters(run_dir: &Path) -> Vec<f64> {
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run_dir.join("policy.json")).expect("policy.json"))
+            .unwrap();
+    v["policy"]["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}

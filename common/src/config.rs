@@ -10,6 +10,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::domains::DomainConfig;
+use crate::networks::NetworkKind;
 use crate::policies::q_lambda::QLambdaConfig;
 use crate::{Error, Result};
 
@@ -22,6 +23,9 @@ pub struct BasisConfig {
     pub q_lambda: QLambdaConfig,
     /// Seeded episodes over which each basis policy is evaluated.
     pub evaluation_episodes: usize,
+    /// Use these policy files (paths relative to the config) as the basis policies
+    /// instead of training them.
+    pub files: Vec<std::path::PathBuf>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -37,8 +41,97 @@ impl Default for BasisConfig {
             kind: BasisKind::RbfQ,
             q_lambda: QLambdaConfig::default(),
             evaluation_episodes: 200,
+            files: Vec::new(),
         }
     }
+}
+
+/// Which policy TRPO learns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PolicyKind {
+    /// A meta-policy over the basis policies (one-step options).
+    Meta,
+    /// A new policy over the domain's own actions (the baseline).
+    New,
+}
+
+/// How the policy is learned: the `[train]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    pub policy: PolicyKind,
+    pub network: NetworkKind,
+    /// Hidden layer sizes of the MLPs (the paper: 32 x 32).
+    pub hidden_sizes: Vec<usize>,
+    /// Units of the GRU.
+    pub gru_hidden: usize,
+    pub iterations: usize,
+    /// Each iteration's batch: whole episodes until at least this many steps.
+    pub batch_size: usize,
+    pub discount: f64,
+    pub gae_lambda: f64,
+    /// In-process rollout workers (0: remote workers only).
+    pub local_workers: usize,
+    /// Write a checkpoint every this many iterations (and at the end).
+    pub checkpoint_every: usize,
+    /// Initial log standard deviation of the Gaussian policy (continuous actions).
+    pub initial_log_std: f64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            policy: PolicyKind::Meta,
+            network: NetworkKind::Mlp,
+            hidden_sizes: vec![32, 32],
+            gru_hidden: 32,
+            iterations: 100,
+            batch_size: 1000,
+            discount: 0.995,
+            gae_lambda: 1.0,
+            local_workers: 2,
+            checkpoint_every: 10,
+            initial_log_std: 0.0,
+        }
+    }
+}
+
+/// TRPO's hyper-parameters (rllab's defaults, the paper's step size): the `[trpo]`
+/// section. See `learner/src/trpo.rs` for where each is used.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrpoConfig {
+    /// delta: the bound on the mean KL divergence of an update.
+    pub step_size: f64,
+    pub cg_iterations: usize,
+    /// Added to the Fisher-vector product: (H + damping I) v.
+    pub cg_damping: f64,
+    pub backtrack_ratio: f64,
+    pub max_backtracks: usize,
+}
+
+impl Default for TrpoConfig {
+    fn default() -> Self {
+        TrpoConfig {
+            step_size: 0.001,
+            cg_iterations: 10,
+            cg_damping: 1e-5,
+            backtrack_ratio: 0.8,
+            max_backtracks: 15,
+        }
+    }
+}
+
+/// Where a run writes: the `[run]` section.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// The run directory; default `runs/<config file stem>-seed<seed>`.
+    pub dir: Option<std::path::PathBuf>,
+    /// Where trained basis policies are cached, keyed by their config; default
+    /// `runs/basis-cache`.
+    pub basis_cache: Option<std::path::PathBuf>,
 }
 
 /// A whole experiment file.
@@ -51,6 +144,12 @@ pub struct ExperimentConfig {
     pub domain: DomainConfig,
     #[serde(default)]
     pub basis: BasisConfig,
+    #[serde(default)]
+    pub train: TrainConfig,
+    #[serde(default)]
+    pub trpo: TrpoConfig,
+    #[serde(default)]
+    pub run: RunConfig,
 }
 
 impl ExperimentConfig {
@@ -80,6 +179,69 @@ impl ExperimentConfig {
             return Err(Error::invalid(
                 "basis.evaluation_episodes",
                 "must be positive",
+            ));
+        }
+        self.validate_training()
+    }
+
+    fn validate_training(&self) -> Result<()> {
+        let t = &self.train;
+        let counts = [
+            ("train.iterations", t.iterations),
+            ("train.batch_size", t.batch_size),
+            ("train.gru_hidden", t.gru_hidden),
+            ("train.checkpoint_every", t.checkpoint_every),
+            ("trpo.cg_iterations", self.trpo.cg_iterations),
+            ("trpo.max_backtracks", self.trpo.max_backtracks),
+        ];
+        for (key, v) in counts {
+            if v == 0 {
+                return Err(Error::invalid(key, "must be positive"));
+            }
+        }
+        if t.hidden_sizes.is_empty() || t.hidden_sizes.contains(&0) {
+            return Err(Error::invalid(
+                "train.hidden_sizes",
+                format!("needs positive layer sizes, got {:?}", t.hidden_sizes),
+            ));
+        }
+        if t.local_workers > 256 {
+            return Err(Error::invalid(
+                "train.local_workers",
+                format!("at most 256, got {}", t.local_workers),
+            ));
+        }
+        for (key, v) in [
+            ("train.discount", t.discount),
+            ("train.gae_lambda", t.gae_lambda),
+            ("trpo.backtrack_ratio", self.trpo.backtrack_ratio),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(Error::invalid(key, format!("must lie in [0, 1], got {v}")));
+            }
+        }
+        if !(self.trpo.step_size.is_finite() && self.trpo.step_size > 0.0) {
+            return Err(Error::invalid(
+                "trpo.step_size",
+                format!("must be positive, got {}", self.trpo.step_size),
+            ));
+        }
+        if !(self.trpo.cg_damping.is_finite() && self.trpo.cg_damping >= 0.0) {
+            return Err(Error::invalid(
+                "trpo.cg_damping",
+                format!("must be >= 0, got {}", self.trpo.cg_damping),
+            ));
+        }
+        if !t.initial_log_std.is_finite() {
+            return Err(Error::invalid("train.initial_log_std", "must be finite"));
+        }
+        if t.network == NetworkKind::Gru
+            && t.policy == PolicyKind::New
+            && matches!(self.domain, DomainConfig::Hybrid(_))
+        {
+            return Err(Error::invalid(
+                "train.network",
+                "a GRU over continuous actions is not available; use \"mlp\" for a new Hybrid Control policy",
             ));
         }
         Ok(())

@@ -15,6 +15,7 @@ pub mod evaluation;
 pub mod math;
 pub mod networks;
 pub mod policies;
+pub mod rollout;
 pub mod seed;
 
 pub use error::{Error, Result};

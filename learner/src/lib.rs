@@ -9,5 +9,7 @@
 
 pub mod advantages;
 pub mod baseline;
+pub mod experiment;
+pub mod scheduler;
 pub mod train_basis;
 pub mod trpo;

@@ -1,14 +1,18 @@
 //! `learner`: trains the basis policies and meta-policies of an experiment.
 //!
-//! `learner train-basis --config FILE --out DIR` trains an experiment's basis policies
-//! and writes their policy files and a summary of how well each does.
-
-use learner::train_basis;
+//! - `learner --config FILE [--resume]`: the whole experiment (basis policies from
+//!   the cache or trained, TRPO with embedded local workers, the run directory).
+//! - `learner train-basis --config FILE --out DIR`: only the basis policies.
+//!
+//! SIGINT or SIGTERM during a run writes a checkpoint and exits 0.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
+use learner::{experiment, train_basis};
 
 #[derive(Parser)]
 #[command(
@@ -16,9 +20,16 @@ use clap::{Parser, Subcommand};
     version,
     about = "Learns meta-policies that compose basis policies"
 )]
+#[command(args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    /// The experiment config (TOML) to run.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Continue the run from its last checkpoint.
+    #[arg(long)]
+    resume: bool,
 }
 
 #[derive(Subcommand)]
@@ -37,8 +48,16 @@ enum Command {
 fn main() -> ExitCode {
     init_tracing();
     let cli = Cli::parse();
-    let result = match cli.command {
-        Command::TrainBasis { config, out } => train_basis::run(&config, &out),
+    let result = match (cli.command, cli.config) {
+        (Some(Command::TrainBasis { config, out }), _) => train_basis::run(&config, &out),
+        (None, Some(config)) => {
+            let stop = Arc::new(AtomicBool::new(false));
+            watch_signals(stop.clone());
+            experiment::run(&config, cli.resume, stop).map(|_| ())
+        }
+        (None, None) => Err(anyhow::anyhow!(
+            "nothing to do: give --config FILE (or a subcommand; see --help)"
+        )),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -47,6 +66,31 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// Sets `stop` on SIGINT or SIGTERM; the training loop then checkpoints and returns.
+fn watch_signals(stop: Arc<AtomicBool>) {
+    std::thread::spawn(move || {
+        let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+        else {
+            return;
+        };
+        rt.block_on(async {
+            let mut term =
+                match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                    Ok(s) => s,
+                    Err(_) => return,
+                };
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+            tracing::info!("signal received: finishing the iteration and writing a checkpoint");
+            stop.store(true, Ordering::SeqCst);
+        });
+    });
 }
 
 fn init_tracing() {

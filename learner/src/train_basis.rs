@@ -84,18 +84,43 @@ impl Criterion {
     }
 }
 
+/// `learner train-basis`: trains, then writes the policy files and the summary.
 pub fn run(config_path: &Path, out: &Path) -> Result<()> {
     let cfg = ExperimentConfig::load(config_path)?;
+    let (files, _) =
+        train_and_save(&cfg, out).with_context(|| format!("{}", config_path.display()))?;
+    info!(policies = files.len(), dir = %out.display(), "wrote the basis policies");
+    Ok(())
+}
+
+/// Trains the experiment's basis policies and writes them and `summary.json` to `out`.
+pub fn train_and_save(
+    cfg: &ExperimentConfig,
+    out: &Path,
+) -> Result<(Vec<PolicyFile>, serde_json::Value)> {
     std::fs::create_dir_all(out)
         .with_context(|| format!("creating output directory {}", out.display()))?;
+    let (files, summary) = train(cfg)?;
+    for f in &files {
+        f.save(&out.join(format!("{}.policy.json", f.name)))?;
+    }
+    let summary = serde_json::to_value(&summary)?;
+    write_atomically(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    Ok((files, summary))
+}
+
+/// Trains (or computes, for LQR) the basis policies of `cfg` and measures them.
+fn train(cfg: &ExperimentConfig) -> Result<(Vec<PolicyFile>, Summary)> {
     let started = Instant::now();
-    let mut summary = match &cfg.domain {
-        DomainConfig::CarSd(sd) => car_sd(&cfg, sd, out)?,
-        DomainConfig::CarBarrier(_) => car_barrier(&cfg, out)?,
-        DomainConfig::Hybrid(h) => hybrid(&cfg, h, out)?,
+    let (files, mut summary) = match &cfg.domain {
+        DomainConfig::CarSd(sd) => car_sd(cfg, sd)?,
+        DomainConfig::CarBarrier(_) => car_barrier(cfg)?,
+        DomainConfig::Hybrid(h) => hybrid(cfg, h)?,
         DomainConfig::Rccar(_) => bail!(
-            "{}: train-basis has no basis-policy recipe for `rccar` (it is RLPy's room for cross-checks); use car-sd, car-barrier or hybrid",
-            config_path.display()
+            "train-basis has no basis-policy recipe for `rccar` (it is RLPy's room for cross-checks); use car-sd, car-barrier or hybrid"
         ),
     };
     summary.total_seconds = started.elapsed().as_secs_f64();
@@ -108,20 +133,59 @@ pub fn run(config_path: &Path, out: &Path) -> Result<()> {
             c.what
         );
     }
-    let path = out.join("summary.json");
-    write_atomically(&path, serde_json::to_string_pretty(&summary)?.as_bytes())?;
-    info!(path = %path.display(), seconds = summary.total_seconds, "wrote the basis summary");
-    Ok(())
+    Ok((files, summary))
 }
 
-/// Trains an rbf-q policy on `domain` and saves it as `<name>.policy.json`.
+/// The basis policies of `cfg`: from `cache/<key>/` when an earlier run trained them
+/// with the same domain and basis config, else trained now and stored there.
+pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<Vec<PolicyFile>> {
+    // The run seed is not part of the key: basis training depends on the basis seed
+    // alone, so every meta-policy seed shares one set of basis policies.
+    #[derive(Serialize)]
+    struct Key<'a> {
+        domain: &'a DomainConfig,
+        basis: &'a common::config::BasisConfig,
+    }
+    let text = toml::to_string(&Key {
+        domain: &cfg.domain,
+        basis: &cfg.basis,
+    })?;
+    let dir = cache.join(format!("{:016x}", fnv1a(text.as_bytes())));
+    let index = dir.join("policies.txt");
+    if let Ok(names) = std::fs::read_to_string(&index) {
+        let files: Result<Vec<_>> = names
+            .lines()
+            .map(|n| Ok(PolicyFile::load(&dir.join(n))?))
+            .collect();
+        if let Ok(files) = files {
+            info!(dir = %dir.display(), "loaded cached basis policies");
+            return Ok(files);
+        }
+    }
+    info!(dir = %dir.display(), "training basis policies (not cached yet)");
+    let (files, _) = train_and_save(cfg, &dir)?;
+    std::fs::write(dir.join("key.toml"), text)?;
+    let names: Vec<String> = files
+        .iter()
+        .map(|f| format!("{}.policy.json", f.name))
+        .collect();
+    write_atomically(&index, names.join("\n").as_bytes())?;
+    Ok(files)
+}
+
+/// FNV-1a, 64 bits: a stable hash for cache keys (std's hasher is not stable).
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+/// Trains an rbf-q policy on `domain` and measures it there.
 fn train_rbf_q(
     cfg: &ExperimentConfig,
     name: &str,
     domain: &mut dyn Domain,
     salt: u64,
-    out: &Path,
-) -> Result<(Box<dyn Policy>, BasisReport)> {
+) -> Result<(PolicyFile, Box<dyn Policy>, BasisReport)> {
     // Training depends on the basis seed alone, not on the run seed: the basis
     // policies are the "previously trained" ones that every meta-policy seed shares.
     let mut qcfg = cfg.basis.q_lambda.clone();
@@ -140,7 +204,6 @@ fn train_rbf_q(
         json!({ "steps": outcome.steps, "success_share_by_tenth": outcome.success_by_tenth });
     file.metadata = json!({ "trained_on": name, "trainer": "q-lambda", "training": training });
     let file_name = format!("{name}.policy.json");
-    file.save(&out.join(&file_name))?;
     let policy = file.build()?;
     let own_map = evaluate(
         domain,
@@ -157,10 +220,10 @@ fn train_rbf_q(
         own_map,
         mixed_task: None,
     };
-    Ok((policy, report))
+    Ok((file, policy, report))
 }
 
-fn car_sd(cfg: &ExperimentConfig, sd: &CarSdConfig, out: &Path) -> Result<Summary> {
+fn car_sd(cfg: &ExperimentConfig, sd: &CarSdConfig) -> Result<(Vec<PolicyFile>, Summary)> {
     let map = |dynamics| {
         CarSdConfig {
             dynamics,
@@ -172,12 +235,12 @@ fn car_sd(cfg: &ExperimentConfig, sd: &CarSdConfig, out: &Path) -> Result<Summar
     let mixed = sd.build();
     // The two basis policies train at once, one per core.
     let (first, second) = std::thread::scope(|s| {
-        let d1 = s.spawn(|| train_rbf_q(cfg, "car-sd-d1", &mut map(SplitDynamics::D1), 1, out));
-        let d2 = s.spawn(|| train_rbf_q(cfg, "car-sd-d2", &mut map(SplitDynamics::D2), 2, out));
+        let d1 = s.spawn(|| train_rbf_q(cfg, "car-sd-d1", &mut map(SplitDynamics::D1), 1));
+        let d2 = s.spawn(|| train_rbf_q(cfg, "car-sd-d2", &mut map(SplitDynamics::D2), 2));
         (d1.join(), d2.join())
     });
-    let (p1, mut r1) = first.map_err(|_| anyhow::anyhow!("training thread panicked"))??;
-    let (p2, mut r2) = second.map_err(|_| anyhow::anyhow!("training thread panicked"))??;
+    let (f1, p1, mut r1) = first.map_err(|_| anyhow::anyhow!("training thread panicked"))??;
+    let (f2, p2, mut r2) = second.map_err(|_| anyhow::anyhow!("training thread panicked"))??;
     let n = cfg.basis.evaluation_episodes;
     let mixed_seed = seed::derive(cfg.seed, &[stream::EVALUATION, 0]);
     r1.mixed_task = Some(evaluate(&mixed, p1.as_ref(), n, mixed_seed)?);
@@ -203,7 +266,7 @@ fn car_sd(cfg: &ExperimentConfig, sd: &CarSdConfig, out: &Path) -> Result<Summar
         composed.success_rate,
         0.9,
     ));
-    Ok(Summary {
+    let summary = Summary {
         domain: "car-sd",
         seed: cfg.seed,
         evaluation_episodes: n,
@@ -211,18 +274,19 @@ fn car_sd(cfg: &ExperimentConfig, sd: &CarSdConfig, out: &Path) -> Result<Summar
         region_matched_composition: Some(composed),
         criteria,
         total_seconds: 0.0,
-    })
+    };
+    Ok((vec![f1, f2], summary))
 }
 
-fn car_barrier(cfg: &ExperimentConfig, out: &Path) -> Result<Summary> {
+fn car_barrier(cfg: &ExperimentConfig) -> Result<(Vec<PolicyFile>, Summary)> {
     let mut domain = cfg.domain.build()?;
-    let (_, report) = train_rbf_q(cfg, "car-barrier-viable", domain.as_mut(), 1, out)?;
+    let (file, _, report) = train_rbf_q(cfg, "car-barrier-viable", domain.as_mut(), 1)?;
     let criteria = vec![Criterion::at_least(
         "car-barrier-viable reaches the goal",
         report.own_map.success_rate,
         0.9,
     )];
-    Ok(Summary {
+    let summary = Summary {
         domain: "car-barrier",
         seed: cfg.seed,
         evaluation_episodes: cfg.basis.evaluation_episodes,
@@ -230,15 +294,17 @@ fn car_barrier(cfg: &ExperimentConfig, out: &Path) -> Result<Summary> {
         region_matched_composition: None,
         criteria,
         total_seconds: 0.0,
-    })
+    };
+    Ok((vec![file], summary))
 }
 
-fn hybrid(cfg: &ExperimentConfig, h: &HybridConfig, out: &Path) -> Result<Summary> {
+fn hybrid(cfg: &ExperimentConfig, h: &HybridConfig) -> Result<(Vec<PolicyFile>, Summary)> {
     let world = HybridWorld::generate(h);
     let partitioned = h.build();
     let n = cfg.basis.evaluation_episodes;
     let identity = DMatrix::<f64>::identity(2, 2);
     let mut controllers: Vec<Box<dyn Policy>> = Vec::new();
+    let mut files = Vec::new();
     let mut reports = Vec::new();
     let mut criteria = Vec::new();
     let mixed_seed = seed::derive(cfg.seed, &[stream::EVALUATION, 0]);
@@ -259,7 +325,7 @@ fn hybrid(cfg: &ExperimentConfig, h: &HybridConfig, out: &Path) -> Result<Summar
         file.metadata =
             json!({ "model": i, "psi_deg": model.psi.to_degrees(), "map_seed": h.map_seed });
         let file_name = format!("{name}.policy.json");
-        file.save(&out.join(&file_name))?;
+        files.push(file);
         let own = HybridConfig {
             single_model: Some(i as i64),
             noise: None,
@@ -306,7 +372,7 @@ fn hybrid(cfg: &ExperimentConfig, h: &HybridConfig, out: &Path) -> Result<Summar
         composed.success_rate,
         0.9,
     ));
-    Ok(Summary {
+    let summary = Summary {
         domain: "hybrid",
         seed: cfg.seed,
         evaluation_episodes: n,
@@ -314,5 +380,6 @@ fn hybrid(cfg: &ExperimentConfig, h: &HybridConfig, out: &Path) -> Result<Summar
         region_matched_composition: Some(composed),
         criteria,
         total_seconds: 0.0,
-    })
+    };
+    Ok((files, summary))
 }

@@ -15,32 +15,8 @@
 use common::math::exp;
 use common::networks::distributions::ActionRef;
 use common::networks::{EpisodeBatch, PolicyNetwork};
-use serde::{Deserialize, Serialize};
 
-/// TRPO's hyper-parameters (rllab's defaults, the paper's step size).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TrpoConfig {
-    /// delta: the bound on the mean KL divergence of an update.
-    pub step_size: f64,
-    pub cg_iterations: usize,
-    /// Added to the Fisher-vector product (H + damping I) v.
-    pub cg_damping: f64,
-    pub backtrack_ratio: f64,
-    pub max_backtracks: usize,
-}
-
-impl Default for TrpoConfig {
-    fn default() -> Self {
-        TrpoConfig {
-            step_size: 0.001,
-            cg_iterations: 10,
-            cg_damping: 1e-5,
-            backtrack_ratio: 0.8,
-            max_backtracks: 15,
-        }
-    }
-}
+pub use common::config::TrpoConfig;
 
 /// What one update did.
 #[derive(Clone, Debug, PartialEq)]

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::Policy;
 use super::lqr::{LqrParameters, LqrPolicy};
+use super::network::{NetworkParameters, NetworkPolicy};
 use super::random::{RandomParameters, RandomPolicy};
 use super::rbf_q::{RbfQParameters, RbfQPolicy};
 use crate::domains::ActionSpace;
@@ -30,6 +31,7 @@ pub enum PolicyParameters {
     RbfQ(RbfQParameters),
     Lqr(LqrParameters),
     Random(RandomParameters),
+    Trpo(NetworkParameters),
 }
 
 impl PolicyParameters {
@@ -38,6 +40,7 @@ impl PolicyParameters {
             PolicyParameters::RbfQ(_) => "rbf-q",
             PolicyParameters::Lqr(_) => "lqr",
             PolicyParameters::Random(_) => "random",
+            PolicyParameters::Trpo(_) => "trpo",
         }
     }
 }
@@ -139,6 +142,7 @@ impl PolicyFile {
             PolicyParameters::Random(_) => {
                 Box::new(RandomPolicy::new(self.obs_dim, self.action_space.clone()))
             }
+            PolicyParameters::Trpo(p) => Box::new(NetworkPolicy::from_parameters(p).map_err(err)?),
         };
         if policy.obs_dim() != self.obs_dim {
             return Err(err(format!(

@@ -4,6 +4,7 @@
 //!   Q(lambda) trainer.
 //! - [`lqr`]: a discrete-time LQR gain (Riccati iteration), for Hybrid Control.
 //! - [`random`]: uniform random actions, the distractor.
+//! - [`network`]: `trpo`, a network policy this system trained.
 //! - [`file`]: the self-describing, versioned policy file every policy is saved as.
 //!
 //! The [`Policy`] interface is shaped for recurrent policies too: a policy keeps its
@@ -13,6 +14,7 @@
 
 pub mod file;
 pub mod lqr;
+pub mod network;
 pub mod q_lambda;
 pub mod random;
 pub mod rbf_q;

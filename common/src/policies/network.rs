@@ -1,0 +1,158 @@
+//! `trpo`: a policy this system trained (categorical MLP or GRU, Gaussian MLP), as a
+//! basis policy or as the final policy of a run.
+
+use serde::{Deserialize, Serialize};
+
+use super::{Memory, Policy};
+use crate::domains::{Action, ActionSpace};
+use crate::networks::PolicyNetwork;
+use crate::networks::categorical_gru::CategoricalGru;
+use crate::networks::categorical_mlp::CategoricalMlp;
+use crate::networks::distributions::Distribution;
+use crate::networks::gaussian_mlp::GaussianMlp;
+use crate::seed::SimRng;
+
+/// The architecture of a trained network.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "network", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Architecture {
+    CategoricalMlp {
+        obs_dim: usize,
+        hidden: Vec<usize>,
+        choices: usize,
+    },
+    CategoricalGru {
+        obs_dim: usize,
+        hidden: usize,
+        choices: usize,
+    },
+    GaussianMlp {
+        obs_dim: usize,
+        hidden: Vec<usize>,
+        dim: usize,
+    },
+}
+
+impl Architecture {
+    pub fn build(&self) -> Box<dyn PolicyNetwork> {
+        match self {
+            Architecture::CategoricalMlp {
+                obs_dim,
+                hidden,
+                choices,
+            } => Box::new(CategoricalMlp::new(*obs_dim, hidden, *choices)),
+            Architecture::CategoricalGru {
+                obs_dim,
+                hidden,
+                choices,
+            } => Box::new(CategoricalGru::new(*obs_dim, *hidden, *choices)),
+            Architecture::GaussianMlp {
+                obs_dim,
+                hidden,
+                dim,
+            } => Box::new(GaussianMlp::new(*obs_dim, hidden, *dim, 0.0)),
+        }
+    }
+
+    pub fn obs_dim(&self) -> usize {
+        match self {
+            Architecture::CategoricalMlp { obs_dim, .. }
+            | Architecture::CategoricalGru { obs_dim, .. }
+            | Architecture::GaussianMlp { obs_dim, .. } => *obs_dim,
+        }
+    }
+}
+
+/// What a `trpo` policy file holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkParameters {
+    pub architecture: Architecture,
+    pub parameters: Vec<f64>,
+}
+
+/// A trained network acting as a policy: samples from its distribution.
+pub struct NetworkPolicy {
+    network: Box<dyn PolicyNetwork>,
+    params: Vec<f64>,
+    obs_dim: usize,
+    action_space: ActionSpace,
+    recurrent: bool,
+}
+
+impl NetworkPolicy {
+    pub fn from_parameters(p: &NetworkParameters) -> Result<Self, String> {
+        let network = p.architecture.build();
+        if network.parameter_count() != p.parameters.len() {
+            return Err(format!(
+                "trpo network has {} parameters, its architecture needs {}",
+                p.parameters.len(),
+                network.parameter_count()
+            ));
+        }
+        if p.parameters.iter().any(|x| !x.is_finite()) {
+            return Err("trpo network parameters must be finite".into());
+        }
+        let action_space = match network.distribution() {
+            Distribution::Categorical { n } => ActionSpace::Discrete { n },
+            Distribution::DiagGaussian { dim } => ActionSpace::Continuous {
+                dim,
+                max_norm: f64::INFINITY,
+            },
+        };
+        let recurrent = matches!(p.architecture, Architecture::CategoricalGru { .. });
+        Ok(NetworkPolicy {
+            network,
+            params: p.parameters.clone(),
+            obs_dim: p.architecture.obs_dim(),
+            action_space,
+            recurrent,
+        })
+    }
+}
+
+impl Policy for NetworkPolicy {
+    fn kind(&self) -> &'static str {
+        "trpo"
+    }
+
+    fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    fn action_space(&self) -> &ActionSpace {
+        &self.action_space
+    }
+
+    fn initial_memory(&self) -> Memory {
+        self.network.initial_memory(&self.params)
+    }
+
+    fn act(&self, obs: &[f64], memory: &mut Memory, rng: &mut SimRng) -> Action {
+        let d = self.network.step(&self.params, memory, obs);
+        match self.network.distribution() {
+            dist @ Distribution::Categorical { .. } => {
+                let a = dist.sample_discrete(&d, rng);
+                self.network.record_action(memory, a);
+                Action::Discrete(a)
+            }
+            dist @ Distribution::DiagGaussian { .. } => {
+                Action::Continuous(dist.sample_continuous(&d, rng))
+            }
+        }
+    }
+
+    /// A recurrent policy that does not act still updates its state; its own most
+    /// likely choice stands in for the action it would have taken.
+    fn observe(&self, obs: &[f64], memory: &mut Memory) {
+        if self.recurrent {
+            let d = self.network.step(&self.params, memory, obs);
+            let best = (0..d.len()).fold(0, |b, i| if d[i] > d[b] { i } else { b });
+            self.network.record_action(memory, best);
+        }
+    }
+
+    fn is_recurrent(&self) -> bool {
+        self.recurrent
+    }
+}

@@ -1,0 +1,548 @@
+//! `learner --config FILE`: a whole experiment in one process.
+//!
+//! 1. Resolve the config and the run directory; write `config.toml`.
+//! 2. Load the basis policies from the cache (or train them) for a meta-policy.
+//! 3. Start the local rollout workers on the episode scheduler.
+//! 4. Per iteration: collect a batch (episodes by index, in index order), compute
+//!    returns and GAE advantages with the linear baseline, refit the baseline, take a
+//!    TRPO step, append a row to `progress.csv`, checkpoint every N iterations.
+//! 5. Write the final policy file and `summary.json`.
+//!
+//! `--resume` continues from the run directory's checkpoint: the results are the same
+//! as those of an uninterrupted run.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use common::config::{ExperimentConfig, PolicyKind, write_atomically};
+use common::domains::{ActionSpace, Domain};
+use common::networks::{EpisodeBatch, NetworkKind, PolicyNetwork};
+use common::policies::Policy;
+use common::policies::file::{PolicyFile, PolicyParameters};
+use common::policies::network::{Architecture, NetworkParameters};
+use common::rollout::{Controller, Trajectory, episode_seed, rollout};
+use common::seed::{self, stream};
+use serde::{Deserialize, Serialize};
+use tracing::info;
+
+use crate::advantages::{center_and_scale, discount_cumsum, gae};
+use crate::baseline::LinearFeatureBaseline;
+use crate::scheduler::EpisodeScheduler;
+use crate::trpo;
+
+/// rllab's progress columns, then ours.
+pub const PROGRESS_COLUMNS: [&str; 16] = [
+    "Iteration",
+    "AverageReturn",
+    "StdReturn",
+    "MaxReturn",
+    "MinReturn",
+    "NumTrajs",
+    "MeanKL",
+    "Entropy",
+    "LossBefore",
+    "LossAfter",
+    "ExplainedVariance",
+    "SuccessRate",
+    "EnvSteps",
+    "Time",
+    "ItrTime",
+    "SamplesPerSecond",
+];
+
+/// Everything needed to continue a run exactly where it stopped.
+#[derive(Serialize, Deserialize)]
+struct Checkpoint {
+    /// Iterations completed.
+    iteration: usize,
+    params: Vec<f64>,
+    baseline: LinearFeatureBaseline,
+    env_steps: u64,
+    elapsed_seconds: f64,
+}
+
+/// The network an experiment trains.
+pub fn architecture(
+    cfg: &ExperimentConfig,
+    obs_dim: usize,
+    action_space: &ActionSpace,
+    basis: usize,
+) -> Architecture {
+    let t = &cfg.train;
+    let choices = match (t.policy, action_space) {
+        (PolicyKind::Meta, _) => Some(basis),
+        (PolicyKind::New, ActionSpace::Discrete { n }) => Some(*n),
+        (PolicyKind::New, ActionSpace::Continuous { .. }) => None,
+    };
+    match (choices, t.network, action_space) {
+        (Some(choices), NetworkKind::Mlp, _) => Architecture::CategoricalMlp {
+            obs_dim,
+            hidden: t.hidden_sizes.clone(),
+            choices,
+        },
+        (Some(choices), NetworkKind::Gru, _) => Architecture::CategoricalGru {
+            obs_dim,
+            hidden: t.gru_hidden,
+            choices,
+        },
+        (None, _, ActionSpace::Continuous { dim, .. }) => Architecture::GaussianMlp {
+            obs_dim,
+            hidden: t.hidden_sizes.clone(),
+            dim: *dim,
+        },
+        (None, _, ActionSpace::Discrete { .. }) => unreachable!("discrete spaces have choices"),
+    }
+}
+
+/// The run directory: `[run] dir`, else `runs/<config stem>-seed<seed>`.
+pub fn run_dir(cfg: &ExperimentConfig, config_path: &Path) -> PathBuf {
+    cfg.run.dir.clone().unwrap_or_else(|| {
+        let stem = config_path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "run".into());
+        PathBuf::from("runs").join(format!("{stem}-seed{}", cfg.seed))
+    })
+}
+
+/// What a finished run reports.
+#[derive(Serialize)]
+pub struct RunSummary {
+    pub iterations: usize,
+    pub final_average_return: f64,
+    pub final_success_rate: f64,
+    /// First iteration whose batch reached the goal in >= 90% of episodes.
+    pub first_iteration_at_90_percent_success: Option<usize>,
+    pub env_steps: u64,
+    pub seconds: f64,
+    pub rollout_seconds: f64,
+    pub update_seconds: f64,
+    /// The final policy over `EVALUATION_EPISODES` fresh seeded episodes.
+    pub evaluation: Option<common::evaluation::EvaluationSummary>,
+}
+
+/// Episodes of the final evaluation.
+pub const EVALUATION_EPISODES: usize = 200;
+
+/// The final policy, acting as it was trained (sampling), over fresh seeds.
+fn evaluate_final(
+    cfg: &ExperimentConfig,
+    domain: &dyn Domain,
+    network: &dyn PolicyNetwork,
+    params: &[f64],
+    basis: &[Box<dyn Policy>],
+) -> Result<common::evaluation::EvaluationSummary> {
+    let controller = match cfg.train.policy {
+        PolicyKind::Meta => Controller::Meta { basis },
+        PolicyKind::New => Controller::Direct,
+    };
+    let base = seed::derive(cfg.seed, &[stream::EVALUATION]);
+    let results = common::evaluation::run_parallel(
+        EVALUATION_EPISODES,
+        common::evaluation::available_threads(),
+        |i| {
+            let mut d = domain.box_clone();
+            let t = rollout(
+                d.as_mut(),
+                network,
+                params,
+                &controller,
+                common::evaluation::episode_seed(base, i),
+            )?;
+            Ok(common::policies::EpisodeResult {
+                undiscounted_return: t.undiscounted_return(),
+                steps: t.len(),
+                success: t.success,
+            })
+        },
+    )?;
+    Ok(common::evaluation::EvaluationSummary::from_results(
+        &results,
+    ))
+}
+
+/// Runs (or, with `resume`, continues) the experiment of `config_path`.
+pub fn run(config_path: &Path, resume: bool, stop: Arc<AtomicBool>) -> Result<RunSummary> {
+    let cfg = ExperimentConfig::load(config_path)?;
+    let dir = run_dir(&cfg, config_path);
+    std::fs::create_dir_all(dir.join("checkpoints"))
+        .with_context(|| format!("creating run directory {}", dir.display()))?;
+    write_atomically(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
+
+    let domain = cfg.domain.build()?;
+    let basis: Vec<Box<dyn Policy>> = match cfg.train.policy {
+        PolicyKind::Meta => {
+            let files = if cfg.basis.files.is_empty() {
+                let cache = cfg
+                    .run
+                    .basis_cache
+                    .clone()
+                    .unwrap_or_else(|| PathBuf::from("runs/basis-cache"));
+                crate::train_basis::load_or_train(&cfg, &cache)?
+            } else {
+                // Paths are relative to the config file.
+                let base = config_path.parent().unwrap_or(Path::new("."));
+                cfg.basis
+                    .files
+                    .iter()
+                    .map(|f| PolicyFile::load(&base.join(f)))
+                    .collect::<common::Result<_>>()?
+            };
+            files
+                .iter()
+                .map(|f| {
+                    let p = f.build()?;
+                    p.fits(domain.as_ref()).map_err(|m| {
+                        anyhow::anyhow!(
+                            "basis policy `{}` ({} policy) does not fit domain `{}`: {m}",
+                            f.name,
+                            f.policy.kind(),
+                            domain.name()
+                        )
+                    })?;
+                    Ok(p)
+                })
+                .collect::<Result<_>>()?
+        }
+        PolicyKind::New => Vec::new(),
+    };
+    let arch = architecture(&cfg, domain.obs_dim(), domain.action_space(), basis.len());
+    let network: Arc<dyn PolicyNetwork> = Arc::from(arch.build());
+
+    let checkpoint_path = dir.join("checkpoints").join("latest.json");
+    let progress_path = dir.join("progress.csv");
+    let mut state = if resume {
+        let bytes = std::fs::read(&checkpoint_path)
+            .with_context(|| format!("--resume: reading {}", checkpoint_path.display()))?;
+        let c: Checkpoint = serde_json::from_slice(&bytes).with_context(|| {
+            format!(
+                "--resume: {} is not a checkpoint",
+                checkpoint_path.display()
+            )
+        })?;
+        if c.params.len() != network.parameter_count() {
+            bail!(
+                "--resume: {} holds {} parameters, the config's network has {}",
+                checkpoint_path.display(),
+                c.params.len(),
+                network.parameter_count()
+            );
+        }
+        truncate_progress(&progress_path, c.iteration)?;
+        info!(iteration = c.iteration, "resuming");
+        c
+    } else {
+        let mut f = std::fs::File::create(&progress_path)?;
+        writeln!(f, "{}", PROGRESS_COLUMNS.join(","))?;
+        Checkpoint {
+            iteration: 0,
+            params: network.initial_parameters(seed::derive(cfg.seed, &[stream::TRAINING])),
+            baseline: LinearFeatureBaseline::default(),
+            env_steps: 0,
+            elapsed_seconds: 0.0,
+        }
+    };
+
+    let scheduler = EpisodeScheduler::new();
+    let basis = Arc::new(basis);
+    let workers = start_local_workers(&cfg, &scheduler, domain.as_ref(), &network, &basis);
+    let result = train_loop(
+        &cfg,
+        &scheduler,
+        network.as_ref(),
+        &mut state,
+        &progress_path,
+        &checkpoint_path,
+        &stop,
+    );
+    scheduler.close();
+    for w in workers {
+        let _ = w.join();
+    }
+    let mut summary = result?;
+    if state.iteration == cfg.train.iterations {
+        let e = evaluate_final(
+            &cfg,
+            domain.as_ref(),
+            network.as_ref(),
+            &state.params,
+            &basis,
+        )?;
+        info!(
+            success_rate = e.success_rate,
+            average_return = e.average_return,
+            episodes = e.episodes,
+            "final policy evaluated"
+        );
+        summary.evaluation = Some(e);
+    }
+
+    let final_file = PolicyFile {
+        metadata: serde_json::json!({ "config": config_path.display().to_string(), "iterations": state.iteration, "seed": cfg.seed }),
+        ..PolicyFile::new(
+            "final",
+            domain.obs_dim(),
+            network_action_space(&arch),
+            PolicyParameters::Trpo(NetworkParameters {
+                architecture: arch.clone(),
+                parameters: state.params.clone(),
+            }),
+        )
+    };
+    final_file.save(&dir.join("policy.json"))?;
+    summary.env_steps = state.env_steps;
+    write_atomically(
+        &dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    info!(dir = %dir.display(), "run finished");
+    Ok(summary)
+}
+
+fn network_action_space(arch: &Architecture) -> ActionSpace {
+    match arch {
+        Architecture::CategoricalMlp { choices, .. }
+        | Architecture::CategoricalGru { choices, .. } => ActionSpace::Discrete { n: *choices },
+        Architecture::GaussianMlp { dim, .. } => ActionSpace::Continuous {
+            dim: *dim,
+            max_norm: f64::INFINITY,
+        },
+    }
+}
+
+/// Keeps the header and the first `iterations` rows of progress.csv.
+fn truncate_progress(path: &Path, iterations: usize) -> Result<()> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("--resume: reading {}", path.display()))?;
+    let kept: Vec<&str> = text.lines().take(iterations + 1).collect();
+    write_atomically(path, (kept.join("\n") + "\n").as_bytes())?;
+    Ok(())
+}
+
+fn start_local_workers(
+    cfg: &ExperimentConfig,
+    scheduler: &Arc<EpisodeScheduler>,
+    domain: &dyn Domain,
+    network: &Arc<dyn PolicyNetwork>,
+    basis: &Arc<Vec<Box<dyn Policy>>>,
+) -> Vec<std::thread::JoinHandle<()>> {
+    (0..cfg.train.local_workers)
+        .map(|w| {
+            let (scheduler, network, basis) = (scheduler.clone(), network.clone(), basis.clone());
+            let mut domain = domain.box_clone();
+            let (run_seed, meta) = (cfg.seed, cfg.train.policy == PolicyKind::Meta);
+            std::thread::Builder::new()
+                .name(format!("local-worker-{w}"))
+                .spawn(move || {
+                    while let Some(a) = scheduler.next_assignment() {
+                        let controller = if meta {
+                            Controller::Meta { basis: &basis }
+                        } else {
+                            Controller::Direct
+                        };
+                        let s = episode_seed(run_seed, a.iteration, a.episode);
+                        match rollout(domain.as_mut(), network.as_ref(), &a.params, &controller, s)
+                        {
+                            Ok(t) => {
+                                scheduler.submit(&a, t);
+                            }
+                            Err(e) => scheduler
+                                .fail(format!("local worker {w}, episode {}: {e}", a.episode)),
+                        }
+                    }
+                })
+                .expect("spawning a local worker")
+        })
+        .collect()
+}
+
+fn train_loop(
+    cfg: &ExperimentConfig,
+    scheduler: &EpisodeScheduler,
+    network: &dyn PolicyNetwork,
+    state: &mut Checkpoint,
+    progress_path: &Path,
+    checkpoint_path: &Path,
+    stop: &AtomicBool,
+) -> Result<RunSummary> {
+    if cfg.train.local_workers == 0 {
+        bail!("train.local_workers = 0 needs remote workers, which this learner cannot serve yet");
+    }
+    let t = &cfg.train;
+    let started = Instant::now() - std::time::Duration::from_secs_f64(state.elapsed_seconds);
+    let (mut rollout_seconds, mut update_seconds) = (0.0, 0.0);
+    let mut summary = RunSummary {
+        iterations: t.iterations,
+        final_average_return: f64::NAN,
+        final_success_rate: 0.0,
+        first_iteration_at_90_percent_success: None,
+        env_steps: 0,
+        seconds: 0.0,
+        rollout_seconds: 0.0,
+        update_seconds: 0.0,
+        evaluation: None,
+    };
+    let progress = std::fs::OpenOptions::new()
+        .append(true)
+        .open(progress_path)?;
+    let mut progress = std::io::BufWriter::new(progress);
+    while state.iteration < t.iterations {
+        if stop.load(Ordering::SeqCst) {
+            info!(
+                iteration = state.iteration,
+                "stopping on a signal; checkpoint written"
+            );
+            break;
+        }
+        let it = state.iteration;
+        let itr_start = Instant::now();
+        // The weights version is the iteration: results of another one are dropped.
+        scheduler.begin_iteration(
+            it as u64,
+            it as u64,
+            Arc::new(state.params.clone()),
+            t.batch_size,
+        );
+        let trajectories = scheduler.wait_for_batch().map_err(|e| anyhow::anyhow!(e))?;
+        rollout_seconds += itr_start.elapsed().as_secs_f64();
+
+        let update_start = Instant::now();
+        let (batch, mut advantages, explained_variance) =
+            process_samples(cfg, &trajectories, &mut state.baseline);
+        center_and_scale(&mut advantages);
+        let stats = trpo::update(network, &mut state.params, &batch, &advantages, &cfg.trpo);
+        update_seconds += update_start.elapsed().as_secs_f64();
+
+        let returns: Vec<f64> = trajectories
+            .iter()
+            .map(Trajectory::undiscounted_return)
+            .collect();
+        let n = returns.len() as f64;
+        let mean = returns.iter().sum::<f64>() / n;
+        let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let success = trajectories.iter().filter(|t| t.success).count() as f64 / n;
+        let steps = batch.steps() as u64;
+        state.env_steps += steps;
+        let itr_time = itr_start.elapsed().as_secs_f64();
+        let row = [
+            it.to_string(),
+            mean.to_string(),
+            std.to_string(),
+            returns
+                .iter()
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max)
+                .to_string(),
+            returns
+                .iter()
+                .copied()
+                .fold(f64::INFINITY, f64::min)
+                .to_string(),
+            trajectories.len().to_string(),
+            stats.mean_kl.to_string(),
+            stats.entropy.to_string(),
+            stats.loss_before.to_string(),
+            stats.loss_after.to_string(),
+            explained_variance.to_string(),
+            success.to_string(),
+            state.env_steps.to_string(),
+            started.elapsed().as_secs_f64().to_string(),
+            itr_time.to_string(),
+            (steps as f64 / itr_time).to_string(),
+        ];
+        writeln!(progress, "{}", row.join(","))?;
+        if summary.first_iteration_at_90_percent_success.is_none() && success >= 0.9 {
+            summary.first_iteration_at_90_percent_success = Some(it);
+        }
+        summary.final_average_return = mean;
+        summary.final_success_rate = success;
+        info!(
+            iteration = it,
+            average_return = mean,
+            success_rate = success,
+            mean_kl = stats.mean_kl,
+            "iteration"
+        );
+        state.iteration += 1;
+        if state.iteration.is_multiple_of(t.checkpoint_every)
+            || state.iteration == t.iterations
+            || stop.load(Ordering::SeqCst)
+        {
+            progress.flush()?;
+            state.elapsed_seconds = started.elapsed().as_secs_f64();
+            write_atomically(checkpoint_path, &serde_json::to_vec(state)?)?;
+        }
+    }
+    progress.flush()?;
+    summary.seconds = started.elapsed().as_secs_f64();
+    summary.rollout_seconds = rollout_seconds;
+    summary.update_seconds = update_seconds;
+    Ok(summary)
+}
+
+/// Returns, baselines and GAE advantages of a batch (rllab's `process_samples`):
+/// advantages use the baseline fitted on earlier batches, which is then refit on
+/// this one.
+fn process_samples(
+    cfg: &ExperimentConfig,
+    trajectories: &[Trajectory],
+    baseline: &mut LinearFeatureBaseline,
+) -> (EpisodeBatch, Vec<f64>, f64) {
+    let t = &cfg.train;
+    let obs_dim = trajectories[0].obs_dim;
+    let mut batch = EpisodeBatch {
+        obs_dim,
+        ..Default::default()
+    };
+    let mut advantages = Vec::new();
+    let mut all_returns = Vec::new();
+    let mut all_baselines = Vec::new();
+    let mut fit_data = Vec::new();
+    for traj in trajectories {
+        batch.episode_starts.push(batch.steps());
+        batch.observations.extend_from_slice(&traj.observations);
+        batch.discrete_actions.extend_from_slice(&traj.choices);
+        batch
+            .continuous_actions
+            .extend_from_slice(&traj.continuous_actions);
+        let values = baseline.predict(&traj.observations, obs_dim, traj.len());
+        advantages.extend(gae(&traj.rewards, &values, t.discount, t.gae_lambda));
+        let returns = discount_cumsum(&traj.rewards, t.discount);
+        all_returns.extend_from_slice(&returns);
+        all_baselines.extend(values);
+        fit_data.push(returns);
+    }
+    let pairs: Vec<(&[f64], &[f64])> = trajectories
+        .iter()
+        .zip(&fit_data)
+        .map(|(tr, r)| (tr.observations.as_slice(), r.as_slice()))
+        .collect();
+    baseline.fit(&pairs, obs_dim);
+    (
+        batch,
+        advantages,
+        explained_variance(&all_baselines, &all_returns),
+    )
+}
+
+/// 1 - Var(returns - predictions) / Var(returns) (rllab's explained_variance_1d).
+fn explained_variance(predictions: &[f64], returns: &[f64]) -> f64 {
+    let var = |x: &[f64]| {
+        let m = x.iter().sum::<f64>() / x.len() as f64;
+        x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / x.len() as f64
+    };
+    let vy = var(returns);
+    if vy < 1e-8 {
+        return if var(predictions) < 1e-8 { 1.0 } else { 0.0 };
+    }
+    let diff: Vec<f64> = returns
+        .iter()
+        .zip(predictions)
+        .map(|(y, p)| y - p)
+        .collect();
+    1.0 - var(&diff) / vy
+}

@@ -1,0 +1,232 @@
+//! `learner --config` end to end on Car-SD: the meta-policy learns the composition,
+//! the results do not depend on the number of local workers, and a run killed
+//! (SIGKILL) or stopped (SIGTERM) and resumed gives the results of an uninterrupted
+//! run.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use metapolicy_tests::{
+    binary, car_sd_meta_config, final_parameters, progress_without_time, run, run_ok,
+};
+
+fn summary(run_dir: &std::path::Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(run_dir.join("summary.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn meta_policy_reaches_the_goal_in_90_percent_of_episodes_by_iteration_100_on_three_seeds() {
+    let dir = tempfile::tempdir().unwrap();
+    for seed in 0..3 {
+        let run_dir = dir.path().join(format!("seed{seed}"));
+        let cfg = car_sd_meta_config(
+            dir.path(),
+            &format!("s{seed}"),
+            seed,
+            "iterations = 100\nlocal_workers = 2",
+            &run_dir,
+        );
+        run_ok("learner", &["--config", cfg.to_str().unwrap()]);
+        let s = summary(&run_dir);
+        let rate = s["evaluation"]["success_rate"].as_f64().unwrap();
+        assert_eq!(s["evaluation"]["episodes"], 200);
+        assert!(rate >= 0.9, "seed {seed}: final success rate {rate}");
+        assert!(
+            s["first_iteration_at_90_percent_success"]
+                .as_u64()
+                .is_some_and(|i| i < 100),
+            "seed {seed}: {s}"
+        );
+        assert_eq!(progress_without_time(&run_dir).len(), 101);
+    }
+}
+
+#[test]
+fn results_are_identical_with_one_two_and_four_local_workers() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut runs = Vec::new();
+    for workers in [1, 2, 4] {
+        let run_dir = dir.path().join(format!("w{workers}"));
+        let cfg = car_sd_meta_config(
+            dir.path(),
+            &format!("w{workers}"),
+            5,
+            &format!("iterations = 20\nlocal_workers = {workers}"),
+            &run_dir,
+        );
+        run_ok("learner", &["--config", cfg.to_str().unwrap()]);
+        runs.push((progress_without_time(&run_dir), final_parameters(&run_dir)));
+    }
+    assert_eq!(runs[0].0.len(), 21);
+    for r in &runs[1..] {
+        assert_eq!(r.0, runs[0].0, "progress.csv differs");
+        assert_eq!(r.1, runs[0].1, "final parameters differ");
+    }
+}
+
+fn rows(run_dir: &std::path::Path) -> usize {
+    std::fs::read_to_string(run_dir.join("progress.csv"))
+        .map_or(0, |t| t.lines().count().saturating_sub(1))
+}
+
+/// Starts a run and waits until it has written at least `min_rows` iterations.
+fn start_and_wait(
+    cfg: &std::path::Path,
+    run_dir: &std::path::Path,
+    min_rows: usize,
+) -> std::process::Child {
+    let child = Command::new(binary("learner"))
+        .args(["--config", cfg.to_str().unwrap()])
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while rows(run_dir) < min_rows {
+        assert!(
+            Instant::now() < deadline,
+            "the run never reached {min_rows} iterations"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child
+}
+
+#[test]
+fn a_run_killed_and_resumed_matches_the_uninterrupted_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let train = "iterations = 40\nlocal_workers = 2\ncheckpoint_every = 3";
+    let whole = dir.path().join("whole");
+    let cfg = car_sd_meta_config(dir.path(), "whole", 3, train, &whole);
+    run_ok("learner", &["--config", cfg.to_str().unwrap()]);
+
+    let broken = dir.path().join("broken");
+    let cfg = car_sd_meta_config(dir.path(), "broken", 3, train, &broken);
+    let mut child = start_and_wait(&cfg, &broken, 8);
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let written = rows(&broken);
+    assert!(
+        written < 40,
+        "the run finished before it was killed ({written} rows)"
+    );
+    run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
+    assert_eq!(
+        progress_without_time(&broken),
+        progress_without_time(&whole)
+    );
+    assert_eq!(final_parameters(&broken), final_parameters(&whole));
+}
+
+#[test]
+fn sigterm_checkpoints_and_exits_zero_and_the_run_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let train = "iterations = 40\nlocal_workers = 2\ncheckpoint_every = 50";
+    let whole = dir.path().join("whole");
+    let cfg = car_sd_meta_config(dir.path(), "whole", 4, train, &whole);
+    run_ok("learner", &["--config", cfg.to_str().unwrap()]);
+
+    let stopped = dir.path().join("stopped");
+    let cfg = car_sd_meta_config(dir.path(), "stopped", 4, train, &stopped);
+    let mut child = start_and_wait(&cfg, &stopped, 5);
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let exit = child.wait().unwrap();
+    assert_eq!(exit.code(), Some(0), "SIGTERM must exit 0");
+    assert!(
+        stopped.join("checkpoints/latest.json").exists(),
+        "no checkpoint after SIGTERM"
+    );
+    assert!(rows(&stopped) < 40);
+    run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
+    assert_eq!(
+        progress_without_time(&stopped),
+        progress_without_time(&whole)
+    );
+    assert_eq!(final_parameters(&stopped), final_parameters(&whole));
+}
+
+#[test]
+fn the_new_policy_baseline_improves_over_its_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("new");
+    let cfg = dir.path().join("new.toml");
+    std::fs::write(
+        &cfg,
+        format!("seed = 0\n[domain]\nkind = \"car-sd\"\nslip = [0.0, 0.05]\nsteer_bias_deg = 30.0\n[train]\npolicy = \"new\"\niterations = 100\n[run]\ndir = {run_dir:?}\n"),
+    )
+    .unwrap();
+    run_ok("learner", &["--config", cfg.to_str().unwrap()]);
+    let text = std::fs::read_to_string(run_dir.join("progress.csv")).unwrap();
+    let returns: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    let first: f64 = returns[..10].iter().sum::<f64>() / 10.0;
+    let last: f64 = returns[90..].iter().sum::<f64>() / 10.0;
+    assert!(
+        last > first + 1.0,
+        "average return of the first 10 iterations {first}, of the last 10 {last}"
+    );
+}
+
+#[test]
+fn bad_configs_name_the_key_or_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("bad");
+    for (train, expected) in [
+        ("iteratons = 5", "iteratons"),
+        ("discount = 1.5", "train.discount"),
+        ("checkpoint_every = 0", "train.checkpoint_every"),
+        ("network = \"lstm\"", "lstm"),
+        ("iterations = \"many\"", "invalid type"),
+    ] {
+        let cfg = car_sd_meta_config(dir.path(), "bad", 0, train, &run_dir);
+        let out = run("learner", &["--config", cfg.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{train}: {err}");
+        assert!(
+            err.contains(expected) && err.contains("bad.toml"),
+            "{train}: {err}"
+        );
+    }
+    // A basis policy file for another domain (a Hybrid LQR controller on Car-SD).
+    let lqr = dir.path().join("lqr");
+    let hybrid = metapolicy_tests::workspace().join("configs/hybrid.toml");
+    run_ok(
+        "learner",
+        &[
+            "train-basis",
+            "--config",
+            hybrid.to_str().unwrap(),
+            "--out",
+            lqr.to_str().unwrap(),
+        ],
+    );
+    let cfg = dir.path().join("mismatch.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[domain]\nkind = \"car-sd\"\n[basis]\nfiles = [{:?}]\n[run]\ndir = {run_dir:?}\n",
+            lqr.join("hybrid-lqr-0.policy.json")
+        ),
+    )
+    .unwrap();
+    let out = run("learner", &["--config", cfg.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("hybrid-lqr-0") && err.contains("does not fit domain `car-sd`"),
+        "{err}"
+    );
+    let cfg = dir.path().join("missing.toml");
+    std::fs::write(&cfg, format!("[domain]\nkind = \"car-sd\"\n[basis]\nfiles = [\"nowhere.policy.json\"]\n[run]\ndir = {run_dir:?}\n")).unwrap();
+    let out = run("learner", &["--config", cfg.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("nowhere.policy.json"), "{err}");
+}

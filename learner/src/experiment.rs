@@ -128,31 +128,41 @@ pub struct RunSummary {
 /// Episodes of the final evaluation.
 pub const EVALUATION_EPISODES: usize = 200;
 
-/// The final policy, acting as it was trained (sampling), over fresh seeds.
+/// Rollouts drawn on the switching map.
+pub const MAP_ROLLOUTS: usize = 100;
+
+/// The final policy, acting as it was trained (sampling), over fresh seeds; also
+/// returns the first `MAP_ROLLOUTS` trajectories for the switching map.
 fn evaluate_final(
     cfg: &ExperimentConfig,
     domain: &dyn Domain,
     network: &dyn PolicyNetwork,
     params: &[f64],
     basis: &[Box<dyn Policy>],
-) -> Result<common::evaluation::EvaluationSummary> {
+) -> Result<(common::evaluation::EvaluationSummary, Vec<Trajectory>)> {
     let controller = match cfg.train.policy {
         PolicyKind::Meta => Controller::Meta { basis },
         PolicyKind::New => Controller::Direct,
     };
     let base = seed::derive(cfg.seed, &[stream::EVALUATION]);
+    let run_one = |i: usize| -> Result<Trajectory> {
+        let mut d = domain.box_clone();
+        Ok(rollout(
+            d.as_mut(),
+            network,
+            params,
+            &controller,
+            common::evaluation::episode_seed(base, i),
+        )?)
+    };
     let results = common::evaluation::run_parallel(
         EVALUATION_EPISODES,
         common::evaluation::available_threads(),
         |i| {
-            let mut d = domain.box_clone();
-            let t = rollout(
-                d.as_mut(),
-                network,
-                params,
-                &controller,
-                common::evaluation::episode_seed(base, i),
-            )?;
+            let t = run_one(i).map_err(|e| common::Error::Domain {
+                domain: "evaluation",
+                message: e.to_string(),
+            })?;
             Ok(common::policies::EpisodeResult {
                 undiscounted_return: t.undiscounted_return(),
                 steps: t.len(),
@@ -160,9 +170,107 @@ fn evaluate_final(
             })
         },
     )?;
-    Ok(common::evaluation::EvaluationSummary::from_results(
-        &results,
+    let map = (0..MAP_ROLLOUTS.min(EVALUATION_EPISODES))
+        .map(run_one)
+        .collect::<Result<Vec<_>>>()?;
+    Ok((
+        common::evaluation::EvaluationSummary::from_results(&results),
+        map,
     ))
+}
+
+/// What the switching map draws of the domain.
+fn room_drawing(cfg: &ExperimentConfig) -> crate::plots::RoomDrawing {
+    use common::domains::DomainConfig as D;
+    match &cfg.domain {
+        D::CarSd(c) => crate::plots::RoomDrawing {
+            room: c.room.into(),
+            goal: c.goal,
+            goal_radius: c.goal_radius,
+            region_radius: (c.dynamics == common::domains::car_sd::SplitDynamics::Split)
+                .then_some(c.slip_radius),
+            barrier: None,
+        },
+        D::CarBarrier(c) => crate::plots::RoomDrawing {
+            room: c.room.into(),
+            goal: c.goal,
+            goal_radius: c.goal_radius,
+            region_radius: None,
+            barrier: Some(c.barrier.into()),
+        },
+        D::Rccar(c) => crate::plots::RoomDrawing {
+            room: c.room.into(),
+            goal: c.goal,
+            goal_radius: c.goal_radius,
+            region_radius: None,
+            barrier: None,
+        },
+        // Hybrid Control's state is the error e = p - g: the map in error coordinates.
+        D::Hybrid(c) => crate::plots::RoomDrawing {
+            room: [
+                -c.goal[0],
+                c.map_size - c.goal[0],
+                -c.goal[1],
+                c.map_size - c.goal[1],
+            ],
+            goal: [0.0, 0.0],
+            goal_radius: c.success_radius,
+            region_radius: None,
+            barrier: None,
+        },
+    }
+}
+
+/// Writes learning_curve.svg (from progress.csv) and, for a meta-policy,
+/// switching_map.svg.
+fn write_plots(
+    cfg: &ExperimentConfig,
+    dir: &Path,
+    title: &str,
+    map: &[Trajectory],
+    basis_names: &[String],
+) -> Result<()> {
+    let text = std::fs::read_to_string(dir.join("progress.csv"))?;
+    let points: Vec<crate::plots::CurvePoint> = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let v: Vec<f64> = l
+                .split(',')
+                .map(|x| x.parse().unwrap_or(f64::NAN))
+                .collect();
+            (v.len() >= 12).then(|| crate::plots::CurvePoint {
+                iteration: v[0],
+                average_return: v[1],
+                std_return: v[2],
+                success_rate: v[11],
+            })
+        })
+        .collect();
+    write_atomically(
+        &dir.join("learning_curve.svg"),
+        crate::plots::learning_curve(&format!("{title}: learning curve"), &points).as_bytes(),
+    )?;
+    if cfg.train.policy == PolicyKind::Meta && !map.is_empty() {
+        let rollouts: Vec<crate::plots::MapRollout> = map
+            .iter()
+            .map(|t| crate::plots::MapRollout {
+                positions: t.positions.clone(),
+                choices: t.choices.clone(),
+            })
+            .collect();
+        let svg = crate::plots::switching_map(
+            &format!(
+                "{title}: active basis policy along {} rollouts of the final policy",
+                map.len()
+            ),
+            &room_drawing(cfg),
+            &rollouts,
+            basis_names,
+        );
+        write_atomically(&dir.join("switching_map.svg"), svg.as_bytes())?;
+    }
+    Ok(())
 }
 
 /// Runs (or, with `resume`, continues) the experiment of `config_path`.
@@ -174,42 +282,26 @@ pub fn run(config_path: &Path, resume: bool, stop: Arc<AtomicBool>) -> Result<Ru
     write_atomically(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
 
     let domain = cfg.domain.build()?;
-    let basis: Vec<Box<dyn Policy>> = match cfg.train.policy {
-        PolicyKind::Meta => {
-            let files = if cfg.basis.files.is_empty() {
-                let cache = cfg
-                    .run
-                    .basis_cache
-                    .clone()
-                    .unwrap_or_else(|| PathBuf::from("runs/basis-cache"));
-                crate::train_basis::load_or_train(&cfg, &cache)?
-            } else {
-                // Paths are relative to the config file.
-                let base = config_path.parent().unwrap_or(Path::new("."));
-                cfg.basis
-                    .files
-                    .iter()
-                    .map(|f| PolicyFile::load(&base.join(f)))
-                    .collect::<common::Result<_>>()?
-            };
-            files
-                .iter()
-                .map(|f| {
-                    let p = f.build()?;
-                    p.fits(domain.as_ref()).map_err(|m| {
-                        anyhow::anyhow!(
-                            "basis policy `{}` ({} policy) does not fit domain `{}`: {m}",
-                            f.name,
-                            f.policy.kind(),
-                            domain.name()
-                        )
-                    })?;
-                    Ok(p)
-                })
-                .collect::<Result<_>>()?
-        }
+    let basis_files = match cfg.train.policy {
+        PolicyKind::Meta => load_basis_files(&cfg, config_path)?,
         PolicyKind::New => Vec::new(),
     };
+    let basis_names: Vec<String> = basis_files.iter().map(|f| f.name.clone()).collect();
+    let basis: Vec<Box<dyn Policy>> = basis_files
+        .iter()
+        .map(|f| {
+            let p = f.build()?;
+            p.fits(domain.as_ref()).map_err(|m| {
+                anyhow::anyhow!(
+                    "basis policy `{}` ({} policy) does not fit domain `{}`: {m}",
+                    f.name,
+                    f.policy.kind(),
+                    domain.name()
+                )
+            })?;
+            Ok(p)
+        })
+        .collect::<Result<_>>()?;
     let arch = architecture(&cfg, domain.obs_dim(), domain.action_space(), basis.len());
     let network: Arc<dyn PolicyNetwork> = Arc::from(arch.build());
 
@@ -265,7 +357,7 @@ pub fn run(config_path: &Path, resume: bool, stop: Arc<AtomicBool>) -> Result<Ru
     }
     let mut summary = result?;
     if state.iteration == cfg.train.iterations {
-        let e = evaluate_final(
+        let (e, map) = evaluate_final(
             &cfg,
             domain.as_ref(),
             network.as_ref(),
@@ -279,6 +371,17 @@ pub fn run(config_path: &Path, resume: bool, stop: Arc<AtomicBool>) -> Result<Ru
             "final policy evaluated"
         );
         summary.evaluation = Some(e);
+        let title = config_path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        write_plots(
+            &cfg,
+            &dir,
+            &format!("{title} (seed {})", cfg.seed),
+            &map,
+            &basis_names,
+        )?;
     }
 
     let final_file = PolicyFile {
@@ -301,6 +404,27 @@ pub fn run(config_path: &Path, resume: bool, stop: Arc<AtomicBool>) -> Result<Ru
     )?;
     info!(dir = %dir.display(), "run finished");
     Ok(summary)
+}
+
+/// The basis policy files: `[basis] files` (relative to the config), else the cache
+/// (training them on a miss).
+fn load_basis_files(cfg: &ExperimentConfig, config_path: &Path) -> Result<Vec<PolicyFile>> {
+    if cfg.basis.files.is_empty() {
+        let cache = cfg
+            .run
+            .basis_cache
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("runs/basis-cache"));
+        crate::train_basis::load_or_train(cfg, &cache)
+    } else {
+        let base = config_path.parent().unwrap_or(Path::new("."));
+        Ok(cfg
+            .basis
+            .files
+            .iter()
+            .map(|f| PolicyFile::load(&base.join(f)))
+            .collect::<common::Result<_>>()?)
+    }
 }
 
 fn network_action_space(arch: &Architecture) -> ActionSpace {

@@ -10,6 +10,7 @@
 pub mod advantages;
 pub mod baseline;
 pub mod experiment;
+pub mod plots;
 pub mod scheduler;
 pub mod train_basis;
 pub mod trpo;

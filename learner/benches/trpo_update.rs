@@ -1,0 +1,64 @@
+//! One TRPO update (10 CG iterations, line search) of the meta-policy networks on a
+//! batch of 4000 steps: the categorical MLP (2 x 32 tanh) and the categorical GRU (32).
+
+use common::networks::categorical_gru::CategoricalGru;
+use common::networks::categorical_mlp::CategoricalMlp;
+use common::networks::{EpisodeBatch, PolicyNetwork};
+use common::seed;
+use criterion::{Criterion, criterion_group, criterion_main};
+use learner::trpo::{self, TrpoConfig};
+
+/// 4000 steps in 40 episodes of Car-SD-like observations and 2 choices.
+fn batch() -> (EpisodeBatch, Vec<f64>) {
+    let mut rng = seed::rng(1);
+    let steps = 4000;
+    let b = EpisodeBatch {
+        obs_dim: 4,
+        observations: (0..steps * 4)
+            .map(|_| seed::uniform(&mut rng, -2.0, 2.0))
+            .collect(),
+        discrete_actions: (0..steps)
+            .map(|_| usize::from(seed::uniform(&mut rng, 0.0, 1.0) < 0.5))
+            .collect(),
+        continuous_actions: Vec::new(),
+        episode_starts: (0..40).map(|e| e * 100).collect(),
+    };
+    let adv = (0..steps)
+        .map(|_| seed::standard_normal(&mut rng))
+        .collect();
+    (b, adv)
+}
+
+fn bench(c: &mut Criterion, name: &str, net: &dyn PolicyNetwork) {
+    let (b, adv) = batch();
+    let params = net.initial_parameters(3);
+    let cfg = TrpoConfig::default();
+    let mut group = c.benchmark_group("trpo_update");
+    group.sample_size(10);
+    group.bench_function(name, |bench| {
+        bench.iter(|| {
+            let mut p = params.clone();
+            trpo::update(net, &mut p, &b, &adv, &cfg)
+        })
+    });
+    group.finish();
+}
+
+fn mlp(c: &mut Criterion) {
+    bench(
+        c,
+        "categorical_mlp_batch_4000",
+        &CategoricalMlp::new(4, &[32, 32], 2),
+    );
+}
+
+fn gru(c: &mut Criterion) {
+    bench(
+        c,
+        "categorical_gru_batch_4000",
+        &CategoricalGru::new(4, 32, 2),
+    );
+}
+
+criterion_group!(benches, mlp, gru);
+criterion_main!(benches);

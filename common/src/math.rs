@@ -66,6 +66,16 @@ pub fn exp_fast(x: f64) -> f64 {
 
 include!("exp2_table.rs");
 
+/// tanh(x) from `exp_fast`: (1 - e^{-2|x|}) / (1 + e^{-2|x|}) with the sign of x.
+/// Within about 1e-16 absolutely of `tanh` (relatively less precise near 0, which a
+/// network activation does not mind), and much cheaper than libm's.
+#[inline]
+pub fn tanh_fast(x: f64) -> f64 {
+    let a = x.abs().min(40.0);
+    let t = exp_fast(-2.0 * a);
+    ((1.0 - t) / (1.0 + t)).copysign(x)
+}
+
 /// Wraps an angle into [-pi, pi] the way RLPy's `wrap` does: add or subtract 2 pi
 /// while outside (not a modulo, so values already inside keep their exact bits).
 #[inline]
@@ -108,6 +118,16 @@ mod tests {
         }
         assert!(worst < 1e-15, "worst relative error {worst}");
         assert_eq!(exp_fast(0.0), 1.0);
+    }
+
+    #[test]
+    fn tanh_fast_is_close_to_tanh() {
+        for i in 0..100_000 {
+            let x = -30.0 + i as f64 * 0.0006;
+            assert!((tanh_fast(x) - tanh(x)).abs() < 4e-16, "x = {x}");
+        }
+        assert_eq!(tanh_fast(1000.0), 1.0);
+        assert_eq!(tanh_fast(-1000.0), -1.0);
     }
 
     #[test]

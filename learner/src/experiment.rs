@@ -510,6 +510,19 @@ fn train_loop(
         update_seconds: 0.0,
         evaluation: None,
     };
+    // A progress bar on a terminal; tracing logs (RUST_LOG) otherwise.
+    let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
+        let bar =
+            indicatif::ProgressBar::new(t.iterations as u64).with_position(state.iteration as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} iterations  {msg}",
+            )
+            .expect("a valid template")
+            .progress_chars("=> "),
+        );
+        bar
+    });
     let progress = std::fs::OpenOptions::new()
         .append(true)
         .open(progress_path)?;
@@ -584,13 +597,19 @@ fn train_loop(
         }
         summary.final_average_return = mean;
         summary.final_success_rate = success;
-        info!(
-            iteration = it,
-            average_return = mean,
-            success_rate = success,
-            mean_kl = stats.mean_kl,
-            "iteration"
-        );
+        match &bar {
+            Some(bar) => {
+                bar.set_message(format!("return {mean:.2}  success {:.0}%", 100.0 * success));
+                bar.inc(1);
+            }
+            None => info!(
+                iteration = it,
+                average_return = mean,
+                success_rate = success,
+                mean_kl = stats.mean_kl,
+                "iteration"
+            ),
+        }
         state.iteration += 1;
         if state.iteration.is_multiple_of(t.checkpoint_every)
             || state.iteration == t.iterations
@@ -602,6 +621,9 @@ fn train_loop(
         }
     }
     progress.flush()?;
+    if let Some(bar) = bar {
+        bar.finish();
+    }
     summary.seconds = started.elapsed().as_secs_f64();
     summary.rollout_seconds = rollout_seconds;
     summary.update_seconds = update_seconds;

@@ -6,7 +6,7 @@
 //! Inner loops are axpy-shaped (independent lanes) so they vectorise without
 //! reassociating any sum: results do not depend on the CPU.
 
-use crate::math::tanh;
+use crate::math::tanh_fast as tanh;
 use crate::seed::{self, stream};
 
 /// Shapes and parameter offsets of a dense network.
@@ -96,19 +96,14 @@ impl Dense {
             let x = if l == 0 { input } else { &acts[l - 1] };
             let (dw, db) = self.layer(dp, l);
             // dz = x dW' + db + dx W'
-            let mut dz = vec![0.0; rows * o];
-            let dwt = transpose(dw, o, i);
-            for r in 0..rows {
-                let row = &mut dz[r * o..(r + 1) * o];
-                row.copy_from_slice(db);
-                axpy_rows(row, &x[r * i..(r + 1) * i], &dwt, o);
+            let mut dz = Vec::with_capacity(rows * o);
+            for _ in 0..rows {
+                dz.extend_from_slice(db);
             }
+            gemm_acc(&mut dz, &x[..rows * i], i, &transpose(dw, o, i), o);
             if let Some(dx) = &d {
                 let (w, _) = self.layer(params, l);
-                let wt = transpose(w, o, i);
-                for r in 0..rows {
-                    axpy_rows(&mut dz[r * o..(r + 1) * o], &dx[r * i..(r + 1) * i], &wt, o);
-                }
+                gemm_acc(&mut dz, dx, i, &transpose(w, o, i), o);
             }
             if l + 2 < self.sizes.len() {
                 let h = &acts[l];
@@ -121,8 +116,7 @@ impl Dense {
         d.unwrap()
     }
 
-    /// Gradient of sum(g . output) with respect to the parameters (added into
-    /// `grad`), and with respect to the input (returned).
+    /// Gradient of sum(g . output) with respect to the parameters, added into `grad`.
     pub fn vjp(
         &self,
         params: &[f64],
@@ -131,7 +125,7 @@ impl Dense {
         acts: &[Vec<f64>],
         g: &[f64],
         grad: &mut [f64],
-    ) -> Vec<f64> {
+    ) {
         let mut gz = g.to_vec();
         for l in (0..self.sizes.len() - 1).rev() {
             let (i, o) = (self.sizes[l], self.sizes[l + 1]);
@@ -142,31 +136,25 @@ impl Dense {
                 }
             }
             let x = if l == 0 { input } else { &acts[l - 1] };
-            let (start, _) = (self.offsets[l], ());
             {
-                let (gw, gb) = grad[start..self.offsets[l + 1]].split_at_mut(i * o);
-                for r in 0..rows {
-                    let gzr = &gz[r * o..(r + 1) * o];
-                    let xr = &x[r * i..(r + 1) * i];
-                    for (j, &gj) in gzr.iter().enumerate() {
-                        for (w, &xv) in gw[j * i..(j + 1) * i].iter_mut().zip(xr) {
-                            *w += gj * xv;
-                        }
-                    }
+                let (gw, gb) = grad[self.offsets[l]..self.offsets[l + 1]].split_at_mut(i * o);
+                gemm_tn_acc(gw, &gz, o, &x[..rows * i], i);
+                for gzr in gz.chunks_exact(o) {
                     for (b, &gj) in gb.iter_mut().zip(gzr) {
                         *b += gj;
                     }
                 }
             }
+            if l == 0 {
+                // The input's gradient is not needed.
+                return;
+            }
             // gx = gz W
             let (w, _) = self.layer(params, l);
             let mut gx = vec![0.0; rows * i];
-            for r in 0..rows {
-                axpy_rows(&mut gx[r * i..(r + 1) * i], &gz[r * o..(r + 1) * o], w, i);
-            }
+            gemm_acc(&mut gx, &gz, o, w, i);
             gz = gx;
         }
-        gz
     }
 }
 
@@ -175,22 +163,149 @@ fn affine(params: &[f64], net: &Dense, l: usize, x: &[f64], rows: usize) -> Vec<
     let (i, o) = (net.sizes[l], net.sizes[l + 1]);
     let (w, b) = net.layer(params, l);
     let wt = transpose(w, o, i);
-    let mut z = vec![0.0; rows * o];
-    for r in 0..rows {
-        let row = &mut z[r * o..(r + 1) * o];
-        row.copy_from_slice(b);
-        axpy_rows(row, &x[r * i..(r + 1) * i], &wt, o);
+    let mut z = Vec::with_capacity(rows * o);
+    for _ in 0..rows {
+        z.extend_from_slice(b);
     }
+    gemm_acc(&mut z, &x[..rows * i], i, &wt, o);
     z
 }
 
 /// out += sum_k coeffs[k] * m[k, :], m having rows of length `width`: the axpy form
-/// of a vector-matrix product, summing over k in order.
+/// of a vector-matrix product, summing over k in order. On x86-64 CPUs with AVX2 the
+/// same loop runs 4 lanes wide; there is no fused multiply-add either way, so the
+/// bits are the same on every host (checked by a test).
 #[inline]
 pub fn axpy_rows(out: &mut [f64], coeffs: &[f64], m: &[f64], width: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        unsafe { axpy_rows_avx2(out, coeffs, m, width) };
+        return;
+    }
+    axpy_rows_portable(out, coeffs, m, width);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn axpy_rows_avx2(out: &mut [f64], coeffs: &[f64], m: &[f64], width: usize) {
+    axpy_rows_portable(out, coeffs, m, width);
+}
+
+#[inline(always)]
+pub fn axpy_rows_portable(out: &mut [f64], coeffs: &[f64], m: &[f64], width: usize) {
+    let out = &mut out[..width];
     for (k, &c) in coeffs.iter().enumerate() {
-        for (o, &v) in out.iter_mut().zip(&m[k * width..(k + 1) * width]) {
+        let row = &m[k * width..(k + 1) * width];
+        for (o, &v) in out.iter_mut().zip(row) {
             *o += c * v;
+        }
+    }
+}
+
+/// out[r, :] += sum_k a[r, k] * m[k, :] for every row r of a (rows x kdim) and out
+/// (rows x width): `axpy_rows` for a whole batch, in 4 x 8 register blocks. Every
+/// output still sums over k in order, so the bits equal the row-by-row loop's.
+pub fn gemm_acc(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        unsafe { gemm_acc_avx2(out, a, kdim, m, width) };
+        return;
+    }
+    gemm_acc_portable(out, a, kdim, m, width);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gemm_acc_avx2(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
+    gemm_acc_portable(out, a, kdim, m, width);
+}
+
+#[inline(always)]
+pub fn gemm_acc_portable(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
+    const R: usize = 4;
+    const C: usize = 8;
+    let rows = out.len() / width.max(1);
+    let full_cols = width / C * C;
+    let mut r = 0;
+    while r + R <= rows {
+        let ar = &a[r * kdim..(r + R) * kdim];
+        // A 4 x 8 block of outputs lives in registers while k runs: each output still
+        // adds a[r, k] m[k, c] for k = 0, 1, ... in order.
+        let mut c = 0;
+        while c < full_cols {
+            let mut acc = [[0.0f64; C]; R];
+            for (i, row) in acc.iter_mut().enumerate() {
+                row.copy_from_slice(&out[(r + i) * width + c..(r + i) * width + c + C]);
+            }
+            for k in 0..kdim {
+                let v: &[f64; C] = m[k * width + c..k * width + c + C]
+                    .try_into()
+                    .expect("a full chunk");
+                for (i, row) in acc.iter_mut().enumerate() {
+                    let coeff = ar[i * kdim + k];
+                    for j in 0..C {
+                        row[j] += coeff * v[j];
+                    }
+                }
+            }
+            for (i, row) in acc.iter().enumerate() {
+                out[(r + i) * width + c..(r + i) * width + c + C].copy_from_slice(row);
+            }
+            c += C;
+        }
+        if full_cols < width {
+            for i in 0..R {
+                let o = &mut out[(r + i) * width + full_cols..(r + i + 1) * width];
+                for k in 0..kdim {
+                    let coeff = ar[i * kdim + k];
+                    for (x, &v) in o.iter_mut().zip(&m[k * width + full_cols..(k + 1) * width]) {
+                        *x += coeff * v;
+                    }
+                }
+            }
+        }
+        r += R;
+    }
+    while r < rows {
+        axpy_rows_portable(
+            &mut out[r * width..(r + 1) * width],
+            &a[r * kdim..(r + 1) * kdim],
+            m,
+            width,
+        );
+        r += 1;
+    }
+}
+
+/// out[j, :] += sum_r a[r, j] * b[r, :] (out: adim x bdim; a: rows x adim; b: rows x
+/// bdim), summing over r in order: the weight gradient of a layer.
+pub fn gemm_tn_acc(out: &mut [f64], a: &[f64], adim: usize, b: &[f64], bdim: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        unsafe { gemm_tn_acc_avx2(out, a, adim, b, bdim) };
+        return;
+    }
+    gemm_tn_acc_portable(out, a, adim, b, bdim);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gemm_tn_acc_avx2(out: &mut [f64], a: &[f64], adim: usize, b: &[f64], bdim: usize) {
+    gemm_tn_acc_portable(out, a, adim, b, bdim);
+}
+
+#[inline(always)]
+pub fn gemm_tn_acc_portable(out: &mut [f64], a: &[f64], adim: usize, b: &[f64], bdim: usize) {
+    let rows = a.len() / adim.max(1);
+    for r in 0..rows {
+        let br = &b[r * bdim..(r + 1) * bdim];
+        for (j, &aj) in a[r * adim..(r + 1) * adim].iter().enumerate() {
+            for (o, &bv) in out[j * bdim..(j + 1) * bdim].iter_mut().zip(br) {
+                *o += aj * bv;
+            }
         }
     }
 }
@@ -204,4 +319,61 @@ pub fn transpose(m: &[f64], rows: usize, cols: usize) -> Vec<f64> {
         }
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::seed;
+
+    fn random(n: usize, s: u64) -> Vec<f64> {
+        let mut rng = seed::rng(s);
+        (0..n).map(|_| seed::uniform(&mut rng, -1.0, 1.0)).collect()
+    }
+
+    #[test]
+    fn blocked_and_dispatched_kernels_give_the_row_by_row_bits() {
+        for (rows, kdim, width) in [(1, 3, 2), (7, 32, 32), (9, 4, 32), (13, 32, 3), (4, 5, 17)] {
+            let a = random(rows * kdim, 1);
+            let m = random(kdim * width, 2);
+            let start = random(rows * width, 3);
+            let mut reference = start.clone();
+            for r in 0..rows {
+                for k in 0..kdim {
+                    for j in 0..width {
+                        reference[r * width + j] += a[r * kdim + k] * m[k * width + j];
+                    }
+                }
+            }
+            let mut blocked = start.clone();
+            gemm_acc(&mut blocked, &a, kdim, &m, width);
+            let mut portable = start.clone();
+            gemm_acc_portable(&mut portable, &a, kdim, &m, width);
+            assert_eq!(blocked, reference);
+            assert_eq!(portable, reference);
+            let mut rowwise = start.clone();
+            for r in 0..rows {
+                axpy_rows(
+                    &mut rowwise[r * width..(r + 1) * width],
+                    &a[r * kdim..(r + 1) * kdim],
+                    &m,
+                    width,
+                );
+            }
+            assert_eq!(rowwise, reference);
+            // The transposed product against its definition.
+            let b = random(rows * width, 4);
+            let mut tn = vec![0.0; kdim * width];
+            gemm_tn_acc(&mut tn, &a, kdim, &b, width);
+            let mut tn_ref = vec![0.0; kdim * width];
+            for r in 0..rows {
+                for j in 0..kdim {
+                    for c in 0..width {
+                        tn_ref[j * width + c] += a[r * kdim + j] * b[r * width + c];
+                    }
+                }
+            }
+            assert_eq!(tn, tn_ref);
+        }
+    }
 }

@@ -15,9 +15,9 @@
 //! `jvp` runs forward mode through time; `vjp` is back-propagation through each
 //! whole episode.
 
-use super::dense::{axpy_rows, transpose};
+use super::dense::{axpy_rows, gemm_acc, gemm_tn_acc, transpose};
 use super::{Cache, Distribution, EpisodeBatch, PolicyNetwork};
-use crate::math::{exp_fast, tanh};
+use crate::math::{exp_fast, tanh_fast as tanh};
 use crate::seed::{self, stream};
 
 #[derive(Clone, Debug)]
@@ -158,12 +158,19 @@ impl PolicyNetwork for CategoricalGru {
         let p = self.blocks(params);
         let d = self.blocks(direction);
         let (n, k, i) = (self.hidden, self.choices, self.input_size());
-        let dwxt = transpose(d.wx, 3 * n, i);
+        let steps = batch.steps();
         let wht = transpose(p.wh, 3 * n, n);
-        let dwht = transpose(d.wh, 3 * n, n);
-        let wot = transpose(p.wo, k, n);
-        let dwot = transpose(d.wo, k, n);
-        let mut out = Vec::with_capacity(batch.steps() * k);
+        // The parts that do not depend on the recurrence, for all steps at once:
+        // d a_x = dW_x x + db, and the dW_h h part of d a_h.
+        let mut dax = Vec::with_capacity(steps * 3 * n);
+        for _ in 0..steps {
+            dax.extend_from_slice(d.b);
+        }
+        gemm_acc(&mut dax, &cache[6], i, &transpose(d.wx, 3 * n, i), 3 * n);
+        let mut dah = vec![0.0; steps * 3 * n];
+        gemm_acc(&mut dah, &cache[0], n, &transpose(d.wh, 3 * n, n), 3 * n);
+        // The recurrence: dh_t feeds d a_h of step t + 1 through W_h.
+        let mut dhn_all = vec![0.0; steps * n];
         for ep in batch.episodes() {
             let mut dh = d.h0.to_vec();
             for t in ep {
@@ -174,15 +181,10 @@ impl PolicyNetwork for CategoricalGru {
                     &cache[3][t * n..(t + 1) * n],
                 );
                 let ah = &cache[4][t * 3 * n..(t + 1) * 3 * n];
-                let hn = &cache[5][t * n..(t + 1) * n];
-                let x = &cache[6][t * i..(t + 1) * i];
-                // d a_x = dW_x x + db;  d a_h = dW_h h + W_h dh
-                let mut dax = d.b.to_vec();
-                axpy_rows(&mut dax, x, &dwxt, 3 * n);
-                let mut dah = vec![0.0; 3 * n];
-                axpy_rows(&mut dah, h, &dwht, 3 * n);
-                axpy_rows(&mut dah, &dh, &wht, 3 * n);
-                let mut dhn = vec![0.0; n];
+                let dax = &dax[t * 3 * n..(t + 1) * 3 * n];
+                let dah = &mut dah[t * 3 * n..(t + 1) * 3 * n];
+                axpy_rows(dah, &dh, &wht, 3 * n);
+                let dhn = &mut dhn_all[t * n..(t + 1) * n];
                 for j in 0..n {
                     let dr = r[j] * (1.0 - r[j]) * (dax[j] + dah[j]);
                     let du = u[j] * (1.0 - u[j]) * (dax[n + j] + dah[n + j]);
@@ -190,13 +192,16 @@ impl PolicyNetwork for CategoricalGru {
                         * (dax[2 * n + j] + dr * ah[2 * n + j] + r[j] * dah[2 * n + j]);
                     dhn[j] = -du * h[j] + (1.0 - u[j]) * dh[j] + du * c[j] + u[j] * dc;
                 }
-                let mut dl = d.bo.to_vec();
-                axpy_rows(&mut dl, hn, &dwot, k);
-                axpy_rows(&mut dl, &dhn, &wot, k);
-                out.extend_from_slice(&dl);
-                dh = dhn;
+                dh.copy_from_slice(dhn);
             }
         }
+        // d logits = dW_o h' + db_o + W_o dh', for all steps at once.
+        let mut out = Vec::with_capacity(steps * k);
+        for _ in 0..steps {
+            out.extend_from_slice(d.bo);
+        }
+        gemm_acc(&mut out, &cache[5], n, &transpose(d.wo, k, n), k);
+        gemm_acc(&mut out, &dhn_all, n, &transpose(p.wo, k, n), k);
         out
     }
 
@@ -209,12 +214,21 @@ impl PolicyNetwork for CategoricalGru {
     ) -> Vec<f64> {
         let p = self.blocks(params);
         let (n, k, i) = (self.hidden, self.choices, self.input_size());
+        let steps = batch.steps();
         let mut grad = vec![0.0; self.parameter_count()];
         let sizes = [3 * n * i, 3 * n, 3 * n * n, n, k * n, k];
         let mut offsets = [0usize; 7];
         for (j, s) in sizes.iter().enumerate() {
             offsets[j + 1] = offsets[j] + s;
         }
+        // What the outputs send back to each h', for all steps at once: g W_o.
+        let mut gh_out = vec![0.0; steps * n];
+        gemm_acc(&mut gh_out, output_grad, k, p.wo, n);
+        // Back-propagation through time, episode by episode; only the recurrence
+        // (g a_h W_h into the previous step) is sequential.
+        let mut gax_all = vec![0.0; steps * 3 * n];
+        let mut gah_all = vec![0.0; steps * 3 * n];
+        let mut gh = vec![0.0; n];
         for ep in batch.episodes() {
             let mut gh_next = vec![0.0; n];
             for t in ep.clone().rev() {
@@ -225,25 +239,13 @@ impl PolicyNetwork for CategoricalGru {
                     &cache[3][t * n..(t + 1) * n],
                 );
                 let ah = &cache[4][t * 3 * n..(t + 1) * 3 * n];
-                let hn = &cache[5][t * n..(t + 1) * n];
-                let x = &cache[6][t * i..(t + 1) * i];
-                let gl = &output_grad[t * k..(t + 1) * k];
-                // Output layer.
-                for (a, &g) in gl.iter().enumerate() {
-                    for (w, &hv) in grad[offsets[4] + a * n..offsets[4] + (a + 1) * n]
-                        .iter_mut()
-                        .zip(hn)
-                    {
-                        *w += g * hv;
-                    }
-                    grad[offsets[5] + a] += g;
+                for j in 0..n {
+                    gh[j] = gh_next[j] + gh_out[t * n + j];
                 }
-                let mut gh = gh_next.clone();
-                axpy_rows(&mut gh, gl, p.wo, n);
-                // Through h' = (1 - u) h + u c.
-                let mut gax = vec![0.0; 3 * n];
-                let mut gah = vec![0.0; 3 * n];
+                let gax = &mut gax_all[t * 3 * n..(t + 1) * 3 * n];
+                let gah = &mut gah_all[t * 3 * n..(t + 1) * 3 * n];
                 let mut gh_prev = vec![0.0; n];
+                // Through h' = (1 - u) h + u c and the gates.
                 for j in 0..n {
                     let gu = gh[j] * (c[j] - h[j]);
                     let gc = gh[j] * u[j];
@@ -259,27 +261,46 @@ impl PolicyNetwork for CategoricalGru {
                     gah[n + j] = gau;
                     gah[2 * n + j] = gac * r[j];
                 }
-                for (row, &g) in gax.iter().enumerate() {
-                    for (w, &xv) in grad[offsets[0] + row * i..offsets[0] + (row + 1) * i]
-                        .iter_mut()
-                        .zip(x)
-                    {
-                        *w += g * xv;
-                    }
-                    grad[offsets[1] + row] += g;
-                }
-                for (row, &g) in gah.iter().enumerate() {
-                    for (w, &hv) in grad[offsets[2] + row * n..offsets[2] + (row + 1) * n]
-                        .iter_mut()
-                        .zip(h)
-                    {
-                        *w += g * hv;
-                    }
-                }
-                axpy_rows(&mut gh_prev, &gah, p.wh, n);
+                axpy_rows(&mut gh_prev, gah, p.wh, n);
                 gh_next = gh_prev;
             }
             for (g, v) in grad[offsets[3]..offsets[4]].iter_mut().zip(&gh_next) {
+                *g += v;
+            }
+        }
+        // The weight gradients, for all steps at once.
+        gemm_tn_acc(
+            &mut grad[offsets[0]..offsets[1]],
+            &gax_all,
+            3 * n,
+            &cache[6],
+            i,
+        );
+        gemm_tn_acc(
+            &mut grad[offsets[2]..offsets[3]],
+            &gah_all,
+            3 * n,
+            &cache[0],
+            n,
+        );
+        gemm_tn_acc(
+            &mut grad[offsets[4]..offsets[5]],
+            output_grad,
+            k,
+            &cache[5],
+            n,
+        );
+        for t in 0..steps {
+            for (g, v) in grad[offsets[1]..offsets[2]]
+                .iter_mut()
+                .zip(&gax_all[t * 3 * n..(t + 1) * 3 * n])
+            {
+                *g += v;
+            }
+            for (g, v) in grad[offsets[5]..offsets[6]]
+                .iter_mut()
+                .zip(&output_grad[t * k..(t + 1) * k])
+            {
                 *g += v;
             }
         }

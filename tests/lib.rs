@@ -54,23 +54,28 @@ pub fn run_ok(name: &str, args: &[&str]) -> String {
     String::from_utf8(out.stdout).expect("utf-8 output")
 }
 
+/// Runs `learner train-basis` on `configs/<config>` into `out`.
+pub fn train_basis(config: &str, out: &Path) {
+    let cfg = workspace().join("configs").join(config);
+    run_ok(
+        "learner",
+        &[
+            "train-basis",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+}
+
 /// The Car-SD basis policies of `configs/car_sd.toml`, trained once per test process
-/// (by the real `learner train-basis`) into a directory that lives as long as it.
+/// into a directory that lives as long as it.
 pub fn car_sd_basis() -> &'static Path {
     static DIR: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
     DIR.get_or_init(|| {
         let dir = tempfile::tempdir().expect("temp dir");
-        let cfg = workspace().join("configs/car_sd.toml");
-        run_ok(
-            "learner",
-            &[
-                "train-basis",
-                "--config",
-                cfg.to_str().unwrap(),
-                "--out",
-                dir.path().to_str().unwrap(),
-            ],
-        );
+        train_basis("car_sd.toml", dir.path());
         dir
     })
     .path()

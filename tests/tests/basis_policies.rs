@@ -4,22 +4,12 @@
 //! SPEC's bound; the region-matched composition reaches the goal in >= 90%.
 //! These run the example configs with their full training budgets.
 
-use metapolicy_tests::{run_ok, workspace};
+use metapolicy_tests::train_basis;
 use serde_json::Value;
 
 fn train(config: &str) -> Value {
     let out = tempfile::tempdir().unwrap();
-    let cfg = workspace().join("configs").join(config);
-    run_ok(
-        "learner",
-        &[
-            "train-basis",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.path().to_str().unwrap(),
-        ],
-    );
+    train_basis(config, out.path());
     let summary: Value =
         serde_json::from_slice(&std::fs::read(out.path().join("summary.json")).unwrap()).unwrap();
     // Every policy named in the summary was written and loads.

@@ -37,6 +37,29 @@ struct Blocks<'a> {
     bo: &'a [f64],
 }
 
+/// What `forward` kept of step t: the state before it, the gates, the candidate and
+/// W_h h (the cache rows of step t).
+struct StepCache<'a> {
+    h: &'a [f64],
+    r: &'a [f64],
+    u: &'a [f64],
+    c: &'a [f64],
+    ah: &'a [f64],
+}
+
+impl<'a> StepCache<'a> {
+    fn at(cache: &'a Cache, t: usize, n: usize) -> Self {
+        let row = |k: usize| &cache[k][t * n..(t + 1) * n];
+        StepCache {
+            h: row(0),
+            r: row(1),
+            u: row(2),
+            c: row(3),
+            ah: &cache[4][t * 3 * n..(t + 1) * 3 * n],
+        }
+    }
+}
+
 #[inline]
 fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + exp_fast(-x))
@@ -174,13 +197,7 @@ impl PolicyNetwork for CategoricalGru {
         for ep in batch.episodes() {
             let mut dh = d.h0.to_vec();
             for t in ep {
-                let (h, r, u, c) = (
-                    &cache[0][t * n..(t + 1) * n],
-                    &cache[1][t * n..(t + 1) * n],
-                    &cache[2][t * n..(t + 1) * n],
-                    &cache[3][t * n..(t + 1) * n],
-                );
-                let ah = &cache[4][t * 3 * n..(t + 1) * 3 * n];
+                let StepCache { h, r, u, c, ah } = StepCache::at(cache, t, n);
                 let dax = &dax[t * 3 * n..(t + 1) * 3 * n];
                 let dah = &mut dah[t * 3 * n..(t + 1) * 3 * n];
                 axpy_rows(dah, &dh, &wht, 3 * n);
@@ -232,13 +249,7 @@ impl PolicyNetwork for CategoricalGru {
         for ep in batch.episodes() {
             let mut gh_next = vec![0.0; n];
             for t in ep.clone().rev() {
-                let (h, r, u, c) = (
-                    &cache[0][t * n..(t + 1) * n],
-                    &cache[1][t * n..(t + 1) * n],
-                    &cache[2][t * n..(t + 1) * n],
-                    &cache[3][t * n..(t + 1) * n],
-                );
-                let ah = &cache[4][t * 3 * n..(t + 1) * 3 * n];
+                let StepCache { h, r, u, c, ah } = StepCache::at(cache, t, n);
                 for j in 0..n {
                     gh[j] = gh_next[j] + gh_out[t * n + j];
                 }

@@ -339,7 +339,8 @@ pub fn run(config_path: &Path, resume: bool, stop: Arc<AtomicBool>) -> Result<Ru
         }
     };
 
-    let scheduler = EpisodeScheduler::new();
+    // Local workers do not stall; the timeout matters for remote ones.
+    let scheduler = EpisodeScheduler::new(std::time::Duration::from_secs(600));
     let basis = Arc::new(basis);
     let workers = start_local_workers(&cfg, &scheduler, domain.as_ref(), &network, &basis);
     let result = train_loop(
@@ -462,7 +463,7 @@ fn start_local_workers(
             std::thread::Builder::new()
                 .name(format!("local-worker-{w}"))
                 .spawn(move || {
-                    while let Some(a) = scheduler.next_assignment() {
+                    while let Some(a) = scheduler.next_assignment(w as u64) {
                         let controller = if meta {
                             Controller::Meta { basis: &basis }
                         } else {

@@ -7,11 +7,20 @@
 //! order*, whose steps reach `batch_size`. Episodes finished beyond that prefix are
 //! dropped. So the batch depends only on (weights, run seed, iteration), never on how
 //! many workers ran, which one ran what, or in which order results arrived.
+//!
+//! Faults: an episode handed out and not back within `timeout`, or held by a worker
+//! reported lost, goes to the next worker that asks (lowest index first). If the
+//! first holder answers after all, the first result in wins; both are the same
+//! trajectory anyway, since an episode is a function of its seed and the weights.
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
 
 use common::rollout::Trajectory;
+
+/// Who asks for work: local workers and remote sessions each have an id.
+pub type WorkerId = u64;
 
 /// One episode to simulate.
 #[derive(Clone, Debug)]
@@ -26,10 +35,17 @@ pub struct EpisodeAssignment {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Submission {
     Accepted,
-    /// Of another iteration or weight version: dropped.
+    /// Of another iteration or weight version, or after the batch was complete:
+    /// dropped.
     Stale,
     /// The episode was already in (a straggler's duplicate): the first result wins.
     Duplicate,
+}
+
+/// An episode out with a worker.
+struct InFlight {
+    worker: WorkerId,
+    deadline: Instant,
 }
 
 #[derive(Default)]
@@ -39,8 +55,34 @@ struct Iteration {
     params: Arc<Vec<f64>>,
     batch_size: usize,
     next_episode: u64,
+    in_flight: BTreeMap<u64, InFlight>,
     results: BTreeMap<u64, Trajectory>,
     complete: bool,
+}
+
+impl Iteration {
+    /// The lowest episode whose holder timed out or was lost, if any.
+    fn overdue(&self, now: Instant) -> Option<u64> {
+        self.in_flight
+            .iter()
+            .find(|(_, f)| f.deadline <= now)
+            .map(|(&e, _)| e)
+    }
+
+    /// Whether the contiguous prefix 0..m of results holds `batch_size` steps.
+    fn prefix_complete(&self) -> bool {
+        let mut steps = 0;
+        for (i, (&e, t)) in self.results.iter().enumerate() {
+            if e != i as u64 {
+                return false;
+            }
+            steps += t.len();
+            if steps >= self.batch_size {
+                return true;
+            }
+        }
+        false
+    }
 }
 
 #[derive(Default)]
@@ -52,15 +94,20 @@ struct State {
 }
 
 /// Hands out episodes and assembles batches; shared by the learner and its workers.
-#[derive(Default)]
 pub struct EpisodeScheduler {
     state: Mutex<State>,
     changed: Condvar,
+    timeout: Duration,
 }
 
 impl EpisodeScheduler {
-    pub fn new() -> Arc<Self> {
-        Arc::new(Self::default())
+    /// A scheduler that reassigns an episode not back within `timeout`.
+    pub fn new(timeout: Duration) -> Arc<Self> {
+        Arc::new(EpisodeScheduler {
+            state: Mutex::default(),
+            changed: Condvar::new(),
+            timeout,
+        })
     }
 
     /// Starts collecting the batch of `iteration` with weights `version`.
@@ -82,16 +129,28 @@ impl EpisodeScheduler {
         self.changed.notify_all();
     }
 
-    /// The next episode to simulate; waits while there is none; `None` once closed.
-    pub fn next_assignment(&self) -> Option<EpisodeAssignment> {
+    /// The next episode for `worker`: an overdue one first, else the next index.
+    /// Waits while there is none; `None` once the scheduler is closed.
+    pub fn next_assignment(&self, worker: WorkerId) -> Option<EpisodeAssignment> {
         let mut s = self.state.lock().expect("scheduler lock");
         loop {
             if s.closed {
                 return None;
             }
+            let timeout = self.timeout;
             if let Some(it) = s.current.as_mut().filter(|it| !it.complete) {
-                let episode = it.next_episode;
-                it.next_episode += 1;
+                let now = Instant::now();
+                let episode = it.overdue(now).unwrap_or_else(|| {
+                    it.next_episode += 1;
+                    it.next_episode - 1
+                });
+                it.in_flight.insert(
+                    episode,
+                    InFlight {
+                        worker,
+                        deadline: now + timeout,
+                    },
+                );
                 return Some(EpisodeAssignment {
                     iteration: it.iteration,
                     version: it.version,
@@ -115,23 +174,26 @@ impl EpisodeScheduler {
         if it.results.contains_key(&assignment.episode) {
             return Submission::Duplicate;
         }
+        it.in_flight.remove(&assignment.episode);
         it.results.insert(assignment.episode, trajectory);
-        // Complete once the contiguous prefix 0..m holds batch_size steps.
-        let mut steps = 0;
-        for (i, (&e, t)) in it.results.iter().enumerate() {
-            if e != i as u64 {
-                break;
-            }
-            steps += t.len();
-            if steps >= it.batch_size {
-                it.complete = true;
-                break;
-            }
-        }
-        if it.complete {
+        if it.prefix_complete() {
+            it.complete = true;
             self.changed.notify_all();
         }
         Submission::Accepted
+    }
+
+    /// `worker` is gone (its connection dropped, or it sent bad data): its episodes
+    /// become overdue at once.
+    pub fn worker_lost(&self, worker: WorkerId) {
+        let mut s = self.state.lock().expect("scheduler lock");
+        if let Some(it) = s.current.as_mut() {
+            let now = Instant::now();
+            for f in it.in_flight.values_mut().filter(|f| f.worker == worker) {
+                f.deadline = now;
+            }
+        }
+        self.changed.notify_all();
     }
 
     /// Reports that an episode could not be simulated (a bug or a bad experiment).
@@ -169,5 +231,126 @@ impl EpisodeScheduler {
         let mut s = self.state.lock().expect("scheduler lock");
         s.closed = true;
         self.changed.notify_all();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A trajectory of `len` steps whose first reward tags it with `episode`.
+    fn traj(episode: u64, len: usize) -> Trajectory {
+        let mut rewards = vec![0.0; len];
+        rewards[0] = episode as f64;
+        Trajectory {
+            obs_dim: 1,
+            observations: vec![0.0; len],
+            choices: vec![0; len],
+            rewards,
+            ..Default::default()
+        }
+    }
+
+    fn tags(batch: &[Trajectory]) -> Vec<u64> {
+        batch.iter().map(|t| t.rewards[0] as u64).collect()
+    }
+
+    #[test]
+    fn the_batch_is_the_index_ordered_prefix_whatever_the_arrival_order() {
+        let s = EpisodeScheduler::new(Duration::from_secs(60));
+        s.begin_iteration(0, 0, Arc::new(vec![]), 25);
+        let a: Vec<_> = (0..5).map(|w| s.next_assignment(w).unwrap()).collect();
+        assert_eq!(
+            a.iter().map(|a| a.episode).collect::<Vec<_>>(),
+            vec![0, 1, 2, 3, 4]
+        );
+        // Episodes 4, 2, 3 and 1 arrive first; 0 last. 10 steps each: 0..3 is enough.
+        for &e in &[4, 2, 3, 1] {
+            assert_eq!(s.submit(&a[e], traj(e as u64, 10)), Submission::Accepted);
+        }
+        assert_eq!(s.submit(&a[0], traj(0, 10)), Submission::Accepted);
+        assert_eq!(tags(&s.wait_for_batch().unwrap()), vec![0, 1, 2]);
+    }
+
+    #[test]
+    fn stale_and_duplicate_results_are_dropped() {
+        let s = EpisodeScheduler::new(Duration::from_secs(60));
+        s.begin_iteration(3, 3, Arc::new(vec![]), 5);
+        let a = s.next_assignment(0).unwrap();
+        let old = EpisodeAssignment {
+            iteration: 2,
+            version: 2,
+            ..a.clone()
+        };
+        assert_eq!(s.submit(&old, traj(9, 5)), Submission::Stale);
+        let other_version = EpisodeAssignment {
+            version: 7,
+            ..a.clone()
+        };
+        assert_eq!(s.submit(&other_version, traj(9, 5)), Submission::Stale);
+        let b = s.next_assignment(1).unwrap();
+        assert_eq!(s.submit(&b, traj(1, 2)), Submission::Accepted);
+        assert_eq!(s.submit(&b, traj(99, 2)), Submission::Duplicate);
+        assert_eq!(s.submit(&a, traj(0, 5)), Submission::Accepted);
+        assert_eq!(tags(&s.wait_for_batch().unwrap()), vec![0]);
+        // After completion everything else is stale.
+        assert_eq!(s.submit(&b, traj(1, 2)), Submission::Stale);
+    }
+
+    #[test]
+    fn a_lost_workers_episode_goes_to_the_next_worker_that_asks() {
+        let s = EpisodeScheduler::new(Duration::from_secs(60));
+        s.begin_iteration(0, 0, Arc::new(vec![]), 20);
+        let lost = s.next_assignment(7).unwrap();
+        let kept = s.next_assignment(8).unwrap();
+        assert_eq!((lost.episode, kept.episode), (0, 1));
+        s.worker_lost(7);
+        let again = s.next_assignment(8).unwrap();
+        assert_eq!(
+            again.episode, 0,
+            "the lost episode is handed out again first"
+        );
+        assert_eq!(s.next_assignment(8).unwrap().episode, 2);
+        s.submit(&kept, traj(1, 10));
+        s.submit(&again, traj(0, 10));
+        // The lost worker's late answer changes nothing.
+        assert_eq!(s.submit(&lost, traj(0, 10)), Submission::Stale);
+        assert_eq!(tags(&s.wait_for_batch().unwrap()), vec![0, 1]);
+    }
+
+    #[test]
+    fn an_episode_not_back_in_time_is_reassigned_and_the_first_result_wins() {
+        let s = EpisodeScheduler::new(Duration::from_millis(20));
+        s.begin_iteration(0, 0, Arc::new(vec![]), 10);
+        let slow = s.next_assignment(1).unwrap();
+        std::thread::sleep(Duration::from_millis(40));
+        let fast = s.next_assignment(2).unwrap();
+        assert_eq!(
+            fast.episode, slow.episode,
+            "the overdue episode is reassigned"
+        );
+        assert_eq!(s.submit(&slow, traj(0, 10)), Submission::Accepted);
+        assert_eq!(s.submit(&fast, traj(0, 10)), Submission::Stale);
+        assert_eq!(tags(&s.wait_for_batch().unwrap()), vec![0]);
+    }
+
+    #[test]
+    fn close_releases_waiting_workers() {
+        let s = EpisodeScheduler::new(Duration::from_secs(60));
+        let waiter = {
+            let s = s.clone();
+            std::thread::spawn(move || s.next_assignment(0))
+        };
+        std::thread::sleep(Duration::from_millis(20));
+        s.close();
+        assert!(waiter.join().unwrap().is_none());
+    }
+
+    #[test]
+    fn a_failure_ends_the_wait_for_a_batch() {
+        let s = EpisodeScheduler::new(Duration::from_secs(60));
+        s.begin_iteration(0, 0, Arc::new(vec![]), 10);
+        s.fail("episode 3: boom".into());
+        assert_eq!(s.wait_for_batch().unwrap_err(), "episode 3: boom");
     }
 }

@@ -123,6 +123,29 @@ impl Default for TrpoConfig {
     }
 }
 
+/// The rollout service for remote workers: the `[service]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServiceConfig {
+    /// Address to serve workers on; with `train.local_workers = 0` it defaults to
+    /// 0.0.0.0:50051, otherwise no service runs unless it is set.
+    pub listen: Option<String>,
+    /// With no local workers, training waits until this many workers are connected.
+    pub min_workers: usize,
+    /// An episode not back within this many seconds goes to another worker.
+    pub episode_timeout_seconds: f64,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        ServiceConfig {
+            listen: None,
+            min_workers: 1,
+            episode_timeout_seconds: 30.0,
+        }
+    }
+}
+
 /// Where a run writes: the `[run]` section.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -150,6 +173,8 @@ pub struct ExperimentConfig {
     pub trpo: TrpoConfig,
     #[serde(default)]
     pub run: RunConfig,
+    #[serde(default)]
+    pub service: ServiceConfig,
 }
 
 impl ExperimentConfig {
@@ -230,6 +255,22 @@ impl ExperimentConfig {
             return Err(Error::invalid(
                 "trpo.cg_damping",
                 format!("must be >= 0, got {}", self.trpo.cg_damping),
+            ));
+        }
+        if let Some(addr) = &self.service.listen
+            && addr.parse::<std::net::SocketAddr>().is_err()
+        {
+            return Err(Error::invalid(
+                "service.listen",
+                format!("`{addr}` is not an address like 127.0.0.1:50051"),
+            ));
+        }
+        if !(self.service.episode_timeout_seconds.is_finite()
+            && self.service.episode_timeout_seconds > 0.0)
+        {
+            return Err(Error::invalid(
+                "service.episode_timeout_seconds",
+                "must be positive",
             ));
         }
         if !t.initial_log_std.is_finite() {

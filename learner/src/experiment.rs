@@ -20,7 +20,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use common::config::{ExperimentConfig, PolicyKind, write_atomically};
 use common::domains::{ActionSpace, Domain};
-use common::networks::{EpisodeBatch, NetworkKind, PolicyNetwork};
+use common::networks::{EpisodeBatch, PolicyNetwork};
 use common::policies::Policy;
 use common::policies::file::{PolicyFile, PolicyParameters};
 use common::policies::network::{Architecture, NetworkParameters};
@@ -63,39 +63,6 @@ struct Checkpoint {
     baseline: LinearFeatureBaseline,
     env_steps: u64,
     elapsed_seconds: f64,
-}
-
-/// The network an experiment trains.
-pub fn architecture(
-    cfg: &ExperimentConfig,
-    obs_dim: usize,
-    action_space: &ActionSpace,
-    basis: usize,
-) -> Architecture {
-    let t = &cfg.train;
-    let choices = match (t.policy, action_space) {
-        (PolicyKind::Meta, _) => Some(basis),
-        (PolicyKind::New, ActionSpace::Discrete { n }) => Some(*n),
-        (PolicyKind::New, ActionSpace::Continuous { .. }) => None,
-    };
-    match (choices, t.network, action_space) {
-        (Some(choices), NetworkKind::Mlp, _) => Architecture::CategoricalMlp {
-            obs_dim,
-            hidden: t.hidden_sizes.clone(),
-            choices,
-        },
-        (Some(choices), NetworkKind::Gru, _) => Architecture::CategoricalGru {
-            obs_dim,
-            hidden: t.gru_hidden,
-            choices,
-        },
-        (None, _, ActionSpace::Continuous { dim, .. }) => Architecture::GaussianMlp {
-            obs_dim,
-            hidden: t.hidden_sizes.clone(),
-            dim: *dim,
-        },
-        (None, _, ActionSpace::Discrete { .. }) => unreachable!("discrete spaces have choices"),
-    }
 }
 
 /// The run directory: `[run] dir`, else `runs/<config stem>-seed<seed>`.
@@ -302,7 +269,8 @@ pub fn run(config_path: &Path, resume: bool, stop: Arc<AtomicBool>) -> Result<Ru
             Ok(p)
         })
         .collect::<Result<_>>()?;
-    let arch = architecture(&cfg, domain.obs_dim(), domain.action_space(), basis.len());
+    let arch =
+        Architecture::for_experiment(&cfg, domain.obs_dim(), domain.action_space(), basis.len());
     let network: Arc<dyn PolicyNetwork> = Arc::from(arch.build());
 
     let checkpoint_path = dir.join("checkpoints").join("latest.json");
@@ -339,9 +307,11 @@ pub fn run(config_path: &Path, resume: bool, stop: Arc<AtomicBool>) -> Result<Ru
         }
     };
 
-    // Local workers do not stall; the timeout matters for remote ones.
-    let scheduler = EpisodeScheduler::new(std::time::Duration::from_secs(600));
+    let scheduler = EpisodeScheduler::new(std::time::Duration::from_secs_f64(
+        cfg.service.episode_timeout_seconds,
+    ));
     let basis = Arc::new(basis);
+    let server = start_service(&cfg, &scheduler, domain.as_ref(), &arch, &basis_files)?;
     let workers = start_local_workers(&cfg, &scheduler, domain.as_ref(), &network, &basis);
     let result = train_loop(
         &cfg,
@@ -355,6 +325,9 @@ pub fn run(config_path: &Path, resume: bool, stop: Arc<AtomicBool>) -> Result<Ru
     scheduler.close();
     for w in workers {
         let _ = w.join();
+    }
+    if let Some(server) = server {
+        server.stop();
     }
     let mut summary = result?;
     if state.iteration == cfg.train.iterations {
@@ -448,6 +421,65 @@ fn truncate_progress(path: &Path, iterations: usize) -> Result<()> {
     Ok(())
 }
 
+/// Starts the rollout service when the config asks for one (or has no local
+/// workers), and waits for `service.min_workers` when there are no local workers.
+fn start_service(
+    cfg: &ExperimentConfig,
+    scheduler: &Arc<EpisodeScheduler>,
+    domain: &dyn Domain,
+    arch: &Architecture,
+    basis_files: &[PolicyFile],
+) -> Result<Option<crate::server::RunningServer>> {
+    let listen = match (&cfg.service.listen, cfg.train.local_workers) {
+        (Some(a), _) => a.clone(),
+        (None, 0) => "0.0.0.0:50051".to_string(),
+        (None, _) => return Ok(None),
+    };
+    let addr: std::net::SocketAddr = listen
+        .parse()
+        .with_context(|| format!("service.listen `{listen}`"))?;
+    let experiment = metapolicy_proto::Experiment {
+        config_toml: cfg.to_toml(),
+        basis_policies: basis_files.iter().map(PolicyFile::to_bytes).collect(),
+        run_seed: cfg.seed,
+        worker_id: 0,
+    };
+    let shape = crate::server::TrajectoryShape {
+        obs_dim: domain.obs_dim(),
+        choices: match network_action_space(arch) {
+            ActionSpace::Discrete { n } => Some(n),
+            ActionSpace::Continuous { .. } => None,
+        },
+        action_dim: match network_action_space(arch) {
+            ActionSpace::Continuous { dim, .. } => dim,
+            ActionSpace::Discrete { .. } => 0,
+        },
+        horizon: domain.horizon(),
+    };
+    let service = crate::server::RolloutService::new(
+        scheduler.clone(),
+        experiment,
+        shape,
+        cfg.train.local_workers as u64,
+    );
+    let connected = service.connected();
+    let server = crate::server::spawn_server(service, addr)
+        .with_context(|| format!("serving workers on {addr}"))?;
+    info!(addr = %server.addr, "serving rollout workers");
+    if cfg.train.local_workers == 0 {
+        info!(
+            min_workers = cfg.service.min_workers,
+            "no local workers: waiting for remote workers to connect"
+        );
+        while (connected.load(std::sync::atomic::Ordering::SeqCst) as usize)
+            < cfg.service.min_workers
+        {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+    Ok(Some(server))
+}
+
 fn start_local_workers(
     cfg: &ExperimentConfig,
     scheduler: &Arc<EpisodeScheduler>,
@@ -494,9 +526,6 @@ fn train_loop(
     checkpoint_path: &Path,
     stop: &AtomicBool,
 ) -> Result<RunSummary> {
-    if cfg.train.local_workers == 0 {
-        bail!("train.local_workers = 0 needs remote workers, which this learner cannot serve yet");
-    }
     let t = &cfg.train;
     let started = Instant::now() - std::time::Duration::from_secs_f64(state.elapsed_seconds);
     let (mut rollout_seconds, mut update_seconds) = (0.0, 0.0);

@@ -12,5 +12,6 @@ pub mod baseline;
 pub mod experiment;
 pub mod plots;
 pub mod scheduler;
+pub mod server;
 pub mod train_basis;
 pub mod trpo;

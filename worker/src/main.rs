@@ -1,9 +1,11 @@
 //! `worker`: runs rollouts for a learner, and `worker simulate` for scripting a domain.
 //!
-//! `worker simulate --domain FILE.toml [--seed S] [--actions 0,4,8]` resets the
+//! `worker --connect URL [--threads N] [--name NAME]` works for a learner (see
+//! `connect`). `worker simulate --domain FILE.toml [--seed S] [--actions 0,4,8]` resets the
 //! config's domain with seed S, applies the actions (from `--actions`, else one per
 //! line of standard input) and prints one JSON object per step.
 
+mod connect;
 mod simulate;
 
 use std::path::PathBuf;
@@ -13,9 +15,19 @@ use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(name = "worker", version, about = "metapolicy rollout worker")]
+#[command(args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    /// The learner to work for, e.g. http://127.0.0.1:50051.
+    #[arg(long)]
+    connect: Option<String>,
+    /// Episodes simulated at once.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// A name for the learner's logs.
+    #[arg(long, default_value = "worker")]
+    name: String,
 }
 
 #[derive(Subcommand)]
@@ -44,12 +56,19 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    let result = match cli.command {
-        Command::Simulate {
-            domain,
-            seed,
-            actions,
-        } => simulate::run(&domain, seed, actions.as_deref()),
+    let result = match (cli.command, cli.connect) {
+        (
+            Some(Command::Simulate {
+                domain,
+                seed,
+                actions,
+            }),
+            _,
+        ) => simulate::run(&domain, seed, actions.as_deref()),
+        (None, Some(url)) => connect::run(&url, cli.threads.clamp(1, 64), &cli.name),
+        (None, None) => Err(anyhow::anyhow!(
+            "nothing to do: give --connect URL or a subcommand (see --help)"
+        )),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

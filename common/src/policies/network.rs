@@ -4,12 +4,13 @@
 use serde::{Deserialize, Serialize};
 
 use super::{Memory, Policy};
+use crate::config::{ExperimentConfig, PolicyKind};
 use crate::domains::{Action, ActionSpace};
-use crate::networks::PolicyNetwork;
 use crate::networks::categorical_gru::CategoricalGru;
 use crate::networks::categorical_mlp::CategoricalMlp;
 use crate::networks::distributions::Distribution;
 use crate::networks::gaussian_mlp::GaussianMlp;
+use crate::networks::{NetworkKind, PolicyNetwork};
 use crate::seed::SimRng;
 
 /// The architecture of a trained network.
@@ -51,6 +52,41 @@ impl Architecture {
                 hidden,
                 dim,
             } => Box::new(GaussianMlp::new(*obs_dim, hidden, *dim, 0.0)),
+        }
+    }
+
+    /// The network an experiment trains: categorical over the basis policies for a
+    /// meta-policy, over the domain's actions for a new discrete policy, Gaussian for
+    /// a new continuous one.
+    pub fn for_experiment(
+        cfg: &ExperimentConfig,
+        obs_dim: usize,
+        action_space: &ActionSpace,
+        basis: usize,
+    ) -> Architecture {
+        let t = &cfg.train;
+        let choices = match (t.policy, action_space) {
+            (PolicyKind::Meta, _) => Some(basis),
+            (PolicyKind::New, ActionSpace::Discrete { n }) => Some(*n),
+            (PolicyKind::New, ActionSpace::Continuous { .. }) => None,
+        };
+        match (choices, t.network, action_space) {
+            (Some(choices), NetworkKind::Mlp, _) => Architecture::CategoricalMlp {
+                obs_dim,
+                hidden: t.hidden_sizes.clone(),
+                choices,
+            },
+            (Some(choices), NetworkKind::Gru, _) => Architecture::CategoricalGru {
+                obs_dim,
+                hidden: t.gru_hidden,
+                choices,
+            },
+            (None, _, ActionSpace::Continuous { dim, .. }) => Architecture::GaussianMlp {
+                obs_dim,
+                hidden: t.hidden_sizes.clone(),
+                dim: *dim,
+            },
+            (None, _, ActionSpace::Discrete { .. }) => unreachable!("discrete spaces have choices"),
         }
     }
 

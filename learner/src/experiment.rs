@@ -241,8 +241,18 @@ fn write_plots(
 }
 
 /// Runs (or, with `resume`, continues) the experiment of `config_path`.
-pub fn run(config_path: &Path, resume: bool, stop: Arc<AtomicBool>) -> Result<RunSummary> {
-    let cfg = ExperimentConfig::load(config_path)?;
+/// `listen`, when given, overrides `[service] listen`.
+pub fn run(
+    config_path: &Path,
+    resume: bool,
+    listen: Option<String>,
+    stop: Arc<AtomicBool>,
+) -> Result<RunSummary> {
+    let mut cfg = ExperimentConfig::load(config_path)?;
+    if let Some(addr) = listen {
+        cfg.service.listen = Some(addr);
+        cfg.validate().with_context(|| "--listen")?;
+    }
     let dir = run_dir(&cfg, config_path);
     std::fs::create_dir_all(dir.join("checkpoints"))
         .with_context(|| format!("creating run directory {}", dir.display()))?;
@@ -311,7 +321,14 @@ pub fn run(config_path: &Path, resume: bool, stop: Arc<AtomicBool>) -> Result<Ru
         cfg.service.episode_timeout_seconds,
     ));
     let basis = Arc::new(basis);
-    let server = start_service(&cfg, &scheduler, domain.as_ref(), &arch, &basis_files)?;
+    let server = start_service(
+        &cfg,
+        &scheduler,
+        domain.as_ref(),
+        &arch,
+        &basis_files,
+        &stop,
+    )?;
     let workers = start_local_workers(&cfg, &scheduler, domain.as_ref(), &network, &basis);
     let result = train_loop(
         &cfg,
@@ -429,6 +446,7 @@ fn start_service(
     domain: &dyn Domain,
     arch: &Architecture,
     basis_files: &[PolicyFile],
+    stop: &AtomicBool,
 ) -> Result<Option<crate::server::RunningServer>> {
     let listen = match (&cfg.service.listen, cfg.train.local_workers) {
         (Some(a), _) => a.clone(),
@@ -474,6 +492,10 @@ fn start_service(
         while (connected.load(std::sync::atomic::Ordering::SeqCst) as usize)
             < cfg.service.min_workers
         {
+            if stop.load(Ordering::SeqCst) {
+                server.stop();
+                bail!("stopped by a signal while waiting for workers");
+            }
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
     }

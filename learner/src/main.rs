@@ -30,6 +30,9 @@ struct Cli {
     /// Continue the run from its last checkpoint.
     #[arg(long)]
     resume: bool,
+    /// Serve remote workers on this address (overrides `[service] listen`).
+    #[arg(long)]
+    listen: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -53,7 +56,7 @@ fn main() -> ExitCode {
         (None, Some(config)) => {
             let stop = Arc::new(AtomicBool::new(false));
             watch_signals(stop.clone());
-            experiment::run(&config, cli.resume, stop).map(|_| ())
+            experiment::run(&config, cli.resume, cli.listen, stop).map(|_| ())
         }
         (None, None) => Err(anyhow::anyhow!(
             "nothing to do: give --config FILE (or a subcommand; see --help)"

@@ -134,6 +134,11 @@ pub struct ServiceConfig {
     pub min_workers: usize,
     /// An episode not back within this many seconds goes to another worker.
     pub episode_timeout_seconds: f64,
+    /// The shared token every worker must present; the environment variable
+    /// METAPOLICY_TOKEN overrides it. Never logged, never written to the run's
+    /// resolved config or sent to workers.
+    #[serde(skip_serializing)]
+    pub token: Option<String>,
 }
 
 impl Default for ServiceConfig {
@@ -142,6 +147,7 @@ impl Default for ServiceConfig {
             listen: None,
             min_workers: 1,
             episode_timeout_seconds: 30.0,
+            token: None,
         }
     }
 }

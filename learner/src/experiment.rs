@@ -474,11 +474,16 @@ fn start_service(
         },
         horizon: domain.horizon(),
     };
+    let token = std::env::var("METAPOLICY_TOKEN")
+        .ok()
+        .filter(|t| !t.is_empty())
+        .or_else(|| cfg.service.token.clone());
     let service = crate::server::RolloutService::new(
         scheduler.clone(),
         experiment,
         shape,
         cfg.train.local_workers as u64,
+        token,
     );
     let connected = service.connected();
     let server = crate::server::spawn_server(service, addr)

@@ -119,6 +119,8 @@ pub fn validate(
 
 /// The gRPC service.
 pub struct RolloutService {
+    /// The shared token workers must send as `authorization: Bearer <token>`.
+    token: Option<String>,
     scheduler: Arc<EpisodeScheduler>,
     experiment: Experiment,
     shape: TrajectoryShape,
@@ -133,8 +135,10 @@ impl RolloutService {
         experiment: Experiment,
         shape: TrajectoryShape,
         first_id: u64,
+        token: Option<String>,
     ) -> Self {
         RolloutService {
+            token,
             scheduler,
             experiment,
             shape,
@@ -147,6 +151,11 @@ impl RolloutService {
     pub fn connected(&self) -> Arc<AtomicU64> {
         self.connected.clone()
     }
+}
+
+/// Compares without an early exit, so timing does not reveal the token.
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
 /// Decrements the connected count and hands a worker's episodes back when its
@@ -172,6 +181,19 @@ impl Rollout for RolloutService {
         &self,
         request: Request<Streaming<WorkerMessage>>,
     ) -> Result<Response<Self::SessionStream>, Status> {
+        if let Some(token) = &self.token {
+            let presented = request
+                .metadata()
+                .get("authorization")
+                .and_then(|v| v.to_str().ok())
+                .and_then(|v| v.strip_prefix("Bearer "));
+            if !presented.is_some_and(|p| constant_time_eq(p.as_bytes(), token.as_bytes())) {
+                warn!(peer = ?request.remote_addr(), "refused a worker without the right token");
+                return Err(Status::unauthenticated(
+                    "missing or wrong token (worker --token or METAPOLICY_TOKEN)",
+                ));
+            }
+        }
         let mut inbound = request.into_inner();
         let register = match inbound.message().await? {
             Some(WorkerMessage {

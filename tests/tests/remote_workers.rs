@@ -95,3 +95,87 @@ fn two_remote_workers_give_the_local_runs_results() {
     );
     assert_eq!(final_parameters(&remote), final_parameters(&local));
 }
+
+#[test]
+fn workers_without_the_right_token_are_refused_with_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let run_dir = dir.path().join("auth");
+    let cfg = car_sd_meta_config(
+        dir.path(),
+        "auth",
+        1,
+        "iterations = 3\nlocal_workers = 0",
+        &run_dir,
+    );
+    let mut text = std::fs::read_to_string(&cfg).unwrap();
+    text.push_str(&format!(
+        "\n[service]\nlisten = \"127.0.0.1:{port}\"\nmin_workers = 1\ntoken = \"s3cret\"\n"
+    ));
+    std::fs::write(&cfg, text).unwrap();
+    let mut learner = Reaped(
+        Command::new(binary("learner"))
+            .args(["--config", cfg.to_str().unwrap()])
+            .env("RUST_LOG", "warn")
+            .env_remove("METAPOLICY_TOKEN")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let url = format!("http://127.0.0.1:{port}");
+    for args in [
+        vec!["--connect", &url],
+        vec!["--connect", &url, "--token", "guess"],
+    ] {
+        // The learner may still be loading: the worker retries connections, and exits
+        // (non-zero) once the learner answers and refuses it.
+        let out = Command::new(binary("worker"))
+            .args(&args)
+            .env("RUST_LOG", "warn")
+            .env_remove("METAPOLICY_TOKEN")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains("refused this worker") && err.contains("token"),
+            "{args:?}: {err}"
+        );
+        assert!(
+            !err.contains("s3cret"),
+            "the token must not be printed: {err}"
+        );
+    }
+    assert!(
+        learner.0.try_wait().unwrap().is_none(),
+        "the learner keeps waiting for a worker with the token"
+    );
+    let _worker = Reaped(
+        Command::new(binary("worker"))
+            .args(["--connect", &url])
+            .env("METAPOLICY_TOKEN", "s3cret")
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let status = loop {
+        if let Some(s) = learner.0.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the run with the right token did not finish"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(status.success());
+    let resolved = std::fs::read_to_string(run_dir.join("config.toml")).unwrap();
+    assert!(
+        !resolved.contains("s3cret"),
+        "the token must not be written to the run directory"
+    );
+}

@@ -29,7 +29,7 @@ const PROTOCOL_VERSION: u32 = 1;
 const MAX_MESSAGE_BYTES: usize = 16 << 20;
 
 /// Connects, works, and reconnects until a signal arrives.
-pub fn run(url: &str, threads: usize, name: &str) -> Result<()> {
+pub fn run(url: &str, threads: usize, name: &str, token: Option<&str>) -> Result<()> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -38,10 +38,14 @@ pub fn run(url: &str, threads: usize, name: &str) -> Result<()> {
         let mut backoff = Duration::from_millis(200);
         loop {
             tokio::select! {
-                result = session(url, threads, name) => match result {
+                result = session(url, threads, name, token) => match result {
                     Ok(()) => {
                         info!("the learner ended the session");
                         backoff = Duration::from_millis(200);
+                    }
+                    // Retrying cannot fix a refused token.
+                    Err(e) if e.downcast_ref::<tonic::Status>().is_some_and(|s| s.code() == tonic::Code::Unauthenticated) => {
+                        return Err(e.context(format!("the learner at {url} refused this worker")));
                     }
                     Err(e) => warn!(error = %format!("{e:#}"), retry_in = ?backoff, "session failed"),
                 },
@@ -80,7 +84,7 @@ struct Job {
 
 /// One session with the learner: register, receive the experiment, then run
 /// assignments until the stream ends.
-async fn session(url: &str, threads: usize, name: &str) -> Result<()> {
+async fn session(url: &str, threads: usize, name: &str, token: Option<&str>) -> Result<()> {
     let channel = tonic::transport::Endpoint::from_shared(url.to_string())
         .with_context(|| format!("`{url}` is not a learner URL"))?
         .connect_timeout(Duration::from_secs(5))
@@ -101,10 +105,18 @@ async fn session(url: &str, threads: usize, name: &str) -> Result<()> {
         })
         .await
         .map_err(|_| anyhow!("session closed"))?;
+    let mut request = tonic::Request::new(ReceiverStream::new(out_rx));
+    if let Some(t) = token {
+        let value = format!("Bearer {t}")
+            .parse()
+            .map_err(|_| anyhow!("the token has characters a header cannot carry"))?;
+        request.metadata_mut().insert("authorization", value);
+    }
+    // Keep the Status itself as the error, so the caller can tell a refusal apart.
     let mut inbound = client
-        .session(ReceiverStream::new(out_rx))
+        .session(request)
         .await
-        .context("opening a session")?
+        .map_err(anyhow::Error::new)?
         .into_inner();
 
     let experiment = match inbound.message().await? {

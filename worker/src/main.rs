@@ -25,6 +25,9 @@ struct Cli {
     /// Episodes simulated at once.
     #[arg(long, default_value_t = 1)]
     threads: usize,
+    /// The learner's shared token (default: the METAPOLICY_TOKEN environment variable).
+    #[arg(long)]
+    token: Option<String>,
     /// A name for the learner's logs.
     #[arg(long, default_value = "worker")]
     name: String,
@@ -65,7 +68,13 @@ fn main() -> ExitCode {
             }),
             _,
         ) => simulate::run(&domain, seed, actions.as_deref()),
-        (None, Some(url)) => connect::run(&url, cli.threads.clamp(1, 64), &cli.name),
+        (None, Some(url)) => {
+            let token = cli
+                .token
+                .or_else(|| std::env::var("METAPOLICY_TOKEN").ok())
+                .filter(|t| !t.is_empty());
+            connect::run(&url, cli.threads.clamp(1, 64), &cli.name, token.as_deref())
+        }
         (None, None) => Err(anyhow::anyhow!(
             "nothing to do: give --connect URL or a subcommand (see --help)"
         )),

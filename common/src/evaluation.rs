@@ -47,13 +47,14 @@ pub fn episode_seed(base: u64, i: usize) -> u64 {
 
 /// Runs `episodes` episodes of `run` (one per seed) on up to `threads` threads and
 /// returns the results in episode order.
-pub fn run_parallel<F>(episodes: usize, threads: usize, run: F) -> Result<Vec<EpisodeResult>>
+pub fn run_parallel<T, F>(episodes: usize, threads: usize, run: F) -> Result<Vec<T>>
 where
-    F: Fn(usize) -> Result<EpisodeResult> + Sync,
+    T: Send,
+    F: Fn(usize) -> Result<T> + Sync,
 {
     let threads = threads.clamp(1, episodes.max(1));
     let chunk = episodes.div_ceil(threads);
-    let parts: Vec<Result<Vec<EpisodeResult>>> = std::thread::scope(|scope| {
+    let parts: Vec<Result<Vec<T>>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads)
             .map(|t| {
                 let run = &run;

@@ -122,24 +122,26 @@ fn evaluate_final(
             common::evaluation::episode_seed(base, i),
         )?)
     };
-    let results = common::evaluation::run_parallel(
+    let trajectories = common::evaluation::run_parallel(
         EVALUATION_EPISODES,
         common::evaluation::available_threads(),
         |i| {
-            let t = run_one(i).map_err(|e| common::Error::Domain {
+            run_one(i).map_err(|e| common::Error::Domain {
                 domain: "evaluation",
                 message: e.to_string(),
-            })?;
-            Ok(common::policies::EpisodeResult {
-                undiscounted_return: t.undiscounted_return(),
-                steps: t.len(),
-                success: t.success,
             })
         },
     )?;
-    let map = (0..MAP_ROLLOUTS.min(EVALUATION_EPISODES))
-        .map(run_one)
-        .collect::<Result<Vec<_>>>()?;
+    let results: Vec<common::policies::EpisodeResult> = trajectories
+        .iter()
+        .map(|t| common::policies::EpisodeResult {
+            undiscounted_return: t.undiscounted_return(),
+            steps: t.len(),
+            success: t.success,
+        })
+        .collect();
+    // The map draws the first of the same episodes: no second simulation.
+    let map = trajectories.into_iter().take(MAP_ROLLOUTS).collect();
     Ok((
         common::evaluation::EvaluationSummary::from_results(&results),
         map,
@@ -310,7 +312,7 @@ pub fn run(
         writeln!(f, "{}", PROGRESS_COLUMNS.join(","))?;
         Checkpoint {
             iteration: 0,
-            params: network.initial_parameters(seed::derive(cfg.seed, &[stream::TRAINING])),
+            params: initial_parameters(&cfg, network.as_ref(), &arch),
             baseline: LinearFeatureBaseline::default(),
             env_steps: 0,
             elapsed_seconds: 0.0,
@@ -427,6 +429,23 @@ fn network_action_space(arch: &Architecture) -> ActionSpace {
             max_norm: f64::INFINITY,
         },
     }
+}
+
+/// The network's seeded initial parameters, with `train.initial_log_std` as the
+/// Gaussian policy's starting log standard deviations.
+fn initial_parameters(
+    cfg: &ExperimentConfig,
+    network: &dyn PolicyNetwork,
+    arch: &Architecture,
+) -> Vec<f64> {
+    let mut params = network.initial_parameters(seed::derive(cfg.seed, &[stream::TRAINING]));
+    if let Architecture::GaussianMlp { dim, .. } = arch {
+        let n = params.len();
+        params[n - dim..]
+            .iter_mut()
+            .for_each(|p| *p = cfg.train.initial_log_std);
+    }
+    params
 }
 
 /// Keeps the header and the first `iterations` rows of progress.csv.

@@ -139,7 +139,17 @@ pub struct ServiceConfig {
     /// resolved config or sent to workers.
     #[serde(skip_serializing)]
     pub token: Option<String>,
+    /// Most workers connected at once; more are refused (each holds a session).
+    pub max_workers: usize,
+    /// Both sides send a heartbeat this often; a peer silent for
+    /// `HEARTBEATS_MISSED_LIMIT` heartbeats is dropped (its episodes go to others).
+    pub heartbeat_seconds: f64,
+    /// Serve over TLS with this certificate; without it the service is plaintext.
+    pub tls: Option<TlsConfig>,
 }
+
+/// How many heartbeat periods of silence end a session, on either side.
+pub const HEARTBEATS_MISSED_LIMIT: u32 = 5;
 
 impl Default for ServiceConfig {
     fn default() -> Self {
@@ -148,8 +158,25 @@ impl Default for ServiceConfig {
             min_workers: 1,
             episode_timeout_seconds: 30.0,
             token: None,
+            max_workers: 256,
+            heartbeat_seconds: 2.0,
+            tls: None,
         }
     }
+}
+
+/// TLS for the rollout service: the `[service.tls]` section. Paths are relative to
+/// the config file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsConfig {
+    /// The server certificate chain (PEM).
+    pub cert: std::path::PathBuf,
+    /// The server's private key (PEM).
+    pub key: std::path::PathBuf,
+    /// When set, workers must present a client certificate signed by this CA (PEM).
+    #[serde(default)]
+    pub client_ca: Option<std::path::PathBuf>,
 }
 
 /// Where a run writes: the `[run]` section.
@@ -277,6 +304,26 @@ impl ExperimentConfig {
             return Err(Error::invalid(
                 "service.episode_timeout_seconds",
                 "must be positive",
+            ));
+        }
+        if self.service.max_workers == 0 || self.service.max_workers > 10_000 {
+            return Err(Error::invalid(
+                "service.max_workers",
+                format!(
+                    "must be between 1 and 10000, got {}",
+                    self.service.max_workers
+                ),
+            ));
+        }
+        if !(self.service.heartbeat_seconds.is_finite()
+            && (0.01..=3600.0).contains(&self.service.heartbeat_seconds))
+        {
+            return Err(Error::invalid(
+                "service.heartbeat_seconds",
+                format!(
+                    "must be between 0.01 and 3600, got {}",
+                    self.service.heartbeat_seconds
+                ),
             ));
         }
         if !t.initial_log_std.is_finite() {

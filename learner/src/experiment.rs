@@ -329,6 +329,7 @@ pub fn run(
         domain.as_ref(),
         &arch,
         &basis_files,
+        config_path.parent().unwrap_or(Path::new(".")),
         &stop,
     )?;
     let workers = start_local_workers(&cfg, &scheduler, domain.as_ref(), &network, &basis);
@@ -346,7 +347,16 @@ pub fn run(
         let _ = w.join();
     }
     if let Some(server) = server {
-        server.stop();
+        let finished = result.is_ok() && state.iteration == cfg.train.iterations;
+        let reason = match &result {
+            Ok(_) if finished => "the run is finished",
+            Ok(_) => "the learner was stopped (a resumed run will pick up from its checkpoint)",
+            Err(_) => "the learner stopped on an error",
+        };
+        server.stop(crate::server::Goodbye {
+            reason: reason.into(),
+            finished,
+        });
     }
     let mut summary = result?;
     if state.iteration == cfg.train.iterations {
@@ -465,6 +475,7 @@ fn start_service(
     domain: &dyn Domain,
     arch: &Architecture,
     basis_files: &[PolicyFile],
+    config_dir: &Path,
     stop: &AtomicBool,
 ) -> Result<Option<crate::server::RunningServer>> {
     let listen = match (&cfg.service.listen, cfg.train.local_workers) {
@@ -497,17 +508,27 @@ fn start_service(
         .ok()
         .filter(|t| !t.is_empty())
         .or_else(|| cfg.service.token.clone());
+    let limits = crate::server::ServiceLimits {
+        token,
+        max_workers: cfg.service.max_workers,
+        heartbeat: std::time::Duration::from_secs_f64(cfg.service.heartbeat_seconds),
+    };
+    let tls = match &cfg.service.tls {
+        Some(t) => Some(crate::server::tls_config(t, config_dir)?),
+        None => None,
+    };
+    let scheme = if tls.is_some() { "https" } else { "http" };
     let service = crate::server::RolloutService::new(
         scheduler.clone(),
         experiment,
         shape,
         cfg.train.local_workers as u64,
-        token,
+        limits,
     );
     let connected = service.connected();
-    let server = crate::server::spawn_server(service, addr)
+    let server = crate::server::spawn_server(service, addr, tls)
         .with_context(|| format!("serving workers on {addr}"))?;
-    info!(addr = %server.addr, "serving rollout workers");
+    info!(addr = %server.addr, "serving rollout workers ({scheme}://)");
     if cfg.train.local_workers == 0 {
         info!(
             min_workers = cfg.service.min_workers,
@@ -517,7 +538,10 @@ fn start_service(
             < cfg.service.min_workers
         {
             if stop.load(Ordering::SeqCst) {
-                server.stop();
+                server.stop(crate::server::Goodbye {
+                    reason: "the learner was stopped by a signal".into(),
+                    finished: false,
+                });
                 bail!("stopped by a signal while waiting for workers");
             }
             std::thread::sleep(std::time::Duration::from_millis(20));

@@ -89,6 +89,8 @@ impl Iteration {
 struct State {
     current: Option<Iteration>,
     closed: bool,
+    /// Workers reported lost: they get no more assignments (ids are never reused).
+    departed: std::collections::HashSet<WorkerId>,
     /// Set when a worker could not simulate an episode: the batch will never come.
     failure: Option<String>,
 }
@@ -130,11 +132,12 @@ impl EpisodeScheduler {
     }
 
     /// The next episode for `worker`: an overdue one first, else the next index.
-    /// Waits while there is none; `None` once the scheduler is closed.
+    /// Waits while there is none; `None` once the scheduler is closed or `worker` was
+    /// reported lost.
     pub fn next_assignment(&self, worker: WorkerId) -> Option<EpisodeAssignment> {
         let mut s = self.state.lock().expect("scheduler lock");
         loop {
-            if s.closed {
+            if s.closed || s.departed.contains(&worker) {
                 return None;
             }
             let timeout = self.timeout;
@@ -184,9 +187,10 @@ impl EpisodeScheduler {
     }
 
     /// `worker` is gone (its connection dropped, or it sent bad data): its episodes
-    /// become overdue at once.
+    /// become overdue at once and it gets no more.
     pub fn worker_lost(&self, worker: WorkerId) {
         let mut s = self.state.lock().expect("scheduler lock");
+        s.departed.insert(worker);
         if let Some(it) = s.current.as_mut() {
             let now = Instant::now();
             for f in it.in_flight.values_mut().filter(|f| f.worker == worker) {
@@ -305,6 +309,7 @@ mod tests {
         let kept = s.next_assignment(8).unwrap();
         assert_eq!((lost.episode, kept.episode), (0, 1));
         s.worker_lost(7);
+        assert!(s.next_assignment(7).is_none(), "a lost worker gets no more");
         let again = s.next_assignment(8).unwrap();
         assert_eq!(
             again.episode, 0,

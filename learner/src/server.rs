@@ -6,20 +6,24 @@
 //! policy files: a worker needs no files of its own), then, for each of the worker's
 //! threads, sends the weights (when their version changed) and an episode
 //! assignment; each trajectory that comes back is validated before it can reach the
-//! scheduler. A worker whose stream ends, or that sends bad data, is dropped and its
-//! episodes go to others.
+//! scheduler. Both sides send heartbeats; a worker whose stream ends, that stays
+//! silent too long, or that sends bad data is dropped and its episodes go to others.
+//!
+//! Bounds: at most `max_workers` sessions, at most `MAX_THREADS_PER_WORKER`
+//! assignments out per session, bounded send queues, `MAX_MESSAGE_BYTES` per message.
 
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use common::rollout::Trajectory;
 use metapolicy_proto::learner_message::Body as Out;
 use metapolicy_proto::rollout_server::{Rollout, RolloutServer};
 use metapolicy_proto::worker_message::Body as In;
 use metapolicy_proto::{Experiment, LearnerMessage, WorkerMessage};
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 use tracing::{info, warn};
@@ -50,10 +54,16 @@ pub fn validate(
     a: &EpisodeAssignment,
     shape: &TrajectoryShape,
 ) -> Result<Trajectory, String> {
-    if (t.iteration, t.version, t.episode) != (a.iteration, a.version, a.episode) {
+    if (t.iteration, t.episode) != (a.iteration, a.episode) {
         return Err(format!(
-            "trajectory for iteration {} version {} episode {} was not assigned",
-            t.iteration, t.version, t.episode
+            "episode {} of iteration {} was not assigned to this worker",
+            t.episode, t.iteration
+        ));
+    }
+    if t.version != a.version {
+        return Err(format!(
+            "episode {} was assigned with weights version {}, the trajectory claims version {}",
+            t.episode, a.version, t.version
         ));
     }
     let steps = t.rewards.len();
@@ -117,16 +127,38 @@ pub fn validate(
     })
 }
 
+/// What the service enforces, from the `[service]` config.
+#[derive(Clone, Debug)]
+pub struct ServiceLimits {
+    /// The shared token workers must send as `authorization: Bearer <token>`.
+    pub token: Option<String>,
+    /// Most sessions at once.
+    pub max_workers: usize,
+    /// How often the learner sends a heartbeat; a worker silent for
+    /// `HEARTBEATS_MISSED_LIMIT` of these is dropped.
+    pub heartbeat: Duration,
+}
+
+impl ServiceLimits {
+    fn silence_limit(&self) -> Duration {
+        self.heartbeat * common::config::HEARTBEATS_MISSED_LIMIT
+    }
+}
+
 /// The gRPC service.
 pub struct RolloutService {
-    /// The shared token workers must send as `authorization: Bearer <token>`.
-    token: Option<String>,
+    limits: ServiceLimits,
     scheduler: Arc<EpisodeScheduler>,
     experiment: Experiment,
     shape: TrajectoryShape,
     /// Ids above the local workers'.
     next_worker: AtomicU64,
     connected: Arc<AtomicU64>,
+    /// Set when the learner stops: every session says goodbye.
+    shutdown: watch::Receiver<Option<Goodbye>>,
+    shutdown_tx: Arc<watch::Sender<Option<Goodbye>>>,
+    /// Episodes a worker reported it could not simulate, and by whom.
+    failures: Arc<Mutex<HashMap<(u64, u64), WorkerId>>>,
 }
 
 impl RolloutService {
@@ -135,21 +167,44 @@ impl RolloutService {
         experiment: Experiment,
         shape: TrajectoryShape,
         first_id: u64,
-        token: Option<String>,
+        limits: ServiceLimits,
     ) -> Self {
+        let (shutdown_tx, shutdown) = watch::channel(None);
         RolloutService {
-            token,
+            limits,
             scheduler,
             experiment,
             shape,
             next_worker: AtomicU64::new(first_id),
             connected: Arc::new(AtomicU64::new(0)),
+            shutdown,
+            shutdown_tx: Arc::new(shutdown_tx),
+            failures: Arc::default(),
         }
     }
 
     /// How many remote workers are connected now.
     pub fn connected(&self) -> Arc<AtomicU64> {
         self.connected.clone()
+    }
+
+    fn check_token<T>(&self, request: &Request<T>) -> Result<(), Status> {
+        let Some(token) = &self.limits.token else {
+            return Ok(());
+        };
+        let presented = request
+            .metadata()
+            .get("authorization")
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "));
+        if presented.is_some_and(|p| constant_time_eq(p.as_bytes(), token.as_bytes())) {
+            Ok(())
+        } else {
+            warn!(peer = ?request.remote_addr(), "refused a worker without the right token");
+            Err(Status::unauthenticated(
+                "missing or wrong token (worker --token or METAPOLICY_TOKEN)",
+            ))
+        }
     }
 }
 
@@ -158,20 +213,30 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
-/// Decrements the connected count and hands a worker's episodes back when its
-/// session ends, however it ends.
+/// Hands a worker's episodes back and frees its slot when its session ends, however
+/// it ends.
 struct SessionGuard {
     id: WorkerId,
     scheduler: Arc<EpisodeScheduler>,
-    connected: Arc<AtomicU64>,
+    _slot: Slot,
 }
 
 impl Drop for SessionGuard {
     fn drop(&mut self) {
         self.scheduler.worker_lost(self.id);
-        self.connected.fetch_sub(1, Ordering::SeqCst);
     }
 }
+
+/// One counted session (of `max_workers`), released on drop.
+struct Slot(Arc<AtomicU64>);
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+type Outgoing = mpsc::Sender<Result<LearnerMessage, Status>>;
 
 #[tonic::async_trait]
 impl Rollout for RolloutService {
@@ -181,21 +246,20 @@ impl Rollout for RolloutService {
         &self,
         request: Request<Streaming<WorkerMessage>>,
     ) -> Result<Response<Self::SessionStream>, Status> {
-        if let Some(token) = &self.token {
-            let presented = request
-                .metadata()
-                .get("authorization")
-                .and_then(|v| v.to_str().ok())
-                .and_then(|v| v.strip_prefix("Bearer "));
-            if !presented.is_some_and(|p| constant_time_eq(p.as_bytes(), token.as_bytes())) {
-                warn!(peer = ?request.remote_addr(), "refused a worker without the right token");
-                return Err(Status::unauthenticated(
-                    "missing or wrong token (worker --token or METAPOLICY_TOKEN)",
-                ));
-            }
+        self.check_token(&request)?;
+        // Reserve a slot first, so a burst of connections cannot overshoot the limit.
+        let slot = Slot(self.connected.clone());
+        if self.connected.fetch_add(1, Ordering::SeqCst) as usize >= self.limits.max_workers {
+            return Err(Status::resource_exhausted(format!(
+                "the learner already has its maximum of {} workers (service.max_workers)",
+                self.limits.max_workers
+            )));
         }
         let mut inbound = request.into_inner();
-        let register = match inbound.message().await? {
+        let first = tokio::time::timeout(self.limits.silence_limit(), inbound.message())
+            .await
+            .map_err(|_| Status::deadline_exceeded("no Register message in time"))??;
+        let register = match first {
             Some(WorkerMessage {
                 body: Some(In::Register(r)),
             }) => r,
@@ -207,18 +271,18 @@ impl Rollout for RolloutService {
         };
         if register.protocol_version != PROTOCOL_VERSION {
             return Err(Status::failed_precondition(format!(
-                "protocol version {} is not {PROTOCOL_VERSION}",
+                "this worker speaks protocol version {}, the learner speaks {PROTOCOL_VERSION}: \
+                 run the same metapolicy release on both",
                 register.protocol_version
             )));
         }
         let threads = register.threads.clamp(1, MAX_THREADS_PER_WORKER);
         let id = self.next_worker.fetch_add(1, Ordering::SeqCst);
-        self.connected.fetch_add(1, Ordering::SeqCst);
         info!(worker = id, name = %register.name, threads, "worker connected");
         let guard = SessionGuard {
             id,
             scheduler: self.scheduler.clone(),
-            connected: self.connected.clone(),
+            _slot: slot,
         };
 
         let (tx, rx) = mpsc::channel::<Result<LearnerMessage, Status>>(4 * threads as usize + 4);
@@ -233,118 +297,261 @@ impl Rollout for RolloutService {
         .map_err(|_| Status::cancelled("worker left"))?;
 
         // Assignments out with this worker, by (iteration, episode).
-        let outstanding: Arc<Mutex<HashMap<(u64, u64), EpisodeAssignment>>> = Arc::default();
+        let outstanding: Outstanding = Arc::default();
         // A token per free worker thread: the dispatcher hands out one assignment per token.
         let (free_tx, free_rx) = std::sync::mpsc::channel::<()>();
         for _ in 0..threads {
             let _ = free_tx.send(());
         }
-        let dispatcher = {
-            let (scheduler, outstanding, tx) =
-                (self.scheduler.clone(), outstanding.clone(), tx.clone());
-            std::thread::Builder::new()
-                .name(format!("dispatch-{id}"))
-                .spawn(move || {
-                    let mut sent_version = None;
-                    while free_rx.recv().is_ok() {
-                        let Some(a) = scheduler.next_assignment(id) else {
-                            break;
-                        };
-                        let mut messages = Vec::new();
-                        if sent_version != Some(a.version) {
-                            messages.push(Out::Weights(metapolicy_proto::Weights {
-                                version: a.version,
-                                parameters: a.params.to_vec(),
-                            }));
-                            sent_version = Some(a.version);
-                        }
-                        messages.push(Out::Assignment(metapolicy_proto::EpisodeAssignment {
-                            version: a.version,
-                            iteration: a.iteration,
-                            episodes: vec![a.episode],
-                        }));
-                        outstanding
-                            .lock()
-                            .expect("outstanding lock")
-                            .insert((a.iteration, a.episode), a);
-                        for m in messages {
-                            if tx
-                                .blocking_send(Ok(LearnerMessage { body: Some(m) }))
-                                .is_err()
-                            {
-                                // The worker is gone; the guard hands its episodes back.
-                                scheduler.worker_lost(id);
-                                return;
-                            }
-                        }
-                    }
-                })
+        spawn_dispatcher(
+            id,
+            self.scheduler.clone(),
+            outstanding.clone(),
+            tx.clone(),
+            free_rx,
+        )?;
+        let session = Session {
+            id,
+            guard,
+            inbound,
+            tx,
+            free_tx,
+            outstanding,
+            scheduler: self.scheduler.clone(),
+            shape: self.shape.clone(),
+            limits: self.limits.clone(),
+            shutdown: self.shutdown.clone(),
+            failures: self.failures.clone(),
         };
-        if dispatcher.is_err() {
-            return Err(Status::resource_exhausted(
-                "could not start a dispatcher thread",
-            ));
-        }
+        tokio::spawn(session.run());
+        Ok(Response::new(ReceiverStream::new(rx)))
+    }
+}
 
-        let (scheduler, shape) = (self.scheduler.clone(), self.shape.clone());
-        tokio::spawn(async move {
-            let _guard = guard;
-            loop {
-                let msg = match inbound.message().await {
-                    Ok(Some(m)) => m,
-                    Ok(None) => break,
-                    Err(e) => {
-                        warn!(worker = id, error = %e, "worker stream failed");
-                        break;
-                    }
+type Outstanding = Arc<Mutex<HashMap<(u64, u64), EpisodeAssignment>>>;
+
+/// Hands this worker one assignment per free thread, on a thread of its own (the
+/// scheduler blocks). Ends when the worker is reported lost or its stream closes.
+fn spawn_dispatcher(
+    id: WorkerId,
+    scheduler: Arc<EpisodeScheduler>,
+    outstanding: Outstanding,
+    tx: Outgoing,
+    free_rx: std::sync::mpsc::Receiver<()>,
+) -> Result<(), Status> {
+    std::thread::Builder::new()
+        .name(format!("dispatch-{id}"))
+        .spawn(move || {
+            let mut sent_version = None;
+            while free_rx.recv().is_ok() {
+                let Some(a) = scheduler.next_assignment(id) else {
+                    break;
                 };
-                match msg.body {
-                    Some(In::Trajectory(t)) => {
-                        let assignment = outstanding
-                            .lock()
-                            .expect("outstanding lock")
-                            .remove(&(t.iteration, t.episode));
-                        let checked = match &assignment {
-                            Some(a) => validate(&t, a, &shape),
-                            None => Err(format!(
-                                "episode {} of iteration {} was not assigned to this worker",
-                                t.episode, t.iteration
-                            )),
-                        };
-                        match checked {
-                            Ok(traj) => {
-                                let a = assignment.expect("validated against it");
-                                if scheduler.submit(&a, traj) == Submission::Stale {
-                                    tracing::debug!(
-                                        worker = id,
-                                        episode = a.episode,
-                                        "stale result dropped"
-                                    );
-                                }
-                                let _ = free_tx.send(());
-                            }
-                            Err(why) => {
-                                warn!(worker = id, %why, "bad trajectory: dropping the worker");
-                                let _ = tx.send(Err(Status::invalid_argument(why))).await;
-                                break;
-                            }
-                        }
-                    }
-                    Some(In::Heartbeat(_)) => {}
-                    Some(In::Register(_)) | None => {
-                        let _ = tx
-                            .send(Err(Status::invalid_argument(
-                                "unexpected message after Register",
-                            )))
-                            .await;
-                        break;
+                let mut messages = Vec::with_capacity(2);
+                if sent_version != Some(a.version) {
+                    messages.push(Out::Weights(metapolicy_proto::Weights {
+                        version: a.version,
+                        parameters: a.params.to_vec(),
+                    }));
+                    sent_version = Some(a.version);
+                }
+                messages.push(Out::Assignment(metapolicy_proto::EpisodeAssignment {
+                    version: a.version,
+                    iteration: a.iteration,
+                    episodes: vec![a.episode],
+                }));
+                outstanding
+                    .lock()
+                    .expect("outstanding lock")
+                    .insert((a.iteration, a.episode), a);
+                for m in messages {
+                    if tx
+                        .blocking_send(Ok(LearnerMessage { body: Some(m) }))
+                        .is_err()
+                    {
+                        // The worker is gone; its episodes go to others.
+                        scheduler.worker_lost(id);
+                        return;
                     }
                 }
             }
-            info!(worker = id, "worker disconnected");
-            // Dropping free_tx stops the dispatcher at its next token wait.
-        });
-        Ok(Response::new(ReceiverStream::new(rx)))
+        })
+        .map(|_| ())
+        .map_err(|_| Status::resource_exhausted("could not start a dispatcher thread"))
+}
+
+/// One worker's session after registration: reads its messages, sends heartbeats,
+/// and says goodbye when the learner stops.
+struct Session {
+    id: WorkerId,
+    guard: SessionGuard,
+    inbound: Streaming<WorkerMessage>,
+    tx: Outgoing,
+    free_tx: std::sync::mpsc::Sender<()>,
+    outstanding: Outstanding,
+    scheduler: Arc<EpisodeScheduler>,
+    shape: TrajectoryShape,
+    limits: ServiceLimits,
+    shutdown: watch::Receiver<Option<Goodbye>>,
+    failures: Arc<Mutex<HashMap<(u64, u64), WorkerId>>>,
+}
+
+/// Why a session ended.
+enum Ending {
+    /// The worker closed its stream or the connection broke.
+    Left(String),
+    /// The worker broke the protocol: it is told why.
+    Refused(Status),
+    /// The learner is stopping.
+    Shutdown(Goodbye),
+}
+
+/// What the learner tells its workers when it stops.
+#[derive(Clone, Debug)]
+pub struct Goodbye {
+    pub reason: String,
+    /// The run is over (rather than this learner process stopping).
+    pub finished: bool,
+}
+
+impl Session {
+    async fn run(mut self) {
+        let id = self.id;
+        let mut heartbeat = tokio::time::interval(self.limits.heartbeat);
+        heartbeat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let silence = self.limits.silence_limit();
+        let mut last_heard = tokio::time::Instant::now();
+        let ending = loop {
+            if let Some(reason) = self.shutdown.borrow().clone() {
+                break Ending::Shutdown(reason);
+            }
+            tokio::select! {
+                msg = self.inbound.message() => {
+                    last_heard = tokio::time::Instant::now();
+                    match msg {
+                        Ok(Some(m)) => {
+                            if let Err(ending) = self.handle(m) {
+                                break ending;
+                            }
+                        }
+                        Ok(None) => break Ending::Left("the worker closed its stream".into()),
+                        Err(e) => break Ending::Left(format!("stream failed: {e}")),
+                    }
+                }
+                _ = heartbeat.tick() => {
+                    if last_heard.elapsed() > silence {
+                        break Ending::Refused(Status::deadline_exceeded(format!(
+                            "no message from the worker for {silence:?}"
+                        )));
+                    }
+                    let beat = LearnerMessage { body: Some(Out::Heartbeat(unix_now())) };
+                    // A full queue means the worker is not reading: the silence check catches it.
+                    let _ = self.tx.try_send(Ok(beat));
+                }
+                changed = self.shutdown.changed() => {
+                    if changed.is_err() {
+                        break Ending::Shutdown(Goodbye {
+                            reason: "the learner stopped".into(),
+                            finished: false,
+                        });
+                    }
+                }
+            }
+        };
+        match ending {
+            Ending::Left(why) => info!(worker = id, %why, "worker disconnected"),
+            Ending::Refused(status) => {
+                warn!(worker = id, why = %status.message(), "dropping the worker");
+                let _ = self.tx.send(Err(status)).await;
+            }
+            Ending::Shutdown(Goodbye { reason, finished }) => {
+                let bye = LearnerMessage {
+                    body: Some(Out::Shutdown(metapolicy_proto::Shutdown {
+                        reason,
+                        finished,
+                    })),
+                };
+                let _ = self.tx.send(Ok(bye)).await;
+            }
+        }
+        // Dropping the guard hands the worker's episodes back and stops its
+        // dispatcher; dropping free_tx and tx ends the stream.
+        drop(self.guard);
+    }
+
+    /// Handles one message from the worker.
+    fn handle(&mut self, msg: WorkerMessage) -> Result<(), Ending> {
+        match msg.body {
+            Some(In::Trajectory(t)) => {
+                let assignment = self
+                    .outstanding
+                    .lock()
+                    .expect("outstanding lock")
+                    .remove(&(t.iteration, t.episode));
+                let a = match assignment {
+                    Some(a) => a,
+                    None => {
+                        return Err(Ending::Refused(Status::invalid_argument(format!(
+                            "episode {} of iteration {} was not assigned to this worker",
+                            t.episode, t.iteration
+                        ))));
+                    }
+                };
+                let trajectory = validate(&t, &a, &self.shape)
+                    .map_err(|why| Ending::Refused(Status::invalid_argument(why)))?;
+                if self.scheduler.submit(&a, trajectory) == Submission::Stale {
+                    tracing::debug!(
+                        worker = self.id,
+                        episode = a.episode,
+                        "stale result dropped"
+                    );
+                }
+                let _ = self.free_tx.send(());
+                Ok(())
+            }
+            Some(In::Heartbeat(_)) => Ok(()),
+            Some(In::Failure(f)) => {
+                let key = (f.iteration, f.episode);
+                let assigned = self
+                    .outstanding
+                    .lock()
+                    .expect("outstanding lock")
+                    .contains_key(&key);
+                if !assigned {
+                    return Err(Ending::Refused(Status::invalid_argument(format!(
+                        "reported a failure of episode {} of iteration {}, which was not assigned to it",
+                        f.episode, f.iteration
+                    ))));
+                }
+                let message: String = f.message.chars().take(1000).collect();
+                tracing::error!(worker = self.id, episode = f.episode, %message, "a worker could not simulate an episode");
+                // One worker's failure may be its own fault; two workers failing
+                // the same episode means the experiment cannot run.
+                let earlier = self
+                    .failures
+                    .lock()
+                    .expect("failures lock")
+                    .insert(key, self.id);
+                if earlier.is_some_and(|w| w != self.id) {
+                    self.scheduler.fail(format!(
+                        "two workers could not simulate episode {} of iteration {}: {message}",
+                        f.episode, f.iteration
+                    ));
+                }
+                Err(Ending::Left("it could not simulate an episode".into()))
+            }
+            Some(In::Register(_)) | None => Err(Ending::Refused(Status::invalid_argument(
+                "unexpected message after Register",
+            ))),
+        }
+    }
+}
+
+fn unix_now() -> metapolicy_proto::Heartbeat {
+    metapolicy_proto::Heartbeat {
+        unix_millis: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis() as u64),
     }
 }
 
@@ -352,28 +559,69 @@ impl Rollout for RolloutService {
 pub struct RunningServer {
     pub addr: SocketAddr,
     stop: tokio::sync::oneshot::Sender<()>,
+    shutdown: Arc<watch::Sender<Option<Goodbye>>>,
     thread: std::thread::JoinHandle<()>,
 }
 
 /// How long a stopping server waits for workers to end their sessions.
-const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_secs(2);
+const SHUTDOWN_GRACE: Duration = Duration::from_secs(2);
 
 impl RunningServer {
-    /// Stops accepting work, lets sessions end for a short grace period, then closes.
-    pub fn stop(self) {
+    /// Tells every worker why the learner stops, lets sessions end for a short grace
+    /// period, then closes.
+    pub fn stop(self, goodbye: Goodbye) {
+        let _ = self.shutdown.send(Some(goodbye));
         let _ = self.stop.send(());
         let _ = self.thread.join();
     }
 }
 
-/// Serves `service` on `addr` on a runtime of its own.
-pub fn spawn_server(service: RolloutService, addr: SocketAddr) -> std::io::Result<RunningServer> {
+/// The server's TLS identity and optional client CA, read from PEM files.
+pub fn tls_config(
+    tls: &common::config::TlsConfig,
+    base: &std::path::Path,
+) -> anyhow::Result<tonic::transport::ServerTlsConfig> {
+    use anyhow::Context;
+    let read = |p: &std::path::Path, what: &str| {
+        let path = base.join(p);
+        std::fs::read(&path)
+            .with_context(|| format!("service.tls.{what}: reading {}", path.display()))
+    };
+    let identity =
+        tonic::transport::Identity::from_pem(read(&tls.cert, "cert")?, read(&tls.key, "key")?);
+    let mut config = tonic::transport::ServerTlsConfig::new().identity(identity);
+    if let Some(ca) = &tls.client_ca {
+        config = config.client_ca_root(tonic::transport::Certificate::from_pem(read(
+            ca,
+            "client_ca",
+        )?));
+    }
+    Ok(config)
+}
+
+/// Serves `service` on `addr` on a runtime of its own, over TLS when `tls` is given.
+pub fn spawn_server(
+    service: RolloutService,
+    addr: SocketAddr,
+    tls: Option<tonic::transport::ServerTlsConfig>,
+) -> anyhow::Result<RunningServer> {
+    use anyhow::Context;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()?;
     let listener = runtime.block_on(tokio::net::TcpListener::bind(addr))?;
     let local = listener.local_addr()?;
+    let mut builder = tonic::transport::Server::builder()
+        // Workers behind NAT or a dead peer: probe the connection too.
+        .http2_keepalive_interval(Some(Duration::from_secs(10)))
+        .http2_keepalive_timeout(Some(Duration::from_secs(20)));
+    if let Some(tls) = tls {
+        builder = builder
+            .tls_config(tls)
+            .context("the service.tls certificate or key is not valid PEM")?;
+    }
+    let shutdown = service.shutdown_tx.clone();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let thread = std::thread::Builder::new()
         .name("rollout-server".into())
@@ -384,11 +632,12 @@ pub fn spawn_server(service: RolloutService, addr: SocketAddr) -> std::io::Resul
                     .max_encoding_message_size(MAX_MESSAGE_BYTES);
                 let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
                 let (graceful_tx, graceful_rx) = tokio::sync::oneshot::channel::<()>();
-                let serve = tonic::transport::Server::builder()
-                    .add_service(server)
-                    .serve_with_incoming_shutdown(incoming, async {
-                        let _ = graceful_rx.await;
-                    });
+                let serve =
+                    builder
+                        .add_service(server)
+                        .serve_with_incoming_shutdown(incoming, async {
+                            let _ = graceful_rx.await;
+                        });
                 tokio::pin!(serve);
                 tokio::select! {
                     result = &mut serve => {
@@ -400,8 +649,8 @@ pub fn spawn_server(service: RolloutService, addr: SocketAddr) -> std::io::Resul
                     _ = stop_rx => {}
                 }
                 let _ = graceful_tx.send(());
-                // Sessions normally end at once (workers get Shutdown); a stuck one does
-                // not hold the learner.
+                // Sessions end at once (workers get Shutdown); a stuck one does not
+                // hold the learner.
                 let _ = tokio::time::timeout(SHUTDOWN_GRACE, serve).await;
             });
             runtime.shutdown_background();
@@ -409,6 +658,7 @@ pub fn spawn_server(service: RolloutService, addr: SocketAddr) -> std::io::Resul
     Ok(RunningServer {
         addr: local,
         stop: stop_tx,
+        shutdown,
         thread,
     })
 }

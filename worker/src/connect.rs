@@ -2,16 +2,17 @@
 //! the version it was given, and streams the trajectories back.
 //!
 //! The learner sends everything needed (config, basis policy files); the worker keeps
-//! nothing between sessions. When the learner goes away the worker reconnects with
-//! backoff; SIGINT or SIGTERM makes it exit 0.
+//! nothing between sessions. When the learner goes away, or goes silent for too many
+//! heartbeats, the worker reconnects with backoff. SIGINT or SIGTERM makes it finish
+//! the episodes it holds, hand them in, and exit 0.
 
 use std::collections::HashMap;
-use std::sync::{Arc, Mutex, RwLock};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::{Context, Result, anyhow};
-use common::config::ExperimentConfig;
-use common::config::PolicyKind;
+use common::config::{ExperimentConfig, HEARTBEATS_MISSED_LIMIT, PolicyKind};
 use common::policies::Policy;
 use common::policies::file::PolicyFile;
 use common::policies::network::Architecture;
@@ -20,47 +21,190 @@ use metapolicy_proto::learner_message::Body as In;
 use metapolicy_proto::rollout_client::RolloutClient;
 use metapolicy_proto::worker_message::Body as Out;
 use metapolicy_proto::{Register, WorkerMessage};
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
 use tracing::{info, warn};
 
 /// Protocol version spoken (the learner refuses others).
 const PROTOCOL_VERSION: u32 = 1;
 const MAX_MESSAGE_BYTES: usize = 16 << 20;
+/// Longest wait between reconnection attempts.
+const MAX_BACKOFF: Duration = Duration::from_secs(5);
+/// How long a stopping worker waits for the learner to take its last results.
+const DRAIN_GRACE: Duration = Duration::from_secs(10);
 
-/// Connects, works, and reconnects until a signal arrives.
-pub fn run(url: &str, threads: usize, name: &str, token: Option<&str>) -> Result<()> {
+/// TLS settings for reaching a learner at an https:// URL.
+#[derive(Clone, Debug, Default)]
+pub struct ClientTls {
+    /// Trust this CA (PEM) for the learner's certificate; default: public roots.
+    pub ca_cert: Option<PathBuf>,
+    /// A client certificate and key (PEM), for a learner that asks for one.
+    pub identity: Option<(PathBuf, PathBuf)>,
+    /// The name to check the learner's certificate against; default: the URL's host.
+    pub domain: Option<String>,
+}
+
+/// Everything `worker --connect` was told.
+#[derive(Clone, Debug)]
+pub struct ConnectOptions {
+    pub url: String,
+    pub threads: usize,
+    pub name: String,
+    pub token: Option<String>,
+    pub tls: ClientTls,
+    /// Exit 0 once the learner says the run is finished.
+    pub once: bool,
+}
+
+/// How a session ended, when it ended without an error.
+enum SessionEnd {
+    /// The learner closed the session; `finished` when the run is over.
+    Closed { finished: bool },
+    /// A signal arrived; in-flight work was handed in.
+    Stopped,
+}
+
+/// Connects, works, and reconnects until a signal arrives (or, with `once`, the run
+/// is finished).
+pub fn run(options: &ConnectOptions) -> Result<()> {
+    let endpoint = endpoint(options)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()?;
     runtime.block_on(async {
+        let (stop_tx, stop) = watch::channel(false);
+        tokio::spawn(async move {
+            shutdown_signal().await;
+            info!("signal received: finishing the episodes in hand");
+            let _ = stop_tx.send(true);
+        });
         let mut backoff = Duration::from_millis(200);
         loop {
-            tokio::select! {
-                result = session(url, threads, name, token) => match result {
-                    Ok(()) => {
-                        info!("the learner ended the session");
-                        backoff = Duration::from_millis(200);
+            match session(&endpoint, options, stop.clone()).await {
+                Ok(SessionEnd::Stopped) => return Ok(()),
+                Ok(SessionEnd::Closed { finished }) => {
+                    info!(finished, "the learner ended the session");
+                    if finished && options.once {
+                        return Ok(());
                     }
-                    // Retrying cannot fix a refused token.
-                    Err(e) if e.downcast_ref::<tonic::Status>().is_some_and(|s| s.code() == tonic::Code::Unauthenticated) => {
-                        return Err(e.context(format!("the learner at {url} refused this worker")));
+                    backoff = Duration::from_millis(200);
+                }
+                Err(e) => {
+                    if let Some(fatal) = fatal(&e, &options.url) {
+                        return Err(fatal);
                     }
-                    Err(e) => warn!(error = %format!("{e:#}"), retry_in = ?backoff, "session failed"),
-                },
-                _ = shutdown_signal() => {
-                    info!("signal received: exiting");
-                    return Ok(());
+                    let hint = hint(&e, &options.url);
+                    warn!(error = %format!("{e:#}{hint}"), retry_in = ?backoff, "session failed");
                 }
             }
-            tokio::select! {
-                _ = tokio::time::sleep(backoff) => {}
-                _ = shutdown_signal() => return Ok(()),
+            if *stop.borrow() {
+                return Ok(());
             }
-            backoff = (backoff * 2).min(Duration::from_secs(5));
+            let mut stop = stop.clone();
+            tokio::select! {
+                _ = tokio::time::sleep(jitter(backoff)) => {}
+                _ = stop.changed() => return Ok(()),
+            }
+            backoff = (backoff * 2).min(MAX_BACKOFF);
         }
     })
+}
+
+/// Errors that retrying cannot fix: the worker exits with them.
+fn fatal(e: &anyhow::Error, url: &str) -> Option<anyhow::Error> {
+    let status = e.downcast_ref::<tonic::Status>()?;
+    match status.code() {
+        tonic::Code::Unauthenticated => Some(anyhow!(
+            "the learner at {url} refused this worker: {}",
+            status.message()
+        )),
+        tonic::Code::FailedPrecondition => Some(anyhow!(
+            "the learner at {url} cannot work with this worker: {}",
+            status.message()
+        )),
+        _ => None,
+    }
+}
+
+/// A hint for connection errors that usually mean TLS on one side only.
+fn hint(e: &anyhow::Error, url: &str) -> &'static str {
+    let text = format!("{e:#}").to_lowercase();
+    let transport = e.downcast_ref::<tonic::Status>().is_none()
+        || text.contains("connection")
+        || text.contains("h2 protocol error")
+        || text.contains("transport");
+    if !transport {
+        ""
+    } else if url.starts_with("http://")
+        && (text.contains("connection reset")
+            || text.contains("connection closed")
+            || text.contains("broken pipe")
+            || text.contains("h2 protocol error")
+            || text.contains("frame"))
+    {
+        " (if the learner serves TLS, connect to https://... and pass --ca-cert)"
+    } else if url.starts_with("https://")
+        && (text.contains("corrupt message")
+            || text.contains("invalid content type")
+            || text.contains("tls")
+            || text.contains("certificate"))
+    {
+        " (a TLS problem: is the learner serving TLS, and does --ca-cert hold the CA that signed its certificate?)"
+    } else {
+        ""
+    }
+}
+
+/// Spreads reconnections of many workers over time (up to +25%).
+fn jitter(d: Duration) -> Duration {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |t| t.subsec_nanos());
+    d + d.mul_f64(f64::from(nanos % 1000) / 4000.0)
+}
+
+/// The learner's endpoint, with TLS set up for an https:// URL.
+fn endpoint(options: &ConnectOptions) -> Result<tonic::transport::Endpoint> {
+    let url = &options.url;
+    if !(url.starts_with("http://") || url.starts_with("https://")) {
+        return Err(anyhow!(
+            "`{url}` is not a learner URL: write http://HOST:PORT or https://HOST:PORT"
+        ));
+    }
+    let mut endpoint = tonic::transport::Endpoint::from_shared(url.clone())
+        .with_context(|| format!("`{url}` is not a learner URL"))?
+        .connect_timeout(Duration::from_secs(5))
+        .http2_keep_alive_interval(Duration::from_secs(10))
+        .keep_alive_timeout(Duration::from_secs(20));
+    let tls = &options.tls;
+    let wants_tls = tls.ca_cert.is_some() || tls.identity.is_some() || tls.domain.is_some();
+    if url.starts_with("https://") {
+        let mut config = tonic::transport::ClientTlsConfig::new();
+        config = match &tls.ca_cert {
+            Some(path) => config.ca_certificate(tonic::transport::Certificate::from_pem(
+                std::fs::read(path).with_context(|| format!("--ca-cert {}", path.display()))?,
+            )),
+            None => config.with_webpki_roots(),
+        };
+        if let Some((cert, key)) = &tls.identity {
+            let cert =
+                std::fs::read(cert).with_context(|| format!("--tls-cert {}", cert.display()))?;
+            let key = std::fs::read(key).with_context(|| format!("--tls-key {}", key.display()))?;
+            config = config.identity(tonic::transport::Identity::from_pem(cert, key));
+        }
+        if let Some(domain) = &tls.domain {
+            config = config.domain_name(domain.clone());
+        }
+        endpoint = endpoint
+            .tls_config(config)
+            .context("setting up TLS (are --ca-cert, --tls-cert and --tls-key PEM files?)")?;
+    } else if wants_tls {
+        return Err(anyhow!(
+            "TLS options were given but `{url}` is plaintext: connect to https://..."
+        ));
+    }
+    Ok(endpoint)
 }
 
 async fn shutdown_signal() {
@@ -74,7 +218,7 @@ async fn shutdown_signal() {
     }
 }
 
-/// One job for a rollout thread.
+/// One episode to simulate.
 struct Job {
     iteration: u64,
     version: u64,
@@ -82,15 +226,129 @@ struct Job {
     params: Arc<Vec<f64>>,
 }
 
+/// What a worker builds from the learner's `Experiment` message.
+struct Simulation {
+    domain: Box<dyn common::domains::Domain>,
+    network: Arc<dyn common::networks::PolicyNetwork>,
+    basis: Arc<Vec<Box<dyn Policy>>>,
+    meta: bool,
+    run_seed: u64,
+    heartbeat: Duration,
+}
+
+impl Simulation {
+    fn from_experiment(e: &metapolicy_proto::Experiment) -> Result<Self> {
+        let cfg = ExperimentConfig::from_toml(
+            &e.config_toml,
+            std::path::Path::new("<experiment from the learner>"),
+        )?;
+        let domain = cfg.domain.build()?;
+        let basis: Vec<Box<dyn Policy>> = e
+            .basis_policies
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                let path = format!("<basis policy {i} from the learner>");
+                Ok(PolicyFile::from_bytes(b, std::path::Path::new(&path))?.build()?)
+            })
+            .collect::<Result<_>>()?;
+        let arch = Architecture::for_experiment(
+            &cfg,
+            domain.obs_dim(),
+            domain.action_space(),
+            basis.len(),
+        );
+        Ok(Simulation {
+            network: Arc::from(arch.build()),
+            domain,
+            basis: Arc::new(basis),
+            meta: cfg.train.policy == PolicyKind::Meta,
+            run_seed: e.run_seed,
+            heartbeat: Duration::from_secs_f64(cfg.service.heartbeat_seconds),
+        })
+    }
+
+    /// Starts `threads` rollout threads that take jobs and send trajectories (or a
+    /// failure) to `out`.
+    fn spawn_threads(
+        &self,
+        threads: usize,
+        jobs: std::sync::mpsc::Receiver<Job>,
+        out: &mpsc::Sender<WorkerMessage>,
+    ) -> Vec<std::thread::JoinHandle<()>> {
+        let jobs = Arc::new(Mutex::new(jobs));
+        (0..threads)
+            .map(|_| {
+                let (jobs, out) = (jobs.clone(), out.clone());
+                let (network, basis) = (self.network.clone(), self.basis.clone());
+                let mut domain = self.domain.box_clone();
+                let (meta, run_seed) = (self.meta, self.run_seed);
+                std::thread::spawn(move || {
+                    loop {
+                        let Ok(job) = jobs.lock().expect("job lock").recv() else {
+                            return;
+                        };
+                        let controller = if meta {
+                            Controller::Meta { basis: &basis }
+                        } else {
+                            Controller::Direct
+                        };
+                        let seed = episode_seed(run_seed, job.iteration, job.episode);
+                        let body = match rollout(
+                            domain.as_mut(),
+                            network.as_ref(),
+                            &job.params,
+                            &controller,
+                            seed,
+                        ) {
+                            Ok(t) => Out::Trajectory(metapolicy_proto::Trajectory {
+                                version: job.version,
+                                iteration: job.iteration,
+                                episode: job.episode,
+                                obs_dim: t.obs_dim as u32,
+                                observations: t.observations,
+                                actions: t.choices.iter().map(|&c| c as u32).collect(),
+                                rewards: t.rewards,
+                                terminated: t.terminated,
+                                continuous_actions: t.continuous_actions,
+                                success: t.success,
+                            }),
+                            Err(e) => {
+                                warn!(episode = job.episode, error = %e, "episode failed");
+                                Out::Failure(metapolicy_proto::Failure {
+                                    iteration: job.iteration,
+                                    episode: job.episode,
+                                    message: e.to_string(),
+                                })
+                            }
+                        };
+                        let failed = matches!(body, Out::Failure(_));
+                        if out
+                            .blocking_send(WorkerMessage { body: Some(body) })
+                            .is_err()
+                            || failed
+                        {
+                            return;
+                        }
+                    }
+                })
+            })
+            .collect()
+    }
+}
+
 /// One session with the learner: register, receive the experiment, then run
-/// assignments until the stream ends.
-async fn session(url: &str, threads: usize, name: &str, token: Option<&str>) -> Result<()> {
-    let channel = tonic::transport::Endpoint::from_shared(url.to_string())
-        .with_context(|| format!("`{url}` is not a learner URL"))?
-        .connect_timeout(Duration::from_secs(5))
-        .connect()
-        .await
-        .with_context(|| format!("connecting to {url}"))?;
+/// assignments until the stream ends or a signal arrives.
+async fn session(
+    endpoint: &tonic::transport::Endpoint,
+    options: &ConnectOptions,
+    mut stop: watch::Receiver<bool>,
+) -> Result<SessionEnd> {
+    let threads = options.threads;
+    let channel = tokio::select! {
+        c = endpoint.connect() => c.with_context(|| format!("connecting to {}", options.url))?,
+        _ = stop.changed() => return Ok(SessionEnd::Stopped),
+    };
     let mut client = RolloutClient::new(channel)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
@@ -98,7 +356,7 @@ async fn session(url: &str, threads: usize, name: &str, token: Option<&str>) -> 
     out_tx
         .send(WorkerMessage {
             body: Some(Out::Register(Register {
-                name: name.to_string(),
+                name: options.name.clone(),
                 threads: threads as u32,
                 protocol_version: PROTOCOL_VERSION,
             })),
@@ -106,7 +364,7 @@ async fn session(url: &str, threads: usize, name: &str, token: Option<&str>) -> 
         .await
         .map_err(|_| anyhow!("session closed"))?;
     let mut request = tonic::Request::new(ReceiverStream::new(out_rx));
-    if let Some(t) = token {
+    if let Some(t) = &options.token {
         let value = format!("Bearer {t}")
             .parse()
             .map_err(|_| anyhow!("the token has characters a header cannot carry"))?;
@@ -119,7 +377,7 @@ async fn session(url: &str, threads: usize, name: &str, token: Option<&str>) -> 
         .map_err(anyhow::Error::new)?
         .into_inner();
 
-    let experiment = match inbound.message().await? {
+    let experiment = match inbound.message().await.map_err(anyhow::Error::new)? {
         Some(metapolicy_proto::LearnerMessage {
             body: Some(In::Experiment(e)),
         }) => e,
@@ -129,147 +387,112 @@ async fn session(url: &str, threads: usize, name: &str, token: Option<&str>) -> 
             ));
         }
     };
-    let cfg = ExperimentConfig::from_toml(
-        &experiment.config_toml,
-        std::path::Path::new("<experiment from the learner>"),
-    )?;
-    let domain = cfg.domain.build()?;
-    let basis: Vec<Box<dyn Policy>> = experiment
-        .basis_policies
-        .iter()
-        .enumerate()
-        .map(|(i, b)| {
-            Ok(
-                PolicyFile::from_bytes(b, std::path::Path::new(&format!("<basis policy {i}>")))?
-                    .build()?,
-            )
-        })
-        .collect::<Result<_>>()?;
-    let arch =
-        Architecture::for_experiment(&cfg, domain.obs_dim(), domain.action_space(), basis.len());
-    let network: Arc<dyn common::networks::PolicyNetwork> = Arc::from(arch.build());
-    let basis = Arc::new(basis);
-    let meta = cfg.train.policy == PolicyKind::Meta;
+    let simulation = Simulation::from_experiment(&experiment)
+        .context("the learner's experiment cannot be simulated here")?;
     info!(
         worker = experiment.worker_id,
-        domain = domain.name(),
-        basis = basis.len(),
+        domain = simulation.domain.name(),
+        basis = simulation.basis.len(),
         "experiment received"
     );
-
-    let (job_tx, job_rx) = std::sync::mpsc::channel::<Job>();
-    let job_rx = Arc::new(Mutex::new(job_rx));
-    let mut handles = Vec::new();
-    for _ in 0..threads {
-        let (job_rx, out_tx, network, basis) = (
-            job_rx.clone(),
-            out_tx.clone(),
-            network.clone(),
-            basis.clone(),
-        );
-        let mut domain = domain.box_clone();
-        let run_seed = experiment.run_seed;
-        handles.push(std::thread::spawn(move || {
+    // At most one job per thread is ever out with us; more is a broken learner.
+    let (job_tx, job_rx) = std::sync::mpsc::sync_channel::<Job>(threads);
+    let handles = simulation.spawn_threads(threads, job_rx, &out_tx);
+    let heartbeats = {
+        let (out, period) = (out_tx.clone(), simulation.heartbeat);
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(period);
             loop {
-                let job = match job_rx.lock().expect("job lock").recv() {
-                    Ok(j) => j,
-                    Err(_) => return,
+                tick.tick().await;
+                let beat = WorkerMessage {
+                    body: Some(Out::Heartbeat(metapolicy_proto::Heartbeat {
+                        unix_millis: std::time::SystemTime::now()
+                            .duration_since(std::time::UNIX_EPOCH)
+                            .map_or(0, |d| d.as_millis() as u64),
+                    })),
                 };
-                let controller = if meta {
-                    Controller::Meta { basis: &basis }
-                } else {
-                    Controller::Direct
-                };
-                let seed = episode_seed(run_seed, job.iteration, job.episode);
-                let t = match rollout(
-                    domain.as_mut(),
-                    network.as_ref(),
-                    &job.params,
-                    &controller,
-                    seed,
-                ) {
-                    Ok(t) => t,
-                    Err(e) => {
-                        warn!(error = %e, "episode failed");
-                        return;
-                    }
-                };
-                let msg = metapolicy_proto::Trajectory {
-                    version: job.version,
-                    iteration: job.iteration,
-                    episode: job.episode,
-                    obs_dim: t.obs_dim as u32,
-                    observations: t.observations,
-                    actions: t.choices.iter().map(|&c| c as u32).collect(),
-                    rewards: t.rewards,
-                    terminated: t.terminated,
-                    continuous_actions: t.continuous_actions,
-                    success: t.success,
-                };
-                if out_tx
-                    .blocking_send(WorkerMessage {
-                        body: Some(Out::Trajectory(msg)),
-                    })
-                    .is_err()
-                {
+                if out.send(beat).await.is_err() {
                     return;
                 }
             }
-        }));
-    }
+        })
+    };
+    let silence = simulation.heartbeat * HEARTBEATS_MISSED_LIMIT;
 
     // Weights by version; an assignment names the version it must run with.
-    let weights: RwLock<HashMap<u64, Arc<Vec<f64>>>> = RwLock::default();
+    let mut weights: HashMap<u64, Arc<Vec<f64>>> = HashMap::new();
     let result = loop {
-        let msg = match inbound.message().await {
-            Ok(Some(m)) => m,
-            Ok(None) => break Ok(()),
-            Err(status) => {
-                break Err(anyhow!(
-                    "the learner ended the session: {}",
-                    status.message()
-                ));
-            }
+        let msg = tokio::select! {
+            m = tokio::time::timeout(silence, inbound.message()) => m,
+            _ = stop.changed() => break Ok(SessionEnd::Stopped),
+        };
+        let msg = match msg {
+            Err(_) => break Err(anyhow!("the learner sent nothing for {silence:?}")),
+            Ok(Ok(Some(m))) => m,
+            Ok(Ok(None)) => break Ok(SessionEnd::Closed { finished: false }),
+            Ok(Err(status)) => break Err(anyhow::Error::new(status)),
         };
         match msg.body {
             Some(In::Weights(w)) => {
-                let mut map = weights.write().expect("weights lock");
                 // Keep only the newest versions.
-                map.retain(|&v, _| v + 1 >= w.version);
-                map.insert(w.version, Arc::new(w.parameters));
+                weights.retain(|&v, _| v + 1 >= w.version);
+                weights.insert(w.version, Arc::new(w.parameters));
             }
             Some(In::Assignment(a)) => {
-                let Some(params) = weights
-                    .read()
-                    .expect("weights lock")
-                    .get(&a.version)
-                    .cloned()
-                else {
+                let Some(params) = weights.get(&a.version).cloned() else {
                     break Err(anyhow!(
                         "assignment for weights version {} that were never sent",
                         a.version
                     ));
                 };
+                let mut overfull = false;
                 for episode in a.episodes {
-                    let _ = job_tx.send(Job {
+                    let job = Job {
                         iteration: a.iteration,
                         version: a.version,
                         episode,
                         params: params.clone(),
-                    });
+                    };
+                    if job_tx.try_send(job).is_err() {
+                        overfull = true;
+                    }
+                }
+                if overfull {
+                    break Err(anyhow!(
+                        "the learner assigned more episodes than this worker's {threads} threads"
+                    ));
                 }
             }
             Some(In::Shutdown(s)) => {
-                info!(reason = %s.reason, "the learner asked us to stop");
-                break Ok(());
+                info!(reason = %s.reason, "the learner is stopping");
+                break Ok(SessionEnd::Closed {
+                    finished: s.finished,
+                });
             }
             Some(In::Heartbeat(_)) | Some(In::Experiment(_)) | None => {}
         }
     };
+    // Let the threads finish the episodes in hand (they were assigned to us), then
+    // close our side so the learner sees everything before the end of the stream.
     drop(job_tx);
-    drop(out_tx);
-    for h in handles {
-        let _ = tokio::task::spawn_blocking(move || h.join()).await;
+    heartbeats.abort();
+    let _ = heartbeats.await;
+    if matches!(result, Ok(SessionEnd::Stopped)) {
+        let joined = tokio::task::spawn_blocking(move || {
+            for h in handles {
+                let _ = h.join();
+            }
+        });
+        let _ = tokio::time::timeout(DRAIN_GRACE, joined).await;
+        drop(out_tx);
+        // The learner ends its side once it has read ours.
+        let _ = tokio::time::timeout(DRAIN_GRACE, async {
+            while let Ok(Some(_)) = inbound.message().await {}
+        })
+        .await;
+        info!("handed in the episodes in hand: exiting");
     }
+    // Otherwise the threads are left to end by themselves: their queue is closed, and
+    // a send to a dead session fails once tonic drops its request stream.
     result
 }

@@ -1,7 +1,7 @@
 //! `worker`: runs rollouts for a learner, and `worker simulate` for scripting a domain.
 //!
-//! `worker --connect URL [--threads N] [--name NAME]` works for a learner (see
-//! `connect`). `worker simulate --domain FILE.toml [--seed S] [--actions 0,4,8]` resets the
+//! `worker --connect URL [--threads N] [--name NAME] [--token T] [--ca-cert PEM]`
+//! works for a learner (see `connect`). `worker simulate --domain FILE.toml [--seed S] [--actions 0,4,8]` resets the
 //! config's domain with seed S, applies the actions (from `--actions`, else one per
 //! line of standard input) and prints one JSON object per step.
 
@@ -31,6 +31,22 @@ struct Cli {
     /// A name for the learner's logs.
     #[arg(long, default_value = "worker")]
     name: String,
+    /// For an https:// learner: trust this CA certificate (PEM) instead of the
+    /// public roots.
+    #[arg(long)]
+    ca_cert: Option<PathBuf>,
+    /// For a learner that asks for client certificates: this worker's (PEM).
+    #[arg(long, requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// The private key (PEM) of --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+    /// Check the learner's certificate against this name instead of the URL's host.
+    #[arg(long)]
+    tls_domain: Option<String>,
+    /// Exit 0 when the learner's run is finished, instead of waiting for the next.
+    #[arg(long)]
+    once: bool,
 }
 
 #[derive(Subcommand)]
@@ -73,7 +89,18 @@ fn main() -> ExitCode {
                 .token
                 .or_else(|| std::env::var("METAPOLICY_TOKEN").ok())
                 .filter(|t| !t.is_empty());
-            connect::run(&url, cli.threads.clamp(1, 64), &cli.name, token.as_deref())
+            connect::run(&connect::ConnectOptions {
+                url,
+                threads: cli.threads.clamp(1, 64),
+                name: cli.name,
+                token,
+                tls: connect::ClientTls {
+                    ca_cert: cli.ca_cert,
+                    identity: cli.tls_cert.zip(cli.tls_key),
+                    domain: cli.tls_domain,
+                },
+                once: cli.once,
+            })
         }
         (None, None) => Err(anyhow::anyhow!(
             "nothing to do: give --connect URL or a subcommand (see --help)"

@@ -81,8 +81,9 @@ pub fn car_sd_basis() -> &'static Path {
     .path()
 }
 
-/// A Car-SD meta-policy config using the pre-trained basis policies, with `extra`
-/// lines appended to its `[train]` section, writing its run to `run_dir`.
+/// A Car-SD meta-policy config using the pre-trained basis policies, with `train`
+/// lines appended to its `[train]` section (batch_size 1000 unless they set it),
+/// writing its run to `run_dir`.
 pub fn car_sd_meta_config(
     dir: &Path,
     name: &str,
@@ -91,8 +92,13 @@ pub fn car_sd_meta_config(
     run_dir: &Path,
 ) -> PathBuf {
     let basis = car_sd_basis();
+    let batch = if train.contains("batch_size") {
+        ""
+    } else {
+        "batch_size = 1000\n"
+    };
     let text = format!(
-        "seed = {seed}\n[domain]\nkind = \"car-sd\"\nslip = [0.0, 0.05]\nsteer_bias_deg = 30.0\n\n[basis]\nfiles = [{:?}, {:?}]\n\n[train]\npolicy = \"meta\"\nbatch_size = 1000\n{train}\n\n[run]\ndir = {:?}\n",
+        "seed = {seed}\n[domain]\nkind = \"car-sd\"\nslip = [0.0, 0.05]\nsteer_bias_deg = 30.0\n\n[basis]\nfiles = [{:?}, {:?}]\n\n[train]\npolicy = \"meta\"\n{batch}{train}\n\n[run]\ndir = {:?}\n",
         basis.join("car-sd-d1.policy.json"),
         basis.join("car-sd-d2.policy.json"),
         run_dir,
@@ -121,4 +127,116 @@ pub fn final_parameters(run_dir: &Path) -> Vec<f64> {
         .iter()
         .map(|x| x.as_f64().unwrap())
         .collect()
+}
+
+/// A port on 127.0.0.1 that was free a moment ago.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("binding a port")
+        .local_addr()
+        .expect("local address")
+        .port()
+}
+
+/// A spawned binary that is killed when dropped, so a failing test leaves nothing
+/// running; its stderr goes to `log`.
+pub struct Reaped {
+    pub child: std::process::Child,
+    pub log: PathBuf,
+}
+
+impl Reaped {
+    /// Spawns `name` with `args`, stderr into `log`, RUST_LOG=info unless `env` sets it.
+    pub fn spawn(name: &str, args: &[&str], env: &[(&str, &str)], log: &Path) -> Reaped {
+        let file = std::fs::File::create(log).expect("creating a log file");
+        let mut command = Command::new(binary(name));
+        command
+            .args(args)
+            .env("RUST_LOG", "info")
+            .env_remove("METAPOLICY_TOKEN")
+            .stdout(std::process::Stdio::null())
+            .stderr(file);
+        for (k, v) in env {
+            command.env(k, v);
+        }
+        Reaped {
+            child: command.spawn().expect("spawning a binary"),
+            log: log.to_path_buf(),
+        }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Sends a signal (`libc` names: "KILL", "TERM", "STOP", "CONT").
+    pub fn signal(&self, signal: &str) {
+        let status = Command::new("kill")
+            .args([format!("-{signal}"), self.pid().to_string()])
+            .status()
+            .expect("running kill");
+        assert!(status.success(), "kill -{signal} {}", self.pid());
+    }
+
+    /// What it wrote to stderr so far.
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Whether it is still running.
+    pub fn running(&mut self) -> bool {
+        self.child.try_wait().expect("try_wait").is_none()
+    }
+
+    /// Waits for it to exit, failing the test (with its log) after `timeout`.
+    pub fn wait(&mut self, timeout: std::time::Duration) -> std::process::ExitStatus {
+        let deadline = std::time::Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("try_wait") {
+                return status;
+            }
+            if std::time::Instant::now() > deadline {
+                let log = self.log_text();
+                let tail: String = log
+                    .lines()
+                    .rev()
+                    .take(30)
+                    .collect::<Vec<_>>()
+                    .into_iter()
+                    .rev()
+                    .collect::<Vec<_>>()
+                    .join("\n");
+                panic!(
+                    "{} did not exit within {timeout:?}; its log ends:\n{tail}",
+                    self.log.display()
+                );
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+
+    /// Peak resident memory (VmHWM) in KiB, while it runs.
+    pub fn peak_rss_kib(&self) -> Option<u64> {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.pid())).ok()?;
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmHWM:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+    }
+}
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Appends lines to a config file (a `[service]` section, say).
+pub fn append(config: &Path, lines: &str) {
+    let mut text = std::fs::read_to_string(config).expect("reading a config");
+    text.push('\n');
+    text.push_str(lines);
+    text.push('\n');
+    std::fs::write(config, text).expect("writing a config");
 }

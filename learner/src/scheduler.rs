@@ -191,10 +191,20 @@ impl EpisodeScheduler {
     pub fn worker_lost(&self, worker: WorkerId) {
         let mut s = self.state.lock().expect("scheduler lock");
         s.departed.insert(worker);
-        if let Some(it) = s.current.as_mut() {
+        if let Some(it) = s.current.as_mut().filter(|it| !it.complete) {
             let now = Instant::now();
+            let mut held = 0;
             for f in it.in_flight.values_mut().filter(|f| f.worker == worker) {
                 f.deadline = now;
+                held += 1;
+            }
+            if held > 0 {
+                tracing::info!(
+                    worker,
+                    episodes = held,
+                    iteration = it.iteration,
+                    "a lost worker's episodes in flight go to others"
+                );
             }
         }
         self.changed.notify_all();

@@ -435,7 +435,11 @@ impl Session {
                             }
                         }
                         Ok(None) => break Ending::Left("the worker closed its stream".into()),
-                        Err(e) => break Ending::Left(format!("stream failed: {e}")),
+                        // A broken connection, or a message over the size limit.
+                        Err(e) => break Ending::Refused(Status::new(
+                            e.code(),
+                            format!("the worker's stream failed: {}", e.message()),
+                        )),
                     }
                 }
                 _ = heartbeat.tick() => {

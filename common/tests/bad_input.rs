@@ -80,6 +80,12 @@ fn out_of_range_values_name_the_key() {
     assert!(e.contains("basis.q_lambda.lambda"), "{e}");
     let e = config_error("[domain]\nkind = \"car-barrier\"\nbarrier = [0.1, -0.1, -1.0, 1.0]\n");
     assert!(e.contains("domain.barrier"), "{e}");
+    let e = config_error("[domain]\nkind = \"car-sd\"\n[service]\nmax_workers = 0\n");
+    assert!(e.contains("service.max_workers"), "{e}");
+    let e = config_error("[domain]\nkind = \"car-sd\"\n[service]\nheartbeat_seconds = -1.0\n");
+    assert!(e.contains("service.heartbeat_seconds"), "{e}");
+    let e = config_error("[domain]\nkind = \"car-sd\"\n[service.tls]\ncert = \"a.pem\"\n");
+    assert!(e.contains("key"), "a TLS section without its key: {e}");
 }
 
 fn lqr_file() -> PolicyFile {

@@ -491,6 +491,7 @@ fn start_service(
         basis_policies: basis_files.iter().map(PolicyFile::to_bytes).collect(),
         run_seed: cfg.seed,
         worker_id: 0,
+        max_in_flight: 0,
     };
     let shape = crate::server::TrajectoryShape {
         obs_dim: domain.obs_dim(),

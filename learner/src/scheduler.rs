@@ -140,29 +140,56 @@ impl EpisodeScheduler {
             if s.closed || s.departed.contains(&worker) {
                 return None;
             }
-            let timeout = self.timeout;
-            if let Some(it) = s.current.as_mut().filter(|it| !it.complete) {
-                let now = Instant::now();
-                let episode = it.overdue(now).unwrap_or_else(|| {
-                    it.next_episode += 1;
-                    it.next_episode - 1
-                });
-                it.in_flight.insert(
-                    episode,
-                    InFlight {
-                        worker,
-                        deadline: now + timeout,
-                    },
-                );
-                return Some(EpisodeAssignment {
-                    iteration: it.iteration,
-                    version: it.version,
-                    episode,
-                    params: it.params.clone(),
-                });
+            if let Some(a) = self.take(&mut s, worker) {
+                return Some(a);
             }
             s = self.changed.wait(s).expect("scheduler lock");
         }
+    }
+
+    /// Another episode of the same iteration as `like`, without waiting: `None` when
+    /// that iteration needs no more.
+    pub fn try_next_assignment(
+        &self,
+        worker: WorkerId,
+        like: &EpisodeAssignment,
+    ) -> Option<EpisodeAssignment> {
+        let mut s = self.state.lock().expect("scheduler lock");
+        if s.closed || s.departed.contains(&worker) {
+            return None;
+        }
+        let same = s
+            .current
+            .as_ref()
+            .is_some_and(|it| (it.iteration, it.version) == (like.iteration, like.version));
+        if same {
+            self.take(&mut s, worker)
+        } else {
+            None
+        }
+    }
+
+    /// Hands `worker` an episode of the current iteration, if it needs more.
+    fn take(&self, s: &mut State, worker: WorkerId) -> Option<EpisodeAssignment> {
+        let it = s.current.as_mut().filter(|it| !it.complete)?;
+        let now = Instant::now();
+        let episode = it.overdue(now).unwrap_or_else(|| {
+            it.next_episode += 1;
+            it.next_episode - 1
+        });
+        it.in_flight.insert(
+            episode,
+            InFlight {
+                worker,
+                deadline: now + self.timeout,
+            },
+        );
+        Some(EpisodeAssignment {
+            iteration: it.iteration,
+            version: it.version,
+            episode,
+            params: it.params.clone(),
+        })
     }
 
     /// Hands in the trajectory of an assignment.
@@ -347,6 +374,31 @@ mod tests {
         assert_eq!(s.submit(&slow, traj(0, 10)), Submission::Accepted);
         assert_eq!(s.submit(&fast, traj(0, 10)), Submission::Stale);
         assert_eq!(tags(&s.wait_for_batch().unwrap()), vec![0]);
+    }
+
+    #[test]
+    fn try_next_assignment_stays_in_its_iteration_and_never_waits() {
+        let s = EpisodeScheduler::new(Duration::from_secs(60));
+        s.begin_iteration(0, 0, Arc::new(vec![]), 10);
+        let first = s.next_assignment(1).unwrap();
+        let second = s.try_next_assignment(1, &first).unwrap();
+        assert_eq!((first.episode, second.episode), (0, 1));
+        s.submit(&first, traj(0, 10));
+        assert!(
+            s.try_next_assignment(1, &first).is_none(),
+            "a complete iteration hands out nothing"
+        );
+        s.begin_iteration(1, 1, Arc::new(vec![]), 10);
+        assert!(
+            s.try_next_assignment(1, &first).is_none(),
+            "nothing of another iteration"
+        );
+        s.worker_lost(1);
+        let next = s.next_assignment(2).unwrap();
+        assert!(
+            s.try_next_assignment(1, &next).is_none(),
+            "nothing for a lost worker"
+        );
     }
 
     #[test]

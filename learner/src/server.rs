@@ -32,8 +32,15 @@ use crate::scheduler::{EpisodeAssignment, EpisodeScheduler, Submission, WorkerId
 
 /// The protocol version this learner speaks.
 pub const PROTOCOL_VERSION: u32 = 1;
-/// Most assignments one worker may hold at once.
+/// Most threads a worker may ask to be fed for.
 const MAX_THREADS_PER_WORKER: u32 = 64;
+/// Episodes out with a worker per thread: one running, the rest queued, so a thread
+/// never waits a network round trip for its next episode.
+const IN_FLIGHT_PER_THREAD: u32 = 4;
+/// Most episodes in one assignment message.
+const MAX_EPISODES_PER_ASSIGNMENT: usize = 16;
+/// Most episodes out with one worker (and so in one of its batches).
+const MAX_IN_FLIGHT_PER_WORKER: u32 = MAX_THREADS_PER_WORKER * IN_FLIGHT_PER_THREAD;
 /// Largest message accepted or sent (a 500-step trajectory is ~30 KiB).
 pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 
@@ -50,7 +57,7 @@ pub struct TrajectoryShape {
 /// Checks a received trajectory against its assignment and the experiment's shape;
 /// the error says what is wrong.
 pub fn validate(
-    t: &metapolicy_proto::Trajectory,
+    t: metapolicy_proto::Trajectory,
     a: &EpisodeAssignment,
     shape: &TrajectoryShape,
 ) -> Result<Trajectory, String> {
@@ -117,10 +124,10 @@ pub fn validate(
     }
     Ok(Trajectory {
         obs_dim: shape.obs_dim,
-        observations: t.observations.clone(),
         choices: t.actions.iter().map(|&c| c as usize).collect(),
-        continuous_actions: t.continuous_actions.clone(),
-        rewards: t.rewards.clone(),
+        observations: t.observations,
+        continuous_actions: t.continuous_actions,
+        rewards: t.rewards,
         positions: Vec::new(),
         terminated: t.terminated,
         success: t.success,
@@ -285,9 +292,12 @@ impl Rollout for RolloutService {
             _slot: slot,
         };
 
-        let (tx, rx) = mpsc::channel::<Result<LearnerMessage, Status>>(4 * threads as usize + 4);
+        let max_in_flight = threads * IN_FLIGHT_PER_THREAD;
+        let (tx, rx) =
+            mpsc::channel::<Result<LearnerMessage, Status>>(2 * max_in_flight as usize + 4);
         let experiment = Experiment {
             worker_id: id,
+            max_in_flight,
             ..self.experiment.clone()
         };
         tx.send(Ok(LearnerMessage {
@@ -298,9 +308,9 @@ impl Rollout for RolloutService {
 
         // Assignments out with this worker, by (iteration, episode).
         let outstanding: Outstanding = Arc::default();
-        // A token per free worker thread: the dispatcher hands out one assignment per token.
+        // A token per free slot: the dispatcher hands out one assignment per token.
         let (free_tx, free_rx) = std::sync::mpsc::channel::<()>();
-        for _ in 0..threads {
+        for _ in 0..max_in_flight {
             let _ = free_tx.send(());
         }
         spawn_dispatcher(
@@ -343,10 +353,32 @@ fn spawn_dispatcher(
         .name(format!("dispatch-{id}"))
         .spawn(move || {
             let mut sent_version = None;
-            while free_rx.recv().is_ok() {
-                let Some(a) = scheduler.next_assignment(id) else {
+            // Slots of this worker that are free and not yet filled.
+            let mut free = 0usize;
+            loop {
+                if free == 0 {
+                    match free_rx.recv() {
+                        Ok(()) => free = 1,
+                        Err(_) => break,
+                    }
+                }
+                while free_rx.try_recv().is_ok() {
+                    free += 1;
+                }
+                let Some(first) = scheduler.next_assignment(id) else {
                     break;
                 };
+                free -= 1;
+                // Fill the other free slots in the same message, if there is work.
+                let mut batch = vec![first];
+                while free > 0 && batch.len() < MAX_EPISODES_PER_ASSIGNMENT {
+                    let Some(a) = scheduler.try_next_assignment(id, &batch[0]) else {
+                        break;
+                    };
+                    batch.push(a);
+                    free -= 1;
+                }
+                let a = &batch[0];
                 let mut messages = Vec::with_capacity(2);
                 if sent_version != Some(a.version) {
                     messages.push(Out::Weights(metapolicy_proto::Weights {
@@ -358,12 +390,14 @@ fn spawn_dispatcher(
                 messages.push(Out::Assignment(metapolicy_proto::EpisodeAssignment {
                     version: a.version,
                     iteration: a.iteration,
-                    episodes: vec![a.episode],
+                    episodes: batch.iter().map(|a| a.episode).collect(),
                 }));
-                outstanding
-                    .lock()
-                    .expect("outstanding lock")
-                    .insert((a.iteration, a.episode), a);
+                {
+                    let mut outstanding = outstanding.lock().expect("outstanding lock");
+                    for a in batch {
+                        outstanding.insert((a.iteration, a.episode), a);
+                    }
+                }
                 for m in messages {
                     if tx
                         .blocking_send(Ok(LearnerMessage { body: Some(m) }))
@@ -483,34 +517,45 @@ impl Session {
         drop(self.guard);
     }
 
+    /// Validates one trajectory against its assignment and hands it to the scheduler.
+    fn accept(&mut self, t: metapolicy_proto::Trajectory) -> Result<(), Ending> {
+        let assignment = self
+            .outstanding
+            .lock()
+            .expect("outstanding lock")
+            .remove(&(t.iteration, t.episode));
+        let Some(a) = assignment else {
+            return Err(Ending::Refused(Status::invalid_argument(format!(
+                "episode {} of iteration {} was not assigned to this worker",
+                t.episode, t.iteration
+            ))));
+        };
+        let trajectory = validate(t, &a, &self.shape)
+            .map_err(|why| Ending::Refused(Status::invalid_argument(why)))?;
+        if self.scheduler.submit(&a, trajectory) == Submission::Stale {
+            tracing::debug!(
+                worker = self.id,
+                episode = a.episode,
+                "stale result dropped"
+            );
+        }
+        let _ = self.free_tx.send(());
+        Ok(())
+    }
+
     /// Handles one message from the worker.
     fn handle(&mut self, msg: WorkerMessage) -> Result<(), Ending> {
         match msg.body {
-            Some(In::Trajectory(t)) => {
-                let assignment = self
-                    .outstanding
-                    .lock()
-                    .expect("outstanding lock")
-                    .remove(&(t.iteration, t.episode));
-                let a = match assignment {
-                    Some(a) => a,
-                    None => {
-                        return Err(Ending::Refused(Status::invalid_argument(format!(
-                            "episode {} of iteration {} was not assigned to this worker",
-                            t.episode, t.iteration
-                        ))));
-                    }
-                };
-                let trajectory = validate(&t, &a, &self.shape)
-                    .map_err(|why| Ending::Refused(Status::invalid_argument(why)))?;
-                if self.scheduler.submit(&a, trajectory) == Submission::Stale {
-                    tracing::debug!(
-                        worker = self.id,
-                        episode = a.episode,
-                        "stale result dropped"
-                    );
+            Some(In::Trajectories(batch)) => {
+                if batch.trajectories.len() > MAX_IN_FLIGHT_PER_WORKER as usize {
+                    return Err(Ending::Refused(Status::invalid_argument(format!(
+                        "a batch of {} trajectories; at most {MAX_IN_FLIGHT_PER_WORKER}",
+                        batch.trajectories.len()
+                    ))));
                 }
-                let _ = self.free_tx.send(());
+                for t in batch.trajectories {
+                    self.accept(t)?;
+                }
                 Ok(())
             }
             Some(In::Heartbeat(_)) => Ok(()),
@@ -634,7 +679,15 @@ pub fn spawn_server(
                 let server = RolloutServer::new(service)
                     .max_decoding_message_size(MAX_MESSAGE_BYTES)
                     .max_encoding_message_size(MAX_MESSAGE_BYTES);
-                let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
+                // Small messages both ways: Nagle's algorithm would hold them back.
+                let incoming = tokio_stream::StreamExt::map(
+                    tokio_stream::wrappers::TcpListenerStream::new(listener),
+                    |stream| {
+                        let stream = stream?;
+                        stream.set_nodelay(true)?;
+                        Ok::<_, std::io::Error>(stream)
+                    },
+                );
                 let (graceful_tx, graceful_rx) = tokio::sync::oneshot::channel::<()>();
                 let serve =
                     builder

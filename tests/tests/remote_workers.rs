@@ -542,7 +542,9 @@ mod bad_client {
             Misbehaviour::OldProtocol | Misbehaviour::NoRegister => unreachable!(),
         }
         tx.send(WorkerMessage {
-            body: Some(Out::Trajectory(t)),
+            body: Some(Out::Trajectories(metapolicy_proto::TrajectoryBatch {
+                trajectories: vec![t],
+            })),
         })
         .await
         .unwrap();

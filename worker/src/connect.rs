@@ -20,7 +20,7 @@ use common::rollout::{Controller, episode_seed, rollout};
 use metapolicy_proto::learner_message::Body as In;
 use metapolicy_proto::rollout_client::RolloutClient;
 use metapolicy_proto::worker_message::Body as Out;
-use metapolicy_proto::{Register, WorkerMessage};
+use metapolicy_proto::{Register, TrajectoryBatch, WorkerMessage};
 use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
 use tracing::{info, warn};
@@ -68,8 +68,8 @@ enum SessionEnd {
 /// is finished).
 pub fn run(options: &ConnectOptions) -> Result<()> {
     let endpoint = endpoint(options)?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+    // One thread for all network work: the cores are for the rollout threads.
+    let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
     runtime.block_on(async {
@@ -274,7 +274,7 @@ impl Simulation {
         &self,
         threads: usize,
         jobs: std::sync::mpsc::Receiver<Job>,
-        out: &mpsc::Sender<WorkerMessage>,
+        out: &mpsc::Sender<Out>,
     ) -> Vec<std::thread::JoinHandle<()>> {
         let jobs = Arc::new(Mutex::new(jobs));
         (0..threads)
@@ -301,17 +301,19 @@ impl Simulation {
                             &controller,
                             seed,
                         ) {
-                            Ok(t) => Out::Trajectory(metapolicy_proto::Trajectory {
-                                version: job.version,
-                                iteration: job.iteration,
-                                episode: job.episode,
-                                obs_dim: t.obs_dim as u32,
-                                observations: t.observations,
-                                actions: t.choices.iter().map(|&c| c as u32).collect(),
-                                rewards: t.rewards,
-                                terminated: t.terminated,
-                                continuous_actions: t.continuous_actions,
-                                success: t.success,
+                            Ok(t) => Out::Trajectories(TrajectoryBatch {
+                                trajectories: vec![metapolicy_proto::Trajectory {
+                                    version: job.version,
+                                    iteration: job.iteration,
+                                    episode: job.episode,
+                                    obs_dim: t.obs_dim as u32,
+                                    observations: t.observations,
+                                    actions: t.choices.iter().map(|&c| c as u32).collect(),
+                                    rewards: t.rewards,
+                                    terminated: t.terminated,
+                                    continuous_actions: t.continuous_actions,
+                                    success: t.success,
+                                }],
                             }),
                             Err(e) => {
                                 warn!(episode = job.episode, error = %e, "episode failed");
@@ -323,11 +325,7 @@ impl Simulation {
                             }
                         };
                         let failed = matches!(body, Out::Failure(_));
-                        if out
-                            .blocking_send(WorkerMessage { body: Some(body) })
-                            .is_err()
-                            || failed
-                        {
+                        if out.blocking_send(body).is_err() || failed {
                             return;
                         }
                     }
@@ -352,7 +350,7 @@ async fn session(
     let mut client = RolloutClient::new(channel)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    let (out_tx, out_rx) = mpsc::channel::<WorkerMessage>(4 * threads + 4);
+    let (out_tx, out_rx) = mpsc::channel::<WorkerMessage>(8 * threads + 4);
     out_tx
         .send(WorkerMessage {
             body: Some(Out::Register(Register {
@@ -395,9 +393,14 @@ async fn session(
         basis = simulation.basis.len(),
         "experiment received"
     );
-    // At most one job per thread is ever out with us; more is a broken learner.
-    let (job_tx, job_rx) = std::sync::mpsc::sync_channel::<Job>(threads);
-    let handles = simulation.spawn_threads(threads, job_rx, &out_tx);
+    // The learner never has more than `max_in_flight` episodes out with us; more is a
+    // broken learner.
+    let max_in_flight = (experiment.max_in_flight as usize).clamp(threads, 64 * threads);
+    let (job_tx, job_rx) = std::sync::mpsc::sync_channel::<Job>(max_in_flight);
+    let (results_tx, results_rx) = mpsc::channel::<Out>(max_in_flight);
+    let handles = simulation.spawn_threads(threads, job_rx, &results_tx);
+    drop(results_tx);
+    let sender = tokio::spawn(send_results(results_rx, out_tx.clone()));
     let heartbeats = {
         let (out, period) = (out_tx.clone(), simulation.heartbeat);
         tokio::spawn(async move {
@@ -459,7 +462,7 @@ async fn session(
                 }
                 if overfull {
                     break Err(anyhow!(
-                        "the learner assigned more episodes than this worker's {threads} threads"
+                        "the learner had more than the {max_in_flight} episodes it promised out with this worker"
                     ));
                 }
             }
@@ -484,6 +487,7 @@ async fn session(
             }
         });
         let _ = tokio::time::timeout(DRAIN_GRACE, joined).await;
+        let _ = tokio::time::timeout(DRAIN_GRACE, sender).await;
         drop(out_tx);
         // The learner ends its side once it has read ours.
         let _ = tokio::time::timeout(DRAIN_GRACE, async {
@@ -495,4 +499,45 @@ async fn session(
     // Otherwise the threads are left to end by themselves: their queue is closed, and
     // a send to a dead session fails once tonic drops its request stream.
     result
+}
+
+/// Sends the rollout threads' results: every trajectory that is ready goes in one
+/// batch message, so a busy worker sends few messages.
+async fn send_results(mut results: mpsc::Receiver<Out>, out: mpsc::Sender<WorkerMessage>) {
+    let send = |body: Out| {
+        let out = out.clone();
+        async move { out.send(WorkerMessage { body: Some(body) }).await.is_ok() }
+    };
+    while let Some(first) = results.recv().await {
+        let mut ready = vec![first];
+        while let Ok(more) = results.try_recv() {
+            ready.push(more);
+        }
+        let mut batch = Vec::with_capacity(ready.len());
+        for body in ready {
+            match body {
+                Out::Trajectories(mut b) => batch.append(&mut b.trajectories),
+                other => {
+                    // A failure goes after the trajectories finished before it.
+                    let done = std::mem::take(&mut batch);
+                    if !done.is_empty()
+                        && !send(Out::Trajectories(TrajectoryBatch { trajectories: done })).await
+                    {
+                        return;
+                    }
+                    if !send(other).await {
+                        return;
+                    }
+                }
+            }
+        }
+        if !batch.is_empty()
+            && !send(Out::Trajectories(TrajectoryBatch {
+                trajectories: batch,
+            }))
+            .await
+        {
+            return;
+        }
+    }
 }

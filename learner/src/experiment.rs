@@ -467,6 +467,18 @@ fn truncate_progress(path: &Path, iterations: usize) -> Result<()> {
     Ok(())
 }
 
+/// A signal arrived before enough workers connected: nothing ran, nothing to save.
+#[derive(Debug)]
+pub struct StoppedWhileWaiting;
+
+impl std::fmt::Display for StoppedWhileWaiting {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("stopped by a signal while waiting for workers")
+    }
+}
+
+impl std::error::Error for StoppedWhileWaiting {}
+
 /// Starts the rollout service when the config asks for one (or has no local
 /// workers), and waits for `service.min_workers` when there are no local workers.
 fn start_service(
@@ -543,7 +555,7 @@ fn start_service(
                     reason: "the learner was stopped by a signal".into(),
                     finished: false,
                 });
-                bail!("stopped by a signal while waiting for workers");
+                return Err(StoppedWhileWaiting.into());
             }
             std::thread::sleep(std::time::Duration::from_millis(20));
         }

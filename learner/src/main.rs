@@ -64,6 +64,14 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // A requested stop, not a failure.
+        Err(e)
+            if e.downcast_ref::<experiment::StoppedWhileWaiting>()
+                .is_some() =>
+        {
+            eprintln!("{e}");
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

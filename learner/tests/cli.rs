@@ -87,3 +87,48 @@ fn train_basis_writes_loadable_policies_and_a_summary() {
         assert_eq!(loaded.policy.kind(), "lqr");
     }
 }
+
+#[test]
+fn sigterm_while_waiting_for_workers_is_a_clean_stop() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let cfg = write(
+        dir.path(),
+        "remote.toml",
+        &format!(
+            "[domain]\nkind = \"car-sd\"\n[train]\npolicy = \"new\"\nlocal_workers = 0\n[service]\nlisten = \"127.0.0.1:0\"\n[run]\ndir = {run_dir:?}\n"
+        ),
+    );
+    let child = Command::new(env!("CARGO_BIN_EXE_learner"))
+        .args(["--config", &cfg])
+        .env("RUST_LOG", "info")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until it says it is waiting, then stop it.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    loop {
+        let log = std::fs::read_to_string(run_dir.join("config.toml")).is_ok();
+        if log || std::time::Instant::now() > deadline {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let pid = child.id().to_string();
+    assert!(
+        Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(err.contains("waiting for remote workers"), "{err}");
+    assert!(
+        err.contains("stopped by a signal while waiting for workers"),
+        "{err}"
+    );
+}

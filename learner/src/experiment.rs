@@ -242,11 +242,22 @@ fn write_plots(
     Ok(())
 }
 
-/// Runs (or, with `resume`, continues) the experiment of `config_path`.
+/// Whether a run starts afresh or continues from its checkpoint.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Resume {
+    /// Start from iteration 0 (overwriting progress.csv).
+    No,
+    /// Continue from the checkpoint; an error without one.
+    Yes,
+    /// Continue when there is a checkpoint, else start (for restarted containers).
+    IfPresent,
+}
+
+/// Runs (or continues, see `Resume`) the experiment of `config_path`.
 /// `listen`, when given, overrides `[service] listen`.
 pub fn run(
     config_path: &Path,
-    resume: bool,
+    resume: Resume,
     listen: Option<String>,
     stop: Arc<AtomicBool>,
 ) -> Result<RunSummary> {
@@ -287,6 +298,11 @@ pub fn run(
 
     let checkpoint_path = dir.join("checkpoints").join("latest.json");
     let progress_path = dir.join("progress.csv");
+    let resume = match resume {
+        Resume::No => false,
+        Resume::Yes => true,
+        Resume::IfPresent => checkpoint_path.exists(),
+    };
     let mut state = if resume {
         let bytes = std::fs::read(&checkpoint_path)
             .with_context(|| format!("--resume: reading {}", checkpoint_path.display()))?;

@@ -1,6 +1,6 @@
 //! `learner`: trains the basis policies and meta-policies of an experiment.
 //!
-//! - `learner --config FILE [--resume]`: the whole experiment (basis policies from
+//! - `learner --config FILE [--resume | --resume-if-present]`: the whole experiment (basis policies from
 //!   the cache or trained, TRPO with embedded local workers, the run directory).
 //! - `learner train-basis --config FILE --out DIR`: only the basis policies.
 //!
@@ -28,8 +28,12 @@ struct Cli {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Continue the run from its last checkpoint.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "resume_if_present")]
     resume: bool,
+    /// Continue from the last checkpoint if there is one, else start (for a learner
+    /// that a supervisor restarts).
+    #[arg(long)]
+    resume_if_present: bool,
     /// Serve remote workers on this address (overrides `[service] listen`).
     #[arg(long)]
     listen: Option<String>,
@@ -56,7 +60,12 @@ fn main() -> ExitCode {
         (None, Some(config)) => {
             let stop = Arc::new(AtomicBool::new(false));
             watch_signals(stop.clone());
-            experiment::run(&config, cli.resume, cli.listen, stop).map(|_| ())
+            let resume = match (cli.resume, cli.resume_if_present) {
+                (true, _) => experiment::Resume::Yes,
+                (false, true) => experiment::Resume::IfPresent,
+                (false, false) => experiment::Resume::No,
+            };
+            experiment::run(&config, resume, cli.listen, stop).map(|_| ())
         }
         (None, None) => Err(anyhow::anyhow!(
             "nothing to do: give --config FILE (or a subcommand; see --help)"

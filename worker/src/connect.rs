@@ -54,6 +54,8 @@ pub struct ConnectOptions {
     pub tls: ClientTls,
     /// Exit 0 once the learner says the run is finished.
     pub once: bool,
+    /// Touched at every heartbeat while a session is up.
+    pub status_file: Option<PathBuf>,
 }
 
 /// How a session ended, when it ended without an error.
@@ -403,10 +405,16 @@ async fn session(
     let sender = tokio::spawn(send_results(results_rx, out_tx.clone()));
     let heartbeats = {
         let (out, period) = (out_tx.clone(), simulation.heartbeat);
+        let status_file = options.status_file.clone();
         tokio::spawn(async move {
             let mut tick = tokio::time::interval(period);
             loop {
                 tick.tick().await;
+                if let Some(path) = &status_file
+                    && let Err(e) = std::fs::write(path, b"connected\n")
+                {
+                    warn!(path = %path.display(), error = %e, "cannot write the status file");
+                }
                 let beat = WorkerMessage {
                     body: Some(Out::Heartbeat(metapolicy_proto::Heartbeat {
                         unix_millis: std::time::SystemTime::now()

@@ -28,9 +28,13 @@ struct Cli {
     /// The learner's shared token (default: the METAPOLICY_TOKEN environment variable).
     #[arg(long)]
     token: Option<String>,
-    /// A name for the learner's logs.
-    #[arg(long, default_value = "worker")]
-    name: String,
+    /// A name for the learner's logs (default: the host name).
+    #[arg(long)]
+    name: Option<String>,
+    /// Touch this file at every heartbeat while connected to a learner (for health
+    /// checks: a stale file means no learner).
+    #[arg(long)]
+    status_file: Option<PathBuf>,
     /// For an https:// learner: trust this CA certificate (PEM) instead of the
     /// public roots.
     #[arg(long)]
@@ -92,7 +96,8 @@ fn main() -> ExitCode {
             connect::run(&connect::ConnectOptions {
                 url,
                 threads: cli.threads.clamp(1, 64),
-                name: cli.name,
+                name: cli.name.unwrap_or_else(host_name),
+                status_file: cli.status_file,
                 token,
                 tls: connect::ClientTls {
                     ca_cert: cli.ca_cert,
@@ -113,4 +118,14 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// The machine's (or container's) name, for the learner's logs.
+fn host_name() -> String {
+    std::env::var("HOSTNAME")
+        .ok()
+        .or_else(|| std::fs::read_to_string("/etc/hostname").ok())
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "worker".to_string())
 }

@@ -1,0 +1,316 @@
+//! The docker-compose cluster of deploy/ on the local Docker engine: builds the
+//! images (the base image by debootstrap when it is missing), runs a Car-SD
+//! experiment on 1 learner + 2 worker containers and checks it against the local run
+//! of the same config; then, in a second run, kills a worker container, cuts another
+//! off the network for longer than the timeouts and restarts the learner container,
+//! and checks the results are still identical.
+//!
+//! Skipped, with a message saying so, when no Docker engine answers.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use metapolicy_tests::{binary, final_parameters, progress_without_time, run_ok, workspace};
+
+/// Writes past the test harness's output capture, so CI logs show it.
+fn say(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "{line}");
+}
+
+/// How the engine's Compose is spelled here: `docker compose` or `docker-compose`.
+fn compose_program() -> Option<Vec<&'static str>> {
+    let works = |program: &str, args: &[&str]| {
+        Command::new(program)
+            .args(args)
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if works("docker", &["compose", "version"]) {
+        Some(vec!["docker", "compose"])
+    } else if works("docker-compose", &["version"]) {
+        Some(vec!["docker-compose"])
+    } else {
+        None
+    }
+}
+
+fn docker(args: &[&str]) -> Output {
+    Command::new("docker")
+        .args(args)
+        .output()
+        .expect("running docker")
+}
+
+fn docker_ok(args: &[&str]) -> String {
+    let out = docker(args);
+    assert!(
+        out.status.success(),
+        "docker {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
+}
+
+/// One compose project (its own containers, network and volume), taken down with
+/// its volumes when dropped.
+struct Cluster {
+    program: Vec<&'static str>,
+    project: String,
+    config: PathBuf,
+}
+
+impl Cluster {
+    fn compose(&self, args: &[&str]) -> Output {
+        let file = workspace().join("deploy/docker-compose.yml");
+        let mut command = Command::new(self.program[0]);
+        command
+            .args(&self.program[1..])
+            .args(["-p", &self.project, "-f", file.to_str().unwrap()])
+            .args(args)
+            .env("METAPOLICY_CONFIG", &self.config);
+        command.output().expect("running compose")
+    }
+
+    fn compose_ok(&self, args: &[&str]) -> String {
+        let out = self.compose(args);
+        assert!(
+            out.status.success(),
+            "compose {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).trim().to_string()
+    }
+
+    /// Container ids of a service.
+    fn containers(&self, service: &str) -> Vec<String> {
+        self.compose_ok(&["ps", "-q", service])
+            .lines()
+            .map(str::to_string)
+            .collect()
+    }
+
+    fn learner(&self) -> String {
+        self.containers("learner")
+            .pop()
+            .expect("a learner container")
+    }
+
+    fn learner_log(&self) -> String {
+        let out = docker(&["logs", &self.learner()]);
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr)
+    }
+
+    /// Completed iterations of the run in `run_dir` (inside the volume).
+    fn iterations_done(&self, run_dir: &str) -> usize {
+        let out = docker(&[
+            "exec",
+            &self.learner(),
+            "cat",
+            &format!("{run_dir}/progress.csv"),
+        ]);
+        if !out.status.success() {
+            return 0;
+        }
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .count()
+            .saturating_sub(1)
+    }
+
+    fn wait_for_iterations(&self, run_dir: &str, n: usize) {
+        let deadline = Instant::now() + Duration::from_secs(300);
+        while self.iterations_done(run_dir) < n {
+            assert!(
+                Instant::now() < deadline,
+                "no iteration {n}:\n{}",
+                self.learner_log()
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// Waits for the learner container to exit 0 (its run finished).
+    fn wait_for_learner_exit(&self) {
+        let deadline = Instant::now() + Duration::from_secs(300);
+        loop {
+            let state = docker_ok(&[
+                "inspect",
+                "-f",
+                "{{.State.Status}} {{.State.ExitCode}}",
+                &self.learner(),
+            ]);
+            if state.starts_with("exited") {
+                assert_eq!(state, "exited 0", "{}", self.learner_log());
+                return;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "the learner container did not finish:\n{}",
+                self.learner_log()
+            );
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+
+    /// Copies a run directory out of the learner container.
+    fn copy_run(&self, run_dir: &str, to: &Path) -> PathBuf {
+        docker_ok(&[
+            "cp",
+            &format!("{}:{run_dir}", self.learner()),
+            to.to_str().unwrap(),
+        ]);
+        to.to_path_buf()
+    }
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        let _ = self.compose(&["down", "-v", "--remove-orphans", "-t", "5"]);
+    }
+}
+
+/// The experiment: Car-SD meta-policy, long rollouts (batch 20,000) so faults land
+/// mid-iteration, checkpoints every iteration, quick fault detection.
+fn experiment(run_dir: &str, remote: bool, basis_cache: &str) -> String {
+    let service = if remote {
+        "[service]\nlisten = \"0.0.0.0:50051\"\nmin_workers = 2\nepisode_timeout_seconds = 2.0\nheartbeat_seconds = 0.5\n"
+    } else {
+        ""
+    };
+    let workers = if remote { 0 } else { 2 };
+    format!(
+        "seed = 5\n[domain]\nkind = \"car-sd\"\n[basis.q_lambda]\nseed = 1\n[train]\npolicy = \"meta\"\niterations = 20\nbatch_size = 20000\ncheckpoint_every = 1\nlocal_workers = {workers}\n[run]\ndir = {run_dir:?}\nbasis_cache = {basis_cache:?}\n{service}"
+    )
+}
+
+#[test]
+fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
+    let (Some(program), true) = (compose_program(), docker(&["info"]).status.success()) else {
+        say(
+            "SKIPPED a_compose_cluster_gives_the_local_runs_results_through_faults: no Docker engine with Compose answers here",
+        );
+        return;
+    };
+    let started = Instant::now();
+    let build = Command::new("bash")
+        .arg(workspace().join("deploy/build-images.sh"))
+        .env("BINARIES", binary("learner").parent().unwrap())
+        .output()
+        .unwrap();
+    assert!(
+        build.status.success(),
+        "building the images: {}{}",
+        String::from_utf8_lossy(&build.stdout),
+        String::from_utf8_lossy(&build.stderr)
+    );
+    say(&format!(
+        "docker cluster: images ready after {:?}",
+        started.elapsed()
+    ));
+
+    // The local run on this host, basis policies trained here.
+    let dir = tempfile::tempdir().unwrap();
+    let local = dir.path().join("local");
+    let cache = dir.path().join("basis-cache");
+    let host_config = dir.path().join("local.toml");
+    std::fs::write(
+        &host_config,
+        experiment(local.to_str().unwrap(), false, cache.to_str().unwrap()),
+    )
+    .unwrap();
+    run_ok("learner", &["--config", host_config.to_str().unwrap()]);
+
+    // The cluster trains its own basis policies in the learner container: the same
+    // bits, or nothing below matches.
+    let config = dir.path().join("cluster.toml");
+    std::fs::write(
+        &config,
+        experiment("/runs/plain", true, "/runs/basis-cache"),
+    )
+    .unwrap();
+    let cluster = Cluster {
+        program,
+        project: format!("metapolicy-test-{}", std::process::id()),
+        config: config.clone(),
+    };
+    cluster.compose_ok(&["up", "-d", "--scale", "worker=2"]);
+    cluster.wait_for_learner_exit();
+    let plain = cluster.copy_run("/runs/plain", &dir.path().join("plain"));
+    assert_eq!(progress_without_time(&plain), progress_without_time(&local));
+    assert_eq!(final_parameters(&plain), final_parameters(&local));
+    say(&format!(
+        "docker cluster: fault-free run matched after {:?}",
+        started.elapsed()
+    ));
+
+    // The same experiment again (another run directory), with faults.
+    std::fs::write(
+        &config,
+        experiment("/runs/faults", true, "/runs/basis-cache"),
+    )
+    .unwrap();
+    let workers = cluster.containers("worker");
+    assert_eq!(workers.len(), 2, "two worker containers");
+    cluster.compose_ok(&["start", "learner"]);
+    cluster.wait_for_iterations("/runs/faults", 2);
+    // A worker container dies mid-iteration, and its supervisor starts it again.
+    docker_ok(&["kill", &workers[0]]);
+    docker_ok(&["start", &workers[0]]);
+    // Another is cut off from the network for longer than the episode timeout and
+    // the heartbeat silence limit, then comes back and must rejoin by itself.
+    cluster.wait_for_iterations("/runs/faults", 4);
+    let network = format!("{}_default", cluster.project);
+    let name = docker_ok(&["inspect", "-f", "{{.Config.Hostname}}", &workers[1]]);
+    let joined = |log: &str| {
+        log.lines()
+            .filter(|l| l.contains("worker connected") && l.contains(&name))
+            .count()
+    };
+    let before = joined(&cluster.learner_log());
+    docker_ok(&["network", "disconnect", &network, &workers[1]]);
+    std::thread::sleep(Duration::from_secs(5));
+    docker_ok(&["network", "connect", &network, &workers[1]]);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while joined(&cluster.learner_log()) <= before {
+        assert!(
+            Instant::now() < deadline,
+            "worker {name} did not rejoin:\n{}",
+            cluster.learner_log()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    // The learner container is restarted mid-run: it checkpoints, comes back with
+    // --resume-if-present, and the workers find it again.
+    let done = cluster.iterations_done("/runs/faults");
+    assert!(
+        done < 19,
+        "the run ended before the learner could be restarted ({done} iterations)"
+    );
+    docker_ok(&["restart", "-t", "30", &cluster.learner()]);
+    cluster.wait_for_learner_exit();
+    assert!(
+        cluster.learner_log().contains("resuming"),
+        "the restarted learner did not resume:\n{}",
+        cluster.learner_log()
+    );
+    let faults = cluster.copy_run("/runs/faults", &dir.path().join("faults"));
+    assert_eq!(
+        progress_without_time(&faults),
+        progress_without_time(&local)
+    );
+    assert_eq!(final_parameters(&faults), final_parameters(&local));
+
+    // `down -v` leaves nothing behind.
+    let project = cluster.project.clone();
+    drop(cluster);
+    let label = format!("label=com.docker.compose.project={project}");
+    assert_eq!(docker_ok(&["ps", "-aq", "--filter", &label]), "");
+    assert_eq!(docker_ok(&["volume", "ls", "-q", "--filter", &label]), "");
+    assert_eq!(docker_ok(&["network", "ls", "-q", "--filter", &label]), "");
+    say(&format!(
+        "docker cluster: faults run matched, test took {:?}",
+        started.elapsed()
+    ));
+}

@@ -208,6 +208,33 @@ pub struct ExperimentConfig {
     pub run: RunConfig,
     #[serde(default)]
     pub service: ServiceConfig,
+    #[serde(default)]
+    pub compare: CompareConfig,
+}
+
+/// Fixed composition baselines evaluated next to a meta-policy run: the `[compare]`
+/// section (see `common::composition`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CompareConfig {
+    /// Evaluate each basis policy alone, voting, the transition estimator and UCB1
+    /// best-in-set on the task, into summary.json's `baselines`.
+    pub baselines: bool,
+    /// Rollouts of each basis policy in its training dynamics for the transition
+    /// estimator's density.
+    pub estimator_rollouts: usize,
+    /// Episodes UCB1 plays.
+    pub ucb_episodes: usize,
+}
+
+impl Default for CompareConfig {
+    fn default() -> Self {
+        CompareConfig {
+            baselines: false,
+            estimator_rollouts: 100,
+            ucb_episodes: 300,
+        }
+    }
 }
 
 impl ExperimentConfig {

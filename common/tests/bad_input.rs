@@ -29,6 +29,18 @@ fn every_example_config_loads() {
         }
     }
     assert!(n >= 4, "found only {n} example configs");
+    // The paper's experiments (all.toml is the suite that lists them).
+    let mut paper = 0;
+    for entry in std::fs::read_dir(dir.join("paper")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") && !path.ends_with("all.toml") {
+            ExperimentConfig::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            paper += 1;
+        }
+    }
+    assert!(paper >= 2, "found only {paper} paper configs");
+    // The docker-compose cluster's experiment.
+    ExperimentConfig::load(&dir.join("../deploy/cluster.toml")).unwrap();
 }
 
 #[test]

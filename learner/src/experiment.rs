@@ -90,6 +90,9 @@ pub struct RunSummary {
     pub update_seconds: f64,
     /// The final policy over `EVALUATION_EPISODES` fresh seeded episodes.
     pub evaluation: Option<common::evaluation::EvaluationSummary>,
+    /// The fixed composition baselines on the same episodes (`[compare]`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub baselines: Option<crate::baselines::Baselines>,
 }
 
 /// Episodes of the final evaluation.
@@ -390,6 +393,14 @@ pub fn run(
             "final policy evaluated"
         );
         summary.evaluation = Some(e);
+        if cfg.compare.baselines && cfg.train.policy == PolicyKind::Meta {
+            summary.baselines = Some(crate::baselines::evaluate_baselines(
+                &cfg,
+                domain.as_ref(),
+                &basis,
+                &basis_names,
+            )?);
+        }
         let title = config_path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
@@ -638,6 +649,7 @@ fn train_loop(
         rollout_seconds: 0.0,
         update_seconds: 0.0,
         evaluation: None,
+        baselines: None,
     };
     // A progress bar on a terminal; tracing logs (RUST_LOG) otherwise.
     let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {

@@ -9,8 +9,10 @@
 
 pub mod advantages;
 pub mod baseline;
+pub mod baselines;
 pub mod experiment;
 pub mod plots;
+pub mod report;
 pub mod scheduler;
 pub mod server;
 pub mod train_basis;

@@ -3,6 +3,8 @@
 //! - `learner --config FILE [--resume | --resume-if-present]`: the whole experiment (basis policies from
 //!   the cache or trained, TRPO with embedded local workers, the run directory).
 //! - `learner train-basis --config FILE --out DIR`: only the basis policies.
+//! - `learner report --config SUITE [--quick] [--out DIR]`: the paper's experiments
+//!   over several seeds, and a report.
 //!
 //! SIGINT or SIGTERM during a run writes a checkpoint and exits 0.
 
@@ -41,6 +43,19 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the paper's experiments over several seeds and write a report with the
+    /// paper's numbers next to ours and a verdict for each claim.
+    Report {
+        /// The suite (e.g. configs/paper/all.toml).
+        #[arg(long)]
+        config: PathBuf,
+        /// Fewer seeds and iterations (what CI runs).
+        #[arg(long)]
+        quick: bool,
+        /// Where the report and its runs go.
+        #[arg(long, default_value = "runs/report")]
+        out: PathBuf,
+    },
     /// Train the basis policies of an experiment; writes policy files and summary.json.
     TrainBasis {
         /// The experiment config (TOML).
@@ -57,6 +72,11 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match (cli.command, cli.config) {
         (Some(Command::TrainBasis { config, out }), _) => train_basis::run(&config, &out),
+        (Some(Command::Report { config, quick, out }), _) => {
+            let stop = Arc::new(AtomicBool::new(false));
+            watch_signals(stop.clone());
+            learner::report::run(&config, quick, &out, stop)
+        }
         (None, Some(config)) => {
             let stop = Arc::new(AtomicBool::new(false));
             watch_signals(stop.clone());

@@ -330,6 +330,131 @@ pub fn switching_map(
     document(w + 110.0, h + 130.0, title, &svg)
 }
 
+/// One method's curve across seeds: the mean per iteration and the seeds' range.
+pub struct SeedCurve {
+    pub label: String,
+    /// x (iteration), mean, lowest seed, highest seed.
+    pub points: Vec<[f64; 4]>,
+}
+
+/// A method that does not learn: a horizontal line at its mean.
+pub struct Level {
+    pub label: String,
+    pub value: f64,
+}
+
+/// Several methods' learning curves on shared axes: mean over seeds (line) and the
+/// range over seeds (band), with fixed baselines as dashed horizontal lines.
+pub fn comparison_curves(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    curves: &[SeedCurve],
+    levels: &[Level],
+) -> String {
+    let mut svg = String::new();
+    let ys = curves
+        .iter()
+        .flat_map(|c| c.points.iter().flat_map(|p| [p[2], p[3]]))
+        .chain(levels.iter().map(|l| l.value))
+        .filter(|v| v.is_finite());
+    let (lo, hi) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
+    if !lo.is_finite() {
+        return document(760.0, 480.0, title, "");
+    }
+    let pad = 0.05 * (hi - lo).max(1.0);
+    let x_max = curves
+        .iter()
+        .filter_map(|c| c.points.last().map(|p| p[0]))
+        .fold(1.0, f64::max);
+    let f = Frame {
+        left: 80.0,
+        top: 40.0,
+        width: 600.0,
+        height: 340.0,
+        x: (0.0, x_max),
+        y: (lo - pad, hi + pad),
+    };
+    f.axes(&mut svg, x_label, y_label);
+    for (i, c) in curves.iter().enumerate() {
+        let colour = PALETTE[i % PALETTE.len()];
+        let mut band: Vec<String> = c
+            .points
+            .iter()
+            .map(|p| format!("{:.2},{:.2}", f.px(p[0]), f.py(p[3])))
+            .collect();
+        band.extend(
+            c.points
+                .iter()
+                .rev()
+                .map(|p| format!("{:.2},{:.2}", f.px(p[0]), f.py(p[2]))),
+        );
+        let line: Vec<String> = c
+            .points
+            .iter()
+            .map(|p| format!("{:.2},{:.2}", f.px(p[0]), f.py(p[1])))
+            .collect();
+        let _ = write!(
+            svg,
+            r##"<polygon points="{}" fill="{colour}" fill-opacity="0.15" stroke="none"/><polyline points="{}" fill="none" stroke="{colour}" stroke-width="2"/>"##,
+            band.join(" "),
+            line.join(" ")
+        );
+    }
+    for (i, l) in levels.iter().enumerate() {
+        let colour = PALETTE[(curves.len() + i) % PALETTE.len()];
+        let y = f.py(l.value);
+        let _ = write!(
+            svg,
+            r##"<line x1="{}" y1="{y:.2}" x2="{}" y2="{y:.2}" stroke="{colour}" stroke-width="1.5" stroke-dasharray="6,4"/>"##,
+            f.left,
+            f.left + f.width
+        );
+    }
+    // Legend below the plot, clear of the curves.
+    let entries = curves.len() + levels.len();
+    let (lx, ly) = (f.left, f.top + f.height + 58.0);
+    let _ = write!(
+        svg,
+        r##"<g font-size="12"><rect x="{lx}" y="{}" width="330" height="{}" fill="white" fill-opacity="0.9" stroke="#ccc"/>"##,
+        ly - 4.0,
+        18.0 * entries as f64 + 8.0
+    );
+    for (i, c) in curves.iter().enumerate() {
+        let colour = PALETTE[i % PALETTE.len()];
+        let y = ly + 18.0 * i as f64 + 8.0;
+        let _ = write!(
+            svg,
+            r##"<rect x="{}" y="{}" width="26" height="10" fill="{colour}" fill-opacity="0.15"/><line x1="{}" y1="{y}" x2="{}" y2="{y}" stroke="{colour}" stroke-width="2"/><text x="{}" y="{}">{} (mean, seeds' range)</text>"##,
+            lx + 6.0,
+            y - 5.0,
+            lx + 6.0,
+            lx + 32.0,
+            lx + 38.0,
+            y + 4.0,
+            escape(&c.label)
+        );
+    }
+    for (i, l) in levels.iter().enumerate() {
+        let colour = PALETTE[(curves.len() + i) % PALETTE.len()];
+        let y = ly + 18.0 * (curves.len() + i) as f64 + 8.0;
+        let _ = write!(
+            svg,
+            r##"<line x1="{}" y1="{y}" x2="{}" y2="{y}" stroke="{colour}" stroke-width="1.5" stroke-dasharray="6,4"/><text x="{}" y="{}">{} ({})</text>"##,
+            lx + 6.0,
+            lx + 32.0,
+            lx + 38.0,
+            y + 4.0,
+            escape(&l.label),
+            fmt(l.value)
+        );
+    }
+    svg.push_str("</g>");
+    document(760.0, ly + 18.0 * entries as f64 + 16.0, title, &svg)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -173,6 +173,55 @@ pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<Vec<PolicyF
     Ok(files)
 }
 
+/// The dynamics each basis policy of `cfg`'s recipe was trained in, in the recipe's
+/// order (for the transition estimator). Car-SD: its D1 and D2 maps; Hybrid: each
+/// model's own map; Car-Barrier: its one map, for every policy (the random
+/// distractors were trained nowhere).
+pub fn training_domains(cfg: &ExperimentConfig, policies: usize) -> Result<Vec<Box<dyn Domain>>> {
+    let noiseless = |mut d: DomainConfig| {
+        match &mut d {
+            DomainConfig::CarSd(c) => c.noise = None,
+            DomainConfig::Hybrid(h) => h.noise = None,
+            DomainConfig::CarBarrier(b) => b.noise = None,
+            DomainConfig::Rccar(_) => {}
+        }
+        d
+    };
+    Ok(match &cfg.domain {
+        DomainConfig::CarSd(sd) => [SplitDynamics::D1, SplitDynamics::D2]
+            .into_iter()
+            .cycle()
+            .take(policies)
+            .map(|dynamics| {
+                Box::new(
+                    CarSdConfig {
+                        dynamics,
+                        noise: None,
+                        ..sd.clone()
+                    }
+                    .build(),
+                ) as Box<dyn Domain>
+            })
+            .collect(),
+        DomainConfig::Hybrid(h) => (0..policies)
+            .map(|i| {
+                Box::new(
+                    HybridConfig {
+                        single_model: Some(i as i64 % h.models.max(1)),
+                        noise: None,
+                        ..h.clone()
+                    }
+                    .build(),
+                ) as Box<dyn Domain>
+            })
+            .collect(),
+        other => {
+            let d = noiseless(other.clone()).build()?;
+            (0..policies).map(|_| d.box_clone()).collect()
+        }
+    })
+}
+
 /// FNV-1a, 64 bits: a stable hash for cache keys (std's hasher is not stable).
 fn fnv1a(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {

@@ -1,0 +1,105 @@
+//! The fixed composition baselines the paper compares meta-policies with: rules that
+//! combine the basis policies without learning a meta-policy.
+//!
+//! - [`voting`]: every basis policy votes for an action; the action is drawn in
+//!   proportion to its votes (Wiering & van Hasselt's ensemble).
+//! - [`transition_estimator`]: a kernel density estimate of the (s, a, s') transitions
+//!   each basis policy saw in its own training dynamics; each step the policy that
+//!   acts is drawn in proportion to its density of the last observed transition.
+//! - [`ucb`]: UCB1 best-in-set over whole episodes.
+//!
+//! Each per-step rule is a [`CompositionRule`]; [`run_episode`] and [`evaluate`] run
+//! one with the same seeding as every other evaluation, so numbers are comparable.
+
+pub mod transition_estimator;
+pub mod ucb;
+pub mod voting;
+
+use crate::Result;
+use crate::domains::{Action, Domain};
+use crate::evaluation::{EvaluationSummary, available_threads, episode_seed, run_parallel};
+use crate::policies::{EpisodeResult, Memory, Policy};
+use crate::seed::{self, SimRng, stream};
+
+/// A per-step rule that picks the action from the basis policies.
+pub trait CompositionRule: Sync {
+    /// The state the rule keeps through an episode (e.g. the last transition).
+    fn initial_state(&self) -> Vec<f64> {
+        Vec::new()
+    }
+
+    /// Picks this step's action. `memories` are the basis policies' own; a rule must
+    /// let every recurrent basis policy see `obs` (act or observe) exactly once.
+    fn act(
+        &self,
+        basis: &[&dyn Policy],
+        memories: &mut [Memory],
+        state: &mut Vec<f64>,
+        obs: &[f64],
+        rng: &mut SimRng,
+    ) -> Action;
+}
+
+/// Runs one episode of `rule` on `domain` from `seed`.
+pub fn run_episode(
+    domain: &mut dyn Domain,
+    basis: &[&dyn Policy],
+    rule: &dyn CompositionRule,
+    seed: u64,
+) -> Result<EpisodeResult> {
+    let mut rng = seed::rng(seed::derive(seed, &[stream::POLICY]));
+    let mut memories: Vec<Memory> = basis.iter().map(|p| p.initial_memory()).collect();
+    let mut state = rule.initial_state();
+    domain.reset(seed);
+    let mut total = 0.0;
+    loop {
+        let obs = domain.observation().to_vec();
+        let action = rule.act(basis, &mut memories, &mut state, &obs, &mut rng);
+        let out = domain.step(&action)?;
+        total += out.reward;
+        if out.done() {
+            return Ok(EpisodeResult {
+                undiscounted_return: total,
+                steps: domain.elapsed(),
+                success: domain.succeeded(),
+            });
+        }
+    }
+}
+
+/// Evaluates `rule` over `episodes` seeded episodes, on every core.
+pub fn evaluate(
+    domain: &dyn Domain,
+    basis: &[&dyn Policy],
+    rule: &dyn CompositionRule,
+    episodes: usize,
+    base_seed: u64,
+) -> Result<EvaluationSummary> {
+    let results = run_parallel(episodes, available_threads(), |i| {
+        let mut d = domain.box_clone();
+        run_episode(d.as_mut(), basis, rule, episode_seed(base_seed, i))
+    })?;
+    Ok(EvaluationSummary::from_results(&results))
+}
+
+/// Lets every recurrent basis policy but `acting` see `obs`.
+fn observe_others(basis: &[&dyn Policy], memories: &mut [Memory], obs: &[f64], acting: usize) {
+    for (j, p) in basis.iter().enumerate() {
+        if j != acting && p.is_recurrent() {
+            p.observe(obs, &mut memories[j]);
+        }
+    }
+}
+
+/// Draws an index with probability proportional to `weights` (all >= 0, some > 0).
+fn draw_proportional(weights: &[f64], rng: &mut SimRng) -> usize {
+    let total: f64 = weights.iter().sum();
+    let mut u = seed::uniform(rng, 0.0, total);
+    for (i, &w) in weights.iter().enumerate() {
+        if u < w {
+            return i;
+        }
+        u -= w;
+    }
+    weights.iter().rposition(|&w| w > 0.0).unwrap_or(0)
+}

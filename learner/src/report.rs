@@ -1,0 +1,646 @@
+//! `learner report --config configs/paper/all.toml [--quick] [--out DIR]`: runs the
+//! paper's experiments over several seeds and writes a self-contained report
+//! (`report.md` with SVG plots, and `report.json`) that puts this system's numbers
+//! next to the paper's and gives each claim a verdict.
+//!
+//! Definitions used for every method:
+//! - *return*: the undiscounted return of an episode; a method's return is the mean
+//!   over the 200 seeded evaluation episodes of its final policy (`summary.json`).
+//! - *iterations (env steps) to reach R*: the first iteration whose training batch's
+//!   average return is >= R, and the env steps used up to and including it.
+//! - *converged*: reached 90% of the way from the first iteration's batch return to
+//!   the final level (the mean batch return of the last 10 iterations).
+//! - Across seeds: mean and a 95% confidence interval (Student's t over seeds).
+//!
+//! Runs already finished with the same config are reused, so a stopped report
+//! continues where it was.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use common::config::{ExperimentConfig, write_atomically};
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+use tracing::info;
+
+use crate::experiment::{self, Resume};
+use crate::plots::{Level, SeedCurve, comparison_curves};
+
+/// The suite file (`configs/paper/all.toml`).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Suite {
+    /// Seeds per experiment (0, 1, ...).
+    #[serde(default = "default_seeds")]
+    pub seeds: u64,
+    #[serde(default)]
+    pub quick: QuickMode,
+    pub experiment: Vec<SuiteExperiment>,
+}
+
+fn default_seeds() -> u64 {
+    5
+}
+
+/// What `--quick` changes: fewer seeds and iterations (for CI).
+#[derive(Debug, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct QuickMode {
+    pub seeds: u64,
+    /// Each experiment's iterations are scaled by this (at least 5 remain).
+    pub iterations_scale: f64,
+}
+
+impl Default for QuickMode {
+    fn default() -> Self {
+        QuickMode {
+            seeds: 2,
+            iterations_scale: 0.3,
+        }
+    }
+}
+
+/// One experiment of the suite: a config file, relative to the suite file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SuiteExperiment {
+    pub name: String,
+    pub config: PathBuf,
+}
+
+/// One finished run of one experiment and seed.
+struct RunResult {
+    seed: u64,
+    summary: Value,
+    /// (iteration, batch average return, batch success rate, cumulative env steps)
+    progress: Vec<[f64; 4]>,
+}
+
+impl RunResult {
+    fn final_return(&self) -> f64 {
+        self.summary["evaluation"]["average_return"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+    }
+
+    fn final_success(&self) -> f64 {
+        self.summary["evaluation"]["success_rate"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+    }
+
+    /// (iterations, env steps) to reach a batch return of `level`.
+    fn to_reach(&self, level: f64) -> Option<(f64, f64)> {
+        self.progress
+            .iter()
+            .find(|p| p[1] >= level)
+            .map(|p| (p[0] + 1.0, p[3]))
+    }
+
+    /// The mean batch return of the last 10 iterations.
+    fn final_level(&self) -> f64 {
+        let tail = &self.progress[self.progress.len().saturating_sub(10)..];
+        tail.iter().map(|p| p[1]).sum::<f64>() / tail.len().max(1) as f64
+    }
+
+    fn converged_at(&self) -> Option<f64> {
+        let first = self.progress.first()?[1];
+        let level = first + 0.9 * (self.final_level() - first);
+        self.to_reach(level).map(|(i, _)| i)
+    }
+}
+
+/// Mean and 95% confidence half-width over seeds.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Estimate {
+    pub mean: f64,
+    pub ci95: f64,
+    pub n: usize,
+}
+
+impl Estimate {
+    pub fn of(values: &[f64]) -> Estimate {
+        let v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+        let n = v.len();
+        if n == 0 {
+            return Estimate {
+                mean: f64::NAN,
+                ci95: f64::NAN,
+                n,
+            };
+        }
+        let mean = v.iter().sum::<f64>() / n as f64;
+        if n == 1 {
+            return Estimate {
+                mean,
+                ci95: f64::NAN,
+                n,
+            };
+        }
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+        // Student's t, two-sided 95%, by degrees of freedom.
+        const T: [f64; 10] = [
+            12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+        ];
+        let t = T.get(n - 2).copied().unwrap_or(1.96);
+        Estimate {
+            mean,
+            ci95: t * (var / n as f64).sqrt(),
+            n,
+        }
+    }
+
+    fn show(&self) -> String {
+        if !self.mean.is_finite() {
+            "—".into()
+        } else if self.ci95.is_finite() {
+            format!("{:.2} ± {:.2}", self.mean, self.ci95)
+        } else {
+            format!("{:.2} (1 seed)", self.mean)
+        }
+    }
+}
+
+/// A claim of the paper and what we measured.
+#[derive(Debug, Serialize)]
+pub struct Verdict {
+    pub claim: String,
+    pub holds: Option<bool>,
+    pub measured: String,
+}
+
+/// Runs the suite and writes the report into `out`.
+pub fn run(suite_path: &Path, quick: bool, out: &Path, stop: Arc<AtomicBool>) -> Result<()> {
+    let started = Instant::now();
+    let text = std::fs::read_to_string(suite_path)
+        .with_context(|| format!("reading {}", suite_path.display()))?;
+    let suite: Suite = toml::from_str(&text)
+        .with_context(|| format!("{} is not a suite", suite_path.display()))?;
+    if suite.experiment.is_empty() {
+        bail!("{}: no [[experiment]]", suite_path.display());
+    }
+    let seeds = if quick {
+        suite.quick.seeds
+    } else {
+        suite.seeds
+    };
+    let base = suite_path.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(out.join("configs"))?;
+    let mut results: Vec<(String, Vec<RunResult>)> = Vec::new();
+    let (mut rollout_seconds, mut update_seconds) = (0.0, 0.0);
+    for e in &suite.experiment {
+        let mut runs = Vec::new();
+        for seed in 0..seeds {
+            let config_path = base.join(&e.config);
+            let mut cfg = ExperimentConfig::load(&config_path)?;
+            cfg.seed = seed;
+            if quick {
+                let scaled = (cfg.train.iterations as f64 * suite.quick.iterations_scale).round();
+                cfg.train.iterations = (scaled as usize).max(5);
+            }
+            let config_dir = config_path.parent().unwrap_or(Path::new("."));
+            for f in &mut cfg.basis.files {
+                *f = config_dir.join(&*f);
+            }
+            let run_dir = out.join("runs").join(&e.name).join(format!("seed-{seed}"));
+            cfg.run.dir = Some(std::path::absolute(&run_dir)?);
+            let resolved = cfg.to_toml();
+            let summary_path = run_dir.join("summary.json");
+            let reusable = std::fs::read_to_string(run_dir.join("config.toml"))
+                .is_ok_and(|t| t == resolved)
+                && summary_path.exists();
+            if !reusable {
+                let path = out
+                    .join("configs")
+                    .join(format!("{}-seed-{seed}.toml", e.name));
+                write_atomically(&path, resolved.as_bytes())?;
+                info!(experiment = %e.name, seed, iterations = cfg.train.iterations, "running");
+                let summary = experiment::run(&path, Resume::No, None, stop.clone())
+                    .with_context(|| format!("experiment {} seed {seed}", e.name))?;
+                if summary.evaluation.is_none() {
+                    bail!("stopped before experiment {} seed {seed} finished", e.name);
+                }
+            }
+            let summary: Value = serde_json::from_slice(&std::fs::read(&summary_path)?)?;
+            rollout_seconds += summary["rollout_seconds"].as_f64().unwrap_or(0.0);
+            update_seconds += summary["update_seconds"].as_f64().unwrap_or(0.0);
+            runs.push(RunResult {
+                seed,
+                summary,
+                progress: read_progress(&run_dir.join("progress.csv"))?,
+            });
+        }
+        results.push((e.name.clone(), runs));
+    }
+    let seconds = started.elapsed().as_secs_f64();
+    write_report(
+        out,
+        &results,
+        quick,
+        seeds,
+        [seconds, rollout_seconds, update_seconds],
+    )
+}
+
+fn read_progress(path: &Path) -> Result<Vec<[f64; 4]>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let (Some(i), Some(r), Some(s), Some(e)) = (
+        col("Iteration"),
+        col("AverageReturn"),
+        col("SuccessRate"),
+        col("EnvSteps"),
+    ) else {
+        bail!("{}: missing columns", path.display());
+    };
+    lines
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            let num = |k: usize| {
+                v.get(k)
+                    .and_then(|x| x.parse::<f64>().ok())
+                    .unwrap_or(f64::NAN)
+            };
+            Ok([num(i), num(r), num(s), num(e)])
+        })
+        .collect()
+}
+
+/// Mean and range over seeds of a per-iteration column.
+fn seed_curve(label: &str, runs: &[RunResult], column: usize) -> SeedCurve {
+    let len = runs.iter().map(|r| r.progress.len()).min().unwrap_or(0);
+    let points = (0..len)
+        .map(|k| {
+            let v: Vec<f64> = runs.iter().map(|r| r.progress[k][column]).collect();
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            [k as f64 + 1.0, mean, lo, hi]
+        })
+        .collect();
+    SeedCurve {
+        label: label.into(),
+        points,
+    }
+}
+
+fn find<'a>(results: &'a [(String, Vec<RunResult>)], name: &str) -> Option<&'a [RunResult]> {
+    results
+        .iter()
+        .find(|(n, _)| n == name)
+        .map(|(_, r)| r.as_slice())
+}
+
+/// A baseline's evaluation of every meta run, by JSON pointer into `baselines`.
+fn baseline(runs: &[RunResult], pointer: &str, field: &str) -> Vec<f64> {
+    runs.iter()
+        .filter_map(|r| r.summary["baselines"].pointer(pointer))
+        .filter_map(|v| v[field].as_f64())
+        .collect()
+}
+
+fn write_report(
+    out: &Path,
+    results: &[(String, Vec<RunResult>)],
+    quick: bool,
+    seeds: u64,
+    [seconds, rollout_seconds, update_seconds]: [f64; 3],
+) -> Result<()> {
+    let mut md = String::new();
+    let mut verdicts: Vec<Verdict> = Vec::new();
+    let mut tables = serde_json::Map::new();
+    let _ = writeln!(
+        md,
+        "# metapolicy: the paper's experiments, re-run\n\n{} mode, {seeds} seed(s) per experiment; {seconds:.0} s in all ({rollout_seconds:.0} s of rollouts, {update_seconds:.0} s of TRPO updates, the rest basis training and evaluation).\n",
+        if quick { "Quick" } else { "Full" }
+    );
+    md.push_str(DEFINITIONS);
+
+    if let (Some(meta), new) = (find(results, "car-sd-meta"), find(results, "car-sd-new")) {
+        car_sd_section(&mut md, &mut verdicts, &mut tables, out, meta, new)?;
+    }
+    let known = ["car-sd-meta", "car-sd-new"];
+    for (name, runs) in results.iter().filter(|(n, _)| !known.contains(&n.as_str())) {
+        let file = format!("{name}.svg");
+        let curve = seed_curve(name, runs, 1);
+        write_atomically(
+            &out.join(&file),
+            comparison_curves(
+                name,
+                "TRPO iteration",
+                "batch average return per episode",
+                &[curve],
+                &[],
+            )
+            .as_bytes(),
+        )?;
+        let r: Vec<f64> = runs.iter().map(RunResult::final_return).collect();
+        let _ = writeln!(
+            md,
+            "## {name}\n\nFinal return {} over {} seeds.\n\n![{name}]({file})\n",
+            Estimate::of(&r).show(),
+            runs.len()
+        );
+    }
+
+    md.push_str("## Claims\n\n| claim | verdict | measured |\n|---|---|---|\n");
+    for v in &verdicts {
+        let verdict = match v.holds {
+            Some(true) => "holds",
+            Some(false) => "**does not hold**",
+            None => "not measured",
+        };
+        let _ = writeln!(md, "| {} | {verdict} | {} |", v.claim, v.measured);
+    }
+    md.push_str(NOT_YET);
+    write_atomically(&out.join("report.md"), md.as_bytes())?;
+    let json = json!({
+        "quick": quick,
+        "seeds": seeds,
+        "seconds": seconds,
+        "rollout_seconds": rollout_seconds,
+        "update_seconds": update_seconds,
+        "tables": tables,
+        "claims": verdicts,
+    });
+    write_atomically(
+        &out.join("report.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    info!(report = %out.join("report.md").display(), seconds, "report written");
+    Ok(())
+}
+
+const DEFINITIONS: &str = "## Definitions (used for every method)\n\n\
+- **Return**: undiscounted return of an episode; a method's return is the mean over the 200 seeded evaluation episodes of its final policy (the same episodes for the meta-policy and the fixed baselines of a seed).\n\
+- **Iterations / env steps to reach R**: the first TRPO iteration whose training batch's average return is >= R, and the environment steps used up to and including it (the exploration it took).\n\
+- **Converged**: reached 90% of the way from the first iteration's batch return to the final level (mean batch return of the last 10 iterations).\n\
+- **±**: 95% confidence interval of the mean over seeds (Student's t); the bands in plots are the seeds' range.\n\n";
+
+const NOT_YET: &str = "\n## Not run yet\n\n\
+The suite does not yet hold these experiments of SPEC section 8, so the report makes no claim about them: sensing noise (meta GRU/MLP vs new GRU/MLP at several magnitudes), distractors on Car-Barrier, Hybrid Control with 4-16 controllers, reward shaping, UCB with 3 distractors, and the stitched figure at iterations 10/50/100/500 (each run's `switching_map.svg` shows the final policy only).\n";
+
+fn car_sd_section(
+    md: &mut String,
+    verdicts: &mut Vec<Verdict>,
+    tables: &mut serde_json::Map<String, Value>,
+    out: &Path,
+    meta: &[RunResult],
+    new: Option<&[RunResult]>,
+) -> Result<()> {
+    let meta_return = Estimate::of(&meta.iter().map(RunResult::final_return).collect::<Vec<_>>());
+    let meta_success = Estimate::of(
+        &meta
+            .iter()
+            .map(RunResult::final_success)
+            .collect::<Vec<_>>(),
+    );
+    // The best basis policy alone: the better of the basis policies by mean return.
+    let basis_count = meta
+        .first()
+        .and_then(|r| {
+            r.summary["baselines"]["basis_alone"]
+                .as_array()
+                .map(Vec::len)
+        })
+        .unwrap_or(0);
+    let basis: Vec<(String, Vec<f64>, Vec<f64>)> = (0..basis_count)
+        .map(|i| {
+            let name = meta[0].summary["baselines"]["basis_alone"][i]["name"]
+                .as_str()
+                .unwrap_or("?")
+                .to_string();
+            let p = format!("/basis_alone/{i}/evaluation");
+            (
+                name,
+                baseline(meta, &p, "average_return"),
+                baseline(meta, &p, "success_rate"),
+            )
+        })
+        .collect();
+    let best = basis
+        .iter()
+        .max_by(|a, b| Estimate::of(&a.1).mean.total_cmp(&Estimate::of(&b.1).mean));
+    let voting = (
+        baseline(meta, "/voting", "average_return"),
+        baseline(meta, "/voting", "success_rate"),
+    );
+    let estimator = (
+        baseline(meta, "/transition_estimator", "average_return"),
+        baseline(meta, "/transition_estimator", "success_rate"),
+    );
+    let ucb = (
+        baseline(meta, "/ucb_choice", "average_return"),
+        baseline(meta, "/ucb_choice", "success_rate"),
+    );
+    let new_return =
+        new.map(|n| Estimate::of(&n.iter().map(RunResult::final_return).collect::<Vec<_>>()));
+    let new_success =
+        new.map(|n| Estimate::of(&n.iter().map(RunResult::final_success).collect::<Vec<_>>()));
+    let meta_iterations = meta.first().map_or(0, |r| r.progress.len());
+    let new_iterations = new.and_then(|n| n.first()).map_or(0, |r| r.progress.len());
+
+    let _ = writeln!(
+        md,
+        "## Car-SD: meta-policy vs the baselines (paper Fig. 4)\n\n| method | paper's return | our return | our success rate |\n|---|---|---|---|"
+    );
+    let mut row = |name: &str, paper: &str, r: Estimate, s: Estimate| {
+        let _ = writeln!(
+            md,
+            "| {name} | {paper} | {} | {} |",
+            r.show(),
+            Estimate {
+                mean: s.mean * 100.0,
+                ci95: s.ci95 * 100.0,
+                n: s.n
+            }
+            .show()
+                + " %"
+        );
+        tables.insert(
+            name.to_string(),
+            json!({ "paper": paper, "return": r, "success_rate": s }),
+        );
+    };
+    for (name, r, s) in &basis {
+        let paper = if Some(name) == best.map(|b| &b.0) {
+            "9.55 (best)"
+        } else {
+            ""
+        };
+        row(
+            &format!("basis policy {name} alone"),
+            paper,
+            Estimate::of(r),
+            Estimate::of(s),
+        );
+    }
+    row(
+        "voting",
+        "31.92",
+        Estimate::of(&voting.0),
+        Estimate::of(&voting.1),
+    );
+    row(
+        "transition estimator",
+        "10.32",
+        Estimate::of(&estimator.0),
+        Estimate::of(&estimator.1),
+    );
+    row(
+        "UCB1 best-in-set (its choice)",
+        "",
+        Estimate::of(&ucb.0),
+        Estimate::of(&ucb.1),
+    );
+    if let (Some(r), Some(s)) = (new_return, new_success) {
+        row(
+            &format!("new policy, {new_iterations} iterations"),
+            "89.16 (500 iterations)",
+            r,
+            s,
+        );
+    }
+    row(
+        &format!("meta-policy (MLP), {meta_iterations} iterations"),
+        "87.90 (100 iterations)",
+        meta_return,
+        meta_success,
+    );
+
+    // The learning curves.
+    let mut curves = vec![seed_curve("meta-policy", meta, 1)];
+    if let Some(n) = new {
+        curves.push(seed_curve("new policy", n, 1));
+    }
+    let mut levels: Vec<Level> = Vec::new();
+    if let Some((name, r, _)) = best {
+        levels.push(Level {
+            label: format!("best basis alone ({name})"),
+            value: Estimate::of(r).mean,
+        });
+    }
+    levels.push(Level {
+        label: "voting".into(),
+        value: Estimate::of(&voting.0).mean,
+    });
+    levels.push(Level {
+        label: "transition estimator".into(),
+        value: Estimate::of(&estimator.0).mean,
+    });
+    write_atomically(
+        &out.join("car_sd_curves.svg"),
+        comparison_curves(
+            "Car-SD: batch average return while training",
+            "TRPO iteration (batch of 1,000 steps)",
+            "average return per episode (undiscounted)",
+            &curves,
+            &levels,
+        )
+        .as_bytes(),
+    )?;
+    md.push_str("\n![Car-SD learning curves](car_sd_curves.svg)\n\n");
+
+    // Claim 1: meta >= 2.6x the next best composition.
+    let compositions = [
+        ("voting", Estimate::of(&voting.0).mean),
+        ("transition estimator", Estimate::of(&estimator.0).mean),
+        (
+            "best basis alone",
+            best.map_or(f64::NAN, |b| Estimate::of(&b.1).mean),
+        ),
+        ("UCB1 choice", Estimate::of(&ucb.0).mean),
+    ];
+    let (next_name, next) = compositions
+        .iter()
+        .filter(|c| c.1.is_finite())
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .copied()
+        .unwrap_or(("none", f64::NAN));
+    let ratio = meta_return.mean / next;
+    verdicts.push(Verdict {
+        claim: "Car-SD: the meta-policy's return is >= 2.6x the next best composition's (paper: 87.90 / 31.92 = 2.75x)".into(),
+        holds: (next > 0.0).then_some(ratio >= 2.6),
+        measured: if next > 0.0 {
+            format!("{:.2} / {next:.2} ({next_name}) = {ratio:.2}x", meta_return.mean)
+        } else {
+            format!(
+                "the next best composition ({next_name}) returns {next:.2} <= 0: no ratio; the meta-policy returns {:.2}",
+                meta_return.mean
+            )
+        },
+    });
+    // Claim 2: ordering meta > voting > best basis (the paper's Fig. 4).
+    let voting_return = Estimate::of(&voting.0).mean;
+    let best_return = best.map_or(f64::NAN, |b| Estimate::of(&b.1).mean);
+    verdicts.push(Verdict {
+        claim: "Car-SD: meta-policy > voting > best basis policy alone, in return".into(),
+        holds: Some(meta_return.mean > voting_return && voting_return > best_return),
+        measured: format!(
+            "{:.2} > {voting_return:.2} > {best_return:.2}",
+            meta_return.mean
+        ),
+    });
+    let voting_success = Estimate::of(&voting.1).mean;
+    let best_success = best.map_or(f64::NAN, |b| Estimate::of(&b.2).mean);
+    verdicts.push(Verdict {
+        claim: "Car-SD: meta-policy > voting > best basis policy alone, in success rate".into(),
+        holds: Some(meta_success.mean > voting_success && voting_success > best_success),
+        measured: format!(
+            "{:.1}% > {:.1}% > {:.1}%",
+            100.0 * meta_success.mean,
+            100.0 * voting_success,
+            100.0 * best_success
+        ),
+    });
+    // Claim 3: the new policy's reward with 80% less exploration.
+    if let Some(n) = new {
+        let target = Estimate::of(&n.iter().map(RunResult::final_level).collect::<Vec<_>>()).mean;
+        let steps = |runs: &[RunResult]| -> Vec<f64> {
+            runs.iter()
+                .map(|r| r.to_reach(target).map_or(f64::NAN, |(_, s)| s))
+                .collect()
+        };
+        let (m, nw) = (Estimate::of(&steps(meta)), Estimate::of(&steps(n)));
+        let reached = meta.iter().filter(|r| r.to_reach(target).is_some()).count();
+        let saving = 1.0 - m.mean / nw.mean;
+        verdicts.push(Verdict {
+            claim: "Car-SD: the meta-policy reaches the new policy's final reward with >= 80% less exploration (env steps)".into(),
+            holds: (m.mean.is_finite() && nw.mean.is_finite()).then_some(saving >= 0.8),
+            measured: format!(
+                "new policy's final level {target:.2}: meta-policy {:.0} steps ({reached}/{} seeds reach it), new policy {:.0} steps: {:.0}% less",
+                m.mean,
+                meta.len(),
+                nw.mean,
+                100.0 * saving
+            ),
+        });
+        let conv = |runs: &[RunResult]| {
+            Estimate::of(
+                &runs
+                    .iter()
+                    .map(|r| r.converged_at().unwrap_or(f64::NAN))
+                    .collect::<Vec<_>>(),
+            )
+        };
+        let _ = writeln!(
+            md,
+            "Converged (definition above) after {} iterations for the meta-policy and {} for the new policy.\n",
+            conv(meta).show(),
+            conv(n).show()
+        );
+    }
+    let seeds: Vec<String> = meta.iter().map(|r| r.seed.to_string()).collect();
+    let _ = writeln!(
+        md,
+        "Seeds {}. Our Car-SD rewards (SPEC 3.2): -0.01 x distance to the goal per step, +100 at the goal, -10 for a wall (which ends the episode), horizon 500 steps. A failing policy that hits a wall early loses less than one that wanders for 500 steps, which is why returns and success rates can rank the failing baselines differently.\n",
+        seeds.join(", ")
+    );
+    Ok(())
+}

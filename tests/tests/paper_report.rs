@@ -1,0 +1,86 @@
+//! `learner report --quick` on configs/paper/all.toml, as CI runs it: the report is
+//! written, every claim gets a verdict, and the Car-SD ordering holds.
+
+use metapolicy_tests::{binary, workspace};
+
+#[test]
+fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("report");
+    let suite = workspace().join("configs/paper/all.toml");
+    // In a scratch directory, so the basis cache (runs/basis-cache) is the test's own.
+    let result = std::process::Command::new(binary("learner"))
+        .args(["report", "--quick", "--config", suite.to_str().unwrap()])
+        .args(["--out", out.to_str().unwrap()])
+        .current_dir(dir.path())
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(
+        result.status.success(),
+        "{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in [
+        "## Car-SD",
+        "## Claims",
+        "## Definitions",
+        "car_sd_curves.svg",
+    ] {
+        assert!(md.contains(needle), "report.md lacks {needle}:\n{md}");
+    }
+    let svg = std::fs::read_to_string(out.join("car_sd_curves.svg")).unwrap();
+    assert!(svg.contains("TRPO iteration") && svg.contains("meta-policy"));
+
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let tables = &report["tables"];
+    let mean = |row: &str, what: &str| -> f64 {
+        let key = tables
+            .as_object()
+            .unwrap()
+            .keys()
+            .find(|k| k.starts_with(row))
+            .unwrap_or_else(|| panic!("no row {row} in {tables}"));
+        tables[key][what]["mean"].as_f64().unwrap()
+    };
+    let best_basis = tables
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(k, _)| k.starts_with("basis policy"))
+        .map(|(_, v)| v["return"]["mean"].as_f64().unwrap())
+        .fold(f64::NEG_INFINITY, f64::max);
+    let best_basis_success = tables
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(k, _)| k.starts_with("basis policy"))
+        .map(|(_, v)| v["success_rate"]["mean"].as_f64().unwrap())
+        .fold(f64::NEG_INFINITY, f64::max);
+    let (meta, voting) = (mean("meta-policy", "return"), mean("voting", "return"));
+    // In return the meta-policy beats voting and every basis policy alone.
+    assert!(
+        meta > voting && meta > best_basis,
+        "{meta} {voting} {best_basis}"
+    );
+    // Voting beats the best basis policy in success rate; in return it does not in
+    // our reward setting (see the report and the README), so that is not asserted.
+    let (meta_s, voting_s) = (
+        mean("meta-policy", "success_rate"),
+        mean("voting", "success_rate"),
+    );
+    assert!(
+        meta_s > voting_s && voting_s > best_basis_success,
+        "success rates {meta_s} > {voting_s} > {best_basis_success}"
+    );
+    let claims = report["claims"].as_array().unwrap();
+    assert!(claims.len() >= 4, "{claims:?}");
+    assert!(
+        claims
+            .iter()
+            .all(|c| c["measured"].as_str().is_some_and(|m| !m.is_empty())),
+        "{claims:?}"
+    );
+}

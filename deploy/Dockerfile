@@ -4,6 +4,7 @@
 # is no registry, or from any registry: --build-arg BASE=debian:bookworm-slim.
 ARG BASE=metapolicy-base:bookworm
 FROM ${BASE}
+LABEL org.metapolicy.image="learner-worker"
 
 COPY learner worker /usr/local/bin/
 RUN useradd --system --create-home --home-dir /home/metapolicy metapolicy \

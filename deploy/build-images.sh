@@ -19,4 +19,6 @@ for b in learner worker; do
 done
 cp "$here/Dockerfile" "$context/"
 docker build -q -t "$image" --build-arg "BASE=${BASE_IMAGE:-metapolicy-base:bookworm}" "$context" > /dev/null
+# Earlier builds of this image, now untagged.
+docker image prune -f --filter label=org.metapolicy.image=learner-worker > /dev/null
 echo "built $image"

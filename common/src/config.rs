@@ -26,6 +26,8 @@ pub struct BasisConfig {
     /// Use these policy files (paths relative to the config) as the basis policies
     /// instead of training them.
     pub files: Vec<std::path::PathBuf>,
+    /// Random (distractor) policies appended to the basis policies.
+    pub distractors: usize,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -42,6 +44,7 @@ impl Default for BasisConfig {
             q_lambda: QLambdaConfig::default(),
             evaluation_episodes: 200,
             files: Vec::new(),
+            distractors: 0,
         }
     }
 }
@@ -77,6 +80,9 @@ pub struct TrainConfig {
     pub checkpoint_every: usize,
     /// Initial log standard deviation of the Gaussian policy (continuous actions).
     pub initial_log_std: f64,
+    /// After these iterations, draw the switching map of the policy so far
+    /// (`switching_map_it<N>.svg`; the paper's stitched figure uses 10, 50, 100, 500).
+    pub map_at: Vec<usize>,
 }
 
 impl Default for TrainConfig {
@@ -92,6 +98,7 @@ impl Default for TrainConfig {
             gae_lambda: 1.0,
             local_workers: 2,
             checkpoint_every: 10,
+            map_at: Vec::new(),
             initial_log_std: 0.0,
         }
     }

@@ -224,25 +224,43 @@ fn write_plots(
         crate::plots::learning_curve(&format!("{title}: learning curve"), &points).as_bytes(),
     )?;
     if cfg.train.policy == PolicyKind::Meta && !map.is_empty() {
-        let rollouts: Vec<crate::plots::MapRollout> = map
-            .iter()
-            .map(|t| crate::plots::MapRollout {
-                positions: t.positions.clone(),
-                choices: t.choices.clone(),
-            })
-            .collect();
-        let svg = crate::plots::switching_map(
+        let svg = switching_map_svg(
+            cfg,
             &format!(
                 "{title}: active basis policy along {} rollouts of the final policy",
                 map.len()
             ),
-            &room_drawing(cfg),
-            &rollouts,
+            map,
             basis_names,
         );
         write_atomically(&dir.join("switching_map.svg"), svg.as_bytes())?;
     }
     Ok(())
+}
+
+/// The switching map of `map`'s rollouts.
+fn switching_map_svg(
+    cfg: &ExperimentConfig,
+    title: &str,
+    map: &[Trajectory],
+    basis_names: &[String],
+) -> String {
+    let rollouts: Vec<crate::plots::MapRollout> = map
+        .iter()
+        .map(|t| crate::plots::MapRollout {
+            positions: t.positions.clone(),
+            choices: t.choices.clone(),
+        })
+        .collect();
+    crate::plots::switching_map(title, &room_drawing(cfg), &rollouts, basis_names)
+}
+
+/// A run's name in plot titles: the config file's stem.
+fn config_title(config_path: &Path) -> String {
+    config_path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
 }
 
 /// Whether a run starts afresh or continues from its checkpoint.
@@ -352,6 +370,29 @@ pub fn run(
         &stop,
     )?;
     let workers = start_local_workers(&cfg, &scheduler, domain.as_ref(), &network, &basis);
+    // The stitched figure: the switching map of the policy after `map_at` iterations.
+    let snapshot = |iteration: usize, params: &[f64]| -> Result<()> {
+        if cfg.train.policy != PolicyKind::Meta {
+            return Ok(());
+        }
+        let (_, map) = evaluate_final(&cfg, domain.as_ref(), network.as_ref(), params, &basis)?;
+        let svg = switching_map_svg(
+            &cfg,
+            &format!(
+                "{} (seed {}): active basis policy along {} rollouts after {iteration} iterations",
+                config_title(config_path),
+                cfg.seed,
+                map.len()
+            ),
+            &map,
+            &basis_names,
+        );
+        write_atomically(
+            &dir.join(format!("switching_map_it{iteration}.svg")),
+            svg.as_bytes(),
+        )?;
+        Ok(())
+    };
     let result = train_loop(
         &cfg,
         &scheduler,
@@ -360,6 +401,7 @@ pub fn run(
         &progress_path,
         &checkpoint_path,
         &stop,
+        &snapshot,
     );
     scheduler.close();
     for w in workers {
@@ -439,22 +481,34 @@ pub fn run(
 /// The basis policy files: `[basis] files` (relative to the config), else the cache
 /// (training them on a miss).
 fn load_basis_files(cfg: &ExperimentConfig, config_path: &Path) -> Result<Vec<PolicyFile>> {
-    if cfg.basis.files.is_empty() {
+    let mut files = if cfg.basis.files.is_empty() {
         let cache = cfg
             .run
             .basis_cache
             .clone()
             .unwrap_or_else(|| PathBuf::from("runs/basis-cache"));
-        crate::train_basis::load_or_train(cfg, &cache)
+        crate::train_basis::load_or_train(cfg, &cache)?
     } else {
         let base = config_path.parent().unwrap_or(Path::new("."));
-        Ok(cfg
-            .basis
+        cfg.basis
             .files
             .iter()
             .map(|f| PolicyFile::load(&base.join(f)))
-            .collect::<common::Result<_>>()?)
+            .collect::<common::Result<_>>()?
+    };
+    // `basis.distractors` random policies after the trained ones.
+    if cfg.basis.distractors > 0 {
+        let domain = cfg.domain.build()?;
+        for k in 0..cfg.basis.distractors {
+            files.push(PolicyFile::new(
+                &format!("random-{k}"),
+                domain.obs_dim(),
+                domain.action_space().clone(),
+                PolicyParameters::Random(common::policies::random::RandomParameters {}),
+            ));
+        }
     }
+    Ok(files)
 }
 
 fn network_action_space(arch: &Architecture) -> ActionSpace {
@@ -635,6 +689,7 @@ fn train_loop(
     progress_path: &Path,
     checkpoint_path: &Path,
     stop: &AtomicBool,
+    snapshot: &dyn Fn(usize, &[f64]) -> Result<()>,
 ) -> Result<RunSummary> {
     let t = &cfg.train;
     let started = Instant::now() - std::time::Duration::from_secs_f64(state.elapsed_seconds);
@@ -752,6 +807,9 @@ fn train_loop(
             ),
         }
         state.iteration += 1;
+        if t.map_at.contains(&state.iteration) {
+            snapshot(state.iteration, &state.params)?;
+        }
         if state.iteration.is_multiple_of(t.checkpoint_every)
             || state.iteration == t.iterations
             || stop.load(Ordering::SeqCst)

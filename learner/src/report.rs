@@ -325,8 +325,59 @@ fn write_report(
     if let (Some(meta), new) = (find(results, "car-sd-meta"), find(results, "car-sd-new")) {
         car_sd_section(&mut md, &mut verdicts, &mut tables, out, meta, new)?;
     }
-    let known = ["car-sd-meta", "car-sd-new"];
-    for (name, runs) in results.iter().filter(|(n, _)| !known.contains(&n.as_str())) {
+    let distractors: Vec<(f64, &[RunResult])> = (0..=16)
+        .filter_map(|d| {
+            find(results, &format!("car-barrier-distractors-{d}")).map(|r| (d as f64, r))
+        })
+        .collect();
+    if !distractors.is_empty() {
+        scaling_section(
+            &mut md,
+            &mut verdicts,
+            &mut tables,
+            out,
+            &Scaling {
+                title: "Car-Barrier: distractor policies (paper Fig. 3)",
+                file: "distractors.svg",
+                what: "random distractor policies besides the viable one",
+                levels: &[100.0, 200.0, 300.0, 400.0],
+                converge_claim: "Car-Barrier: with up to 5 distractors the meta-policy recovers the viable policy (final success rate >= 90% at every count)",
+                linear_claim: "Car-Barrier: iterations to reach fixed reward levels grow roughly linearly with the distractors (R^2 >= 0.8 and a positive slope)",
+            },
+            &distractors,
+        )?;
+    }
+    let controllers: Vec<(f64, &[RunResult])> = [4, 8, 12, 16]
+        .iter()
+        .filter_map(|m| find(results, &format!("hybrid-{m}")).map(|r| (*m as f64, r)))
+        .collect();
+    if !controllers.is_empty() {
+        scaling_section(
+            &mut md,
+            &mut verdicts,
+            &mut tables,
+            out,
+            &Scaling {
+                title: "Hybrid Control: 4 to 16 controllers (paper Fig. 5)",
+                file: "hybrid.svg",
+                what: "LQR controllers, 4 of them solutions",
+                levels: &[-60.0, -45.0, -30.0],
+                converge_claim: "Hybrid Control: with up to 16 controllers the meta-policy converges (final success rate >= 90% at every count)",
+                linear_claim: "Hybrid Control: iterations to reach fixed reward levels grow roughly linearly with the controllers (R^2 >= 0.8 and a positive slope)",
+            },
+            &controllers,
+        )?;
+    }
+    if let Some(runs) = find(results, "car-sd-stitched") {
+        stitched_section(&mut md, out, runs);
+    }
+    let known = ["car-sd-meta", "car-sd-new", "car-sd-stitched"];
+    let generic = |n: &str| {
+        !known.contains(&n)
+            && !n.starts_with("car-barrier-distractors-")
+            && !n.starts_with("hybrid-")
+    };
+    for (name, runs) in results.iter().filter(|(n, _)| generic(n)) {
         let file = format!("{name}.svg");
         let curve = seed_curve(name, runs, 1);
         write_atomically(
@@ -384,7 +435,7 @@ const DEFINITIONS: &str = "## Definitions (used for every method)\n\n\
 - **±**: 95% confidence interval of the mean over seeds (Student's t); the bands in plots are the seeds' range.\n\n";
 
 const NOT_YET: &str = "\n## Not run yet\n\n\
-The suite does not yet hold these experiments of SPEC section 8, so the report makes no claim about them: sensing noise (meta GRU/MLP vs new GRU/MLP at several magnitudes), distractors on Car-Barrier, Hybrid Control with 4-16 controllers, reward shaping, UCB with 3 distractors, and the stitched figure at iterations 10/50/100/500 (each run's `switching_map.svg` shows the final policy only).\n";
+The suite does not yet hold these experiments of SPEC section 8, so the report makes no claim about them: sensing noise (meta GRU/MLP vs new GRU/MLP at several magnitudes), reward shaping, and UCB with 3 distractors.\n";
 
 fn car_sd_section(
     md: &mut String,
@@ -643,4 +694,185 @@ fn car_sd_section(
         seeds.join(", ")
     );
     Ok(())
+}
+
+/// A sweep over the number of basis policies (distractors, controllers).
+struct Scaling<'a> {
+    title: &'a str,
+    file: &'a str,
+    what: &'a str,
+    /// Batch-return levels whose iterations-to-reach are compared.
+    levels: &'a [f64],
+    converge_claim: &'a str,
+    linear_claim: &'a str,
+}
+
+/// Least squares y = a + b x: (slope, R^2).
+fn linear_fit(points: &[(f64, f64)]) -> Option<(f64, f64)> {
+    let n = points.len() as f64;
+    if points.len() < 3 {
+        return None;
+    }
+    let (mx, my) = (
+        points.iter().map(|p| p.0).sum::<f64>() / n,
+        points.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let sxy: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let syy: f64 = points.iter().map(|p| (p.1 - my).powi(2)).sum();
+    if sxx == 0.0 || syy == 0.0 {
+        return None;
+    }
+    let slope = sxy / sxx;
+    Some((slope, sxy * sxy / (sxx * syy)))
+}
+
+fn scaling_section(
+    md: &mut String,
+    verdicts: &mut Vec<Verdict>,
+    tables: &mut serde_json::Map<String, Value>,
+    out: &Path,
+    s: &Scaling,
+    sweep: &[(f64, &[RunResult])],
+) -> Result<()> {
+    let _ = writeln!(
+        md,
+        "## {}
+
+Iterations to reach each batch-return level (mean ± 95% CI over seeds; seeds that never reach it are left out and counted).
+",
+        s.title
+    );
+    let mut header = format!("| {} | final return | success rate |", s.what);
+    let mut rule = "|---|---|---|".to_string();
+    for l in s.levels {
+        let _ = write!(header, " iterations to {l} |");
+        rule.push_str("---|");
+    }
+    let _ = writeln!(
+        md,
+        "{header}
+{rule}"
+    );
+    let mut curves: Vec<SeedCurve> = s
+        .levels
+        .iter()
+        .map(|l| SeedCurve {
+            label: format!("iterations to reach {l}"),
+            points: Vec::new(),
+        })
+        .collect();
+    let mut table = Vec::new();
+    for (x, runs) in sweep {
+        let r = Estimate::of(&runs.iter().map(RunResult::final_return).collect::<Vec<_>>());
+        let sr = Estimate::of(
+            &runs
+                .iter()
+                .map(RunResult::final_success)
+                .collect::<Vec<_>>(),
+        );
+        let mut row = format!("| {x} | {} | {:.1}% |", r.show(), 100.0 * sr.mean);
+        let mut reach = Vec::new();
+        for (k, l) in s.levels.iter().enumerate() {
+            let its: Vec<f64> = runs
+                .iter()
+                .filter_map(|run| run.to_reach(*l).map(|(i, _)| i))
+                .collect();
+            let e = Estimate::of(&its);
+            let _ = write!(row, " {} ({}/{}) |", e.show(), its.len(), runs.len());
+            if its.len() == runs.len() && !its.is_empty() {
+                let lo = its.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = its.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                curves[k].points.push([*x, e.mean, lo, hi]);
+            }
+            reach.push(json!({ "level": l, "iterations": e, "reached": its.len() }));
+        }
+        let _ = writeln!(md, "{row}");
+        table.push(json!({ "x": x, "return": r, "success_rate": sr, "to_reach": reach }));
+    }
+    tables.insert(s.title.to_string(), Value::Array(table));
+    write_atomically(
+        &out.join(s.file),
+        comparison_curves(
+            s.title,
+            s.what,
+            "TRPO iterations to reach the level",
+            &curves,
+            &[],
+        )
+        .as_bytes(),
+    )?;
+    let _ = writeln!(md, "\n![{}]({})\n", s.title, s.file);
+
+    // Recovered / converged: every sweep point's final policy reaches the goal in
+    // >= 90% of the evaluation episodes.
+    let worst = sweep
+        .iter()
+        .map(|(x, runs)| {
+            let sr = Estimate::of(
+                &runs
+                    .iter()
+                    .map(RunResult::final_success)
+                    .collect::<Vec<_>>(),
+            );
+            (*x, sr.mean)
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap_or((f64::NAN, f64::NAN));
+    verdicts.push(Verdict {
+        claim: s.converge_claim.into(),
+        holds: Some(worst.1 >= 0.9),
+        measured: format!(
+            "lowest final success rate {:.1}% (with {})",
+            100.0 * worst.1,
+            worst.0
+        ),
+    });
+    let mut fits = Vec::new();
+    let mut all_linear = true;
+    for c in &curves {
+        let pts: Vec<(f64, f64)> = c.points.iter().map(|p| (p[0], p[1])).collect();
+        match linear_fit(&pts) {
+            Some((slope, r2)) => {
+                all_linear &= slope > 0.0 && r2 >= 0.8;
+                fits.push(format!("{}: slope {slope:.1}/policy, R^2 {r2:.2}", c.label));
+            }
+            None => {
+                all_linear = false;
+                fits.push(format!(
+                    "{}: reached by every seed at only {} sweep points",
+                    c.label,
+                    pts.len()
+                ));
+            }
+        }
+    }
+    verdicts.push(Verdict {
+        claim: s.linear_claim.into(),
+        holds: Some(all_linear),
+        measured: fits.join("; "),
+    });
+    Ok(())
+}
+
+/// The paper's stitched figure: seed 0's switching maps after 10, 50, 100, 500
+/// iterations (those the run reached).
+fn stitched_section(md: &mut String, out: &Path, runs: &[RunResult]) {
+    let Some(first) = runs.first() else {
+        return;
+    };
+    let dir = format!("runs/car-sd-stitched/seed-{}", first.seed);
+    let _ = writeln!(
+        md,
+        "## The stitched figure (paper Fig. 1)\n\nThe active basis policy along 100 rollouts of the Car-SD meta-policy (seed {}) after 10, 50, 100 and 500 iterations; the shaded disc around the goal is the slip (D1) region.\n",
+        first.seed
+    );
+    for it in [10, 50, 100, 500] {
+        let file = format!("{dir}/switching_map_it{it}.svg");
+        if out.join(&file).exists() {
+            let _ = writeln!(md, "![after {it} iterations]({file})\n");
+        } else {
+            let _ = writeln!(md, "(not drawn: the run stopped before iteration {it})\n");
+        }
+    }
 }

@@ -146,9 +146,14 @@ pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<Vec<PolicyF
         domain: &'a DomainConfig,
         basis: &'a common::config::BasisConfig,
     }
+    // Distractors are not trained: the same trained policies serve every count.
+    let basis = common::config::BasisConfig {
+        distractors: 0,
+        ..cfg.basis.clone()
+    };
     let text = toml::to_string(&Key {
         domain: &cfg.domain,
-        basis: &cfg.basis,
+        basis: &basis,
     })?;
     let dir = cache.join(format!("{:016x}", fnv1a(text.as_bytes())));
     let index = dir.join("policies.txt");

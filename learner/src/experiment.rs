@@ -398,8 +398,7 @@ pub fn run(
         &scheduler,
         network.as_ref(),
         &mut state,
-        &progress_path,
-        &checkpoint_path,
+        (&progress_path, &checkpoint_path),
         &stop,
         &snapshot,
     );
@@ -501,7 +500,7 @@ fn load_basis_files(cfg: &ExperimentConfig, config_path: &Path) -> Result<Vec<Po
         let domain = cfg.domain.build()?;
         for k in 0..cfg.basis.distractors {
             files.push(PolicyFile::new(
-                &format!("random-{k}"),
+                format!("random-{k}"),
                 domain.obs_dim(),
                 domain.action_space().clone(),
                 PolicyParameters::Random(common::policies::random::RandomParameters {}),
@@ -686,8 +685,7 @@ fn train_loop(
     scheduler: &EpisodeScheduler,
     network: &dyn PolicyNetwork,
     state: &mut Checkpoint,
-    progress_path: &Path,
-    checkpoint_path: &Path,
+    (progress_path, checkpoint_path): (&Path, &Path),
     stop: &AtomicBool,
     snapshot: &dyn Fn(usize, &[f64]) -> Result<()>,
 ) -> Result<RunSummary> {

@@ -28,6 +28,9 @@ pub struct BasisConfig {
     pub files: Vec<std::path::PathBuf>,
     /// Random (distractor) policies appended to the basis policies.
     pub distractors: usize,
+    /// Use the basis policies of this other experiment config (relative to this one):
+    /// e.g. the same policies under another reward shaping.
+    pub from: Option<std::path::PathBuf>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -45,6 +48,7 @@ impl Default for BasisConfig {
             evaluation_episodes: 200,
             files: Vec::new(),
             distractors: 0,
+            from: None,
         }
     }
 }

@@ -480,7 +480,17 @@ pub fn run(
 /// The basis policy files: `[basis] files` (relative to the config), else the cache
 /// (training them on a miss).
 fn load_basis_files(cfg: &ExperimentConfig, config_path: &Path) -> Result<Vec<PolicyFile>> {
-    let mut files = if cfg.basis.files.is_empty() {
+    let mut files = if let Some(other) = &cfg.basis.from {
+        let path = config_path.parent().unwrap_or(Path::new(".")).join(other);
+        let source = ExperimentConfig::load(&path)
+            .with_context(|| format!("basis.from = {}", other.display()))?;
+        let cache = cfg
+            .run
+            .basis_cache
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("runs/basis-cache"));
+        crate::train_basis::load_or_train(&source, &cache)?
+    } else if cfg.basis.files.is_empty() {
         let cache = cfg
             .run
             .basis_cache

@@ -204,7 +204,10 @@ pub fn run(suite_path: &Path, quick: bool, out: &Path, stop: Arc<AtomicBool>) ->
             }
             let config_dir = config_path.parent().unwrap_or(Path::new("."));
             for f in &mut cfg.basis.files {
-                *f = config_dir.join(&*f);
+                *f = std::path::absolute(config_dir.join(&*f))?;
+            }
+            if let Some(from) = &mut cfg.basis.from {
+                *from = std::path::absolute(config_dir.join(&*from))?;
             }
             let run_dir = out.join("runs").join(&e.name).join(format!("seed-{seed}"));
             cfg.run.dir = Some(std::path::absolute(&run_dir)?);
@@ -368,6 +371,10 @@ fn write_report(
             &controllers,
         )?;
     }
+    shaping_section(&mut md, &mut verdicts, &mut tables, results);
+    if let Some(runs) = find(results, "car-barrier-distractors-3") {
+        ucb_section(&mut md, &mut verdicts, runs);
+    }
     if let Some(runs) = find(results, "car-sd-stitched") {
         stitched_section(&mut md, out, runs);
     }
@@ -435,7 +442,7 @@ const DEFINITIONS: &str = "## Definitions (used for every method)\n\n\
 - **±**: 95% confidence interval of the mean over seeds (Student's t); the bands in plots are the seeds' range.\n\n";
 
 const NOT_YET: &str = "\n## Not run yet\n\n\
-The suite does not yet hold these experiments of SPEC section 8, so the report makes no claim about them: sensing noise (meta GRU/MLP vs new GRU/MLP at several magnitudes), reward shaping, and UCB with 3 distractors.\n";
+The suite does not yet hold these experiments of SPEC section 8, so the report makes no claim about them: sensing noise (meta GRU/MLP vs new GRU/MLP at several magnitudes, with GRU basis policies trained by TRPO on the noisy single-dynamics maps).\n";
 
 fn car_sd_section(
     md: &mut String,
@@ -875,4 +882,101 @@ fn stitched_section(md: &mut String, out: &Path, runs: &[RunResult]) {
             let _ = writeln!(md, "(not drawn: the run stopped before iteration {it})\n");
         }
     }
+}
+
+/// Reward shaping: meta vs new policy under each per-step cost.
+fn shaping_section(
+    md: &mut String,
+    verdicts: &mut Vec<Verdict>,
+    tables: &mut serde_json::Map<String, Value>,
+    results: &[(String, Vec<RunResult>)],
+) {
+    let kinds = ["constant", "linear", "quadratic"];
+    let rows: Vec<(&str, &[RunResult], &[RunResult])> = kinds
+        .iter()
+        .filter_map(|k| {
+            Some((
+                *k,
+                find(results, &format!("car-sd-shaping-{k}-meta"))?,
+                find(results, &format!("car-sd-shaping-{k}-new"))?,
+            ))
+        })
+        .collect();
+    if rows.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "## Car-SD: reward shaping\n\nThe same iterations for both; the meta-policy composes the basis policies of the linear-cost runs.\n\n| per-step cost | meta-policy return | new policy return | meta-policy success | new policy success |\n|---|---|---|---|---|"
+    );
+    let mut all = true;
+    let mut measured = Vec::new();
+    for (kind, meta, new) in rows {
+        let e = |runs: &[RunResult], f: fn(&RunResult) -> f64| {
+            Estimate::of(&runs.iter().map(f).collect::<Vec<_>>())
+        };
+        let (mr, nr) = (
+            e(meta, RunResult::final_return),
+            e(new, RunResult::final_return),
+        );
+        let (ms, ns) = (
+            e(meta, RunResult::final_success),
+            e(new, RunResult::final_success),
+        );
+        let _ = writeln!(
+            md,
+            "| {kind} | {} | {} | {:.1}% | {:.1}% |",
+            mr.show(),
+            nr.show(),
+            100.0 * ms.mean,
+            100.0 * ns.mean
+        );
+        all &= ms.mean > ns.mean && mr.mean > nr.mean;
+        measured.push(format!(
+            "{kind}: {:.1}% vs {:.1}%",
+            100.0 * ms.mean,
+            100.0 * ns.mean
+        ));
+        tables.insert(
+            format!("shaping {kind}"),
+            json!({ "meta_return": mr, "new_return": nr, "meta_success": ms, "new_success": ns }),
+        );
+    }
+    md.push('\n');
+    verdicts.push(Verdict {
+        claim: "Car-SD reward shaping: under every per-step cost the meta-policy beats the new policy trained as long (return and success)".into(),
+        holds: Some(all),
+        measured: format!("success rates, meta vs new: {}", measured.join("; ")),
+    });
+}
+
+/// UCB1 best-in-set with 3 distractors (from the Car-Barrier runs' baselines).
+fn ucb_section(md: &mut String, verdicts: &mut Vec<Verdict>, runs: &[RunResult]) {
+    let settled: Vec<(f64, i64)> = runs
+        .iter()
+        .filter_map(|r| {
+            let u = &r.summary["baselines"]["ucb"];
+            Some((u["steps_to_settle"].as_f64()?, u["settled_on"].as_i64()?))
+        })
+        .collect();
+    if settled.is_empty() {
+        return;
+    }
+    let steps = Estimate::of(&settled.iter().map(|s| s.0).collect::<Vec<_>>());
+    let correct = settled.iter().filter(|s| s.1 == 0).count();
+    let _ = writeln!(
+        md,
+        "## UCB1 best-in-set with 3 distractors (Car-Barrier)\n\nEach episode one policy acts throughout, chosen by UCB1; *settled* is the env steps before the policy with the best mean return became UCB1's greedy choice for good. It settled on the viable policy in {correct} of {} seeds, after {} env steps.\n",
+        settled.len(),
+        steps.show()
+    );
+    verdicts.push(Verdict {
+        claim: "UCB1 best-in-set with 3 distractors applies the correct policy within ~4000 steps (<= 5000)".into(),
+        holds: Some(correct == settled.len() && steps.mean <= 5000.0),
+        measured: format!(
+            "settled on the viable policy in {correct}/{} seeds after {:.0} steps on average",
+            settled.len(),
+            steps.mean
+        ),
+    });
 }

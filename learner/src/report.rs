@@ -634,29 +634,43 @@ fn car_sd_section(
             )
         },
     });
-    // Claim 2: ordering meta > voting > best basis (the paper's Fig. 4).
-    let voting_return = Estimate::of(&voting.0).mean;
-    let best_return = best.map_or(f64::NAN, |b| Estimate::of(&b.1).mean);
-    verdicts.push(Verdict {
-        claim: "Car-SD: meta-policy > voting > best basis policy alone, in return".into(),
-        holds: Some(meta_return.mean > voting_return && voting_return > best_return),
-        measured: format!(
-            "{:.2} > {voting_return:.2} > {best_return:.2}",
-            meta_return.mean
-        ),
-    });
-    let voting_success = Estimate::of(&voting.1).mean;
+    // Claim 2: ordering meta > voting > best basis (the paper's Fig. 4), in return
+    // and in success rate.
     let best_success = best.map_or(f64::NAN, |b| Estimate::of(&b.2).mean);
-    verdicts.push(Verdict {
-        claim: "Car-SD: meta-policy > voting > best basis policy alone, in success rate".into(),
-        holds: Some(meta_success.mean > voting_success && voting_success > best_success),
-        measured: format!(
-            "{:.1}% > {:.1}% > {:.1}%",
-            100.0 * meta_success.mean,
-            100.0 * voting_success,
-            100.0 * best_success
+    let orderings = [
+        (
+            "return",
+            [
+                meta_return.mean,
+                Estimate::of(&voting.0).mean,
+                best.map_or(f64::NAN, |b| Estimate::of(&b.1).mean),
+            ],
+            1.0,
+            "",
         ),
-    });
+        (
+            "success rate",
+            [
+                meta_success.mean,
+                Estimate::of(&voting.1).mean,
+                best_success,
+            ],
+            100.0,
+            "%",
+        ),
+    ];
+    for (what, [m, v, b], scale, unit) in orderings {
+        verdicts.push(Verdict {
+            claim: format!("Car-SD: meta-policy > voting > best basis policy alone, in {what}"),
+            holds: Some(m > v && v > b),
+            measured: format!(
+                "{:.2}{unit} > {:.2}{unit} > {:.2}{unit}",
+                m * scale,
+                v * scale,
+                b * scale
+            ),
+        });
+    }
     // Claim 3: the new policy's reward with 80% less exploration.
     if let Some(n) = new {
         let target = Estimate::of(&n.iter().map(RunResult::final_level).collect::<Vec<_>>()).mean;

@@ -383,6 +383,7 @@ fn write_report(
         !known.contains(&n)
             && !n.starts_with("car-barrier-distractors-")
             && !n.starts_with("hybrid-")
+            && !n.starts_with("car-sd-shaping-")
     };
     for (name, runs) in results.iter().filter(|(n, _)| generic(n)) {
         let file = format!("{name}.svg");
@@ -980,7 +981,7 @@ fn ucb_section(md: &mut String, verdicts: &mut Vec<Verdict>, runs: &[RunResult])
     let correct = settled.iter().filter(|s| s.1 == 0).count();
     let _ = writeln!(
         md,
-        "## UCB1 best-in-set with 3 distractors (Car-Barrier)\n\nEach episode one policy acts throughout, chosen by UCB1; *settled* is the env steps before the policy with the best mean return became UCB1's greedy choice for good. It settled on the viable policy in {correct} of {} seeds, after {} env steps.\n",
+        "## UCB1 best-in-set with 3 distractors (Car-Barrier)\n\nEach episode one policy acts throughout, chosen by UCB1; *settled* is the env steps before the first episode from which UCB1 plays the policy with the best mean return in >= 90% of the remaining episodes. It settled on the viable policy in {correct} of {} seeds, after {} env steps.\n",
         settled.len(),
         steps.show()
     );

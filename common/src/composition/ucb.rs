@@ -14,9 +14,9 @@ pub struct UcbTrace {
     pub chosen: Vec<usize>,
     pub returns: Vec<f64>,
     pub steps: Vec<usize>,
-    /// Environment steps before the policy with the best mean return became, and
-    /// stayed, UCB1's greedy choice (the one with the highest mean); `None` if it
-    /// never settled.
+    /// Environment steps before the first episode from which UCB1 plays the policy
+    /// with the best mean return in >= 90% of the remaining episodes; `None` if it
+    /// never does.
     pub steps_to_settle: Option<usize>,
     /// That policy.
     pub settled_on: Option<usize>,
@@ -39,7 +39,6 @@ pub fn best_in_set(
         steps_to_settle: None,
         settled_on: None,
     };
-    let mut greedy = Vec::with_capacity(episodes);
     for t in 0..episodes {
         let arm = match counts.iter().position(|&c| c == 0) {
             Some(untried) => untried,
@@ -62,17 +61,65 @@ pub fn best_in_set(
         trace.chosen.push(arm);
         trace.returns.push(r.undiscounted_return);
         trace.steps.push(r.steps);
-        let best = (0..k)
-            .filter(|&i| counts[i] > 0)
-            .max_by(|&a, &b| (sums[a] / counts[a] as f64).total_cmp(&(sums[b] / counts[b] as f64)))
-            .unwrap_or(0);
-        greedy.push(best);
     }
-    if let Some(&last) = greedy.last() {
-        // The first episode after which the greedy choice never changed again.
-        let from = greedy.iter().rposition(|&g| g != last).map_or(0, |i| i + 1);
-        trace.settled_on = Some(last);
-        trace.steps_to_settle = Some(trace.steps[..from].iter().sum());
+    // The policy with the best mean return, and the first episode from which UCB1
+    // plays it in >= 90% of the remaining episodes.
+    let best = (0..k)
+        .filter(|&i| counts[i] > 0)
+        .max_by(|&a, &b| (sums[a] / counts[a] as f64).total_cmp(&(sums[b] / counts[b] as f64)));
+    if let Some(best) = best {
+        let n = trace.chosen.len();
+        let mut from_here = 0usize;
+        let mut settled_from = None;
+        for t in (0..n).rev() {
+            from_here += usize::from(trace.chosen[t] == best);
+            if from_here as f64 >= 0.9 * (n - t) as f64 {
+                settled_from = Some(t);
+            }
+        }
+        trace.settled_on = Some(best);
+        trace.steps_to_settle = settled_from.map(|t| trace.steps[..t].iter().sum());
     }
     Ok(trace)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ExperimentConfig;
+    use crate::domains::ActionSpace;
+    use crate::policies::random::RandomPolicy;
+
+    #[test]
+    fn ucb_settles_on_the_better_of_two_policies() {
+        // Two random policies on a short Car-SD: UCB1 must settle on whichever has
+        // the better mean return, and say from when it plays it 90% of the time.
+        let cfg = ExperimentConfig::from_toml(
+            "[domain]\nkind = \"car-sd\"\nhorizon = 60\n",
+            std::path::Path::new("test"),
+        )
+        .unwrap();
+        let mut domain = cfg.domain.build().unwrap();
+        let a = RandomPolicy::new(domain.obs_dim(), domain.action_space().clone());
+        let b = RandomPolicy::new(domain.obs_dim(), ActionSpace::Discrete { n: 9 });
+        let trace = best_in_set(domain.as_mut(), &[&a, &b], 200, 3).unwrap();
+        assert_eq!(trace.chosen.len(), 200);
+        assert_eq!(&trace.chosen[..2], &[0, 1], "each policy is tried first");
+        let settled = trace.settled_on.unwrap();
+        let steps = trace.steps_to_settle.unwrap();
+        assert!(steps <= trace.steps.iter().sum::<usize>());
+        let t = trace
+            .steps
+            .iter()
+            .scan(0, |acc, s| {
+                let before = *acc;
+                *acc += s;
+                Some(before)
+            })
+            .position(|before| before == steps)
+            .unwrap();
+        let rest = &trace.chosen[t..];
+        let share = rest.iter().filter(|&&c| c == settled).count() as f64 / rest.len() as f64;
+        assert!(share >= 0.9, "{share}");
+    }
 }

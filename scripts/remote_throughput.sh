@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# Rollout throughput of 2 remote workers over loopback against 2 local workers
-# (WORKERS=N for another count), on
-# configs/car_sd_meta.toml with bigger batches (rollouts dominate less of each
-# iteration at batch 1000). Prints env steps per rollout-second for both, and the
+# Rollout throughput of 2 remote workers over loopback against 2 local workers, on
+# configs/car_sd_meta.toml with bigger batches (at batch 1000 rollouts are a small
+# part of each iteration). Prints env steps per rollout-second for both, and the
 # per-iteration rollout time difference (weight broadcast + batch transfer).
 # Usage: scripts/remote_throughput.sh [BATCH] [ITERATIONS]
+# Env: WORKERS (2), WORKER_ARGS (e.g. "--threads 2"), LEARNER_WRAPPER and
+#      WORKER_WRAPPER (a command to run them under, e.g. /usr/bin/time), KEEP=1 keeps
+#      the run directories.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 batch=${1:-20000}

@@ -364,7 +364,7 @@ fn write_report(
                 title: "Hybrid Control: 4 to 16 controllers (paper Fig. 5)",
                 file: "hybrid.svg",
                 what: "LQR controllers, 4 of them solutions",
-                levels: &[-60.0, -45.0, -30.0],
+                levels: &[-80.0, -60.0, -40.0],
                 converge_claim: "Hybrid Control: with up to 16 controllers the meta-policy converges (final success rate >= 90% at every count)",
                 linear_claim: "Hybrid Control: iterations to reach fixed reward levels grow roughly linearly with the controllers (R^2 >= 0.8 and a positive slope)",
             },

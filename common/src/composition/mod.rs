@@ -18,8 +18,8 @@ pub mod voting;
 use crate::Result;
 use crate::domains::{Action, Domain};
 use crate::evaluation::{EvaluationSummary, available_threads, episode_seed, run_parallel};
-use crate::policies::{EpisodeResult, Memory, Policy};
-use crate::seed::{self, SimRng, stream};
+use crate::policies::{EpisodeResult, Memory, Policy, run_episode_with};
+use crate::seed::{self, SimRng};
 
 /// A per-step rule that picks the action from the basis policies.
 pub trait CompositionRule: Sync {
@@ -47,24 +47,11 @@ pub fn run_episode(
     rule: &dyn CompositionRule,
     seed: u64,
 ) -> Result<EpisodeResult> {
-    let mut rng = seed::rng(seed::derive(seed, &[stream::POLICY]));
     let mut memories: Vec<Memory> = basis.iter().map(|p| p.initial_memory()).collect();
     let mut state = rule.initial_state();
-    domain.reset(seed);
-    let mut total = 0.0;
-    loop {
-        let obs = domain.observation().to_vec();
-        let action = rule.act(basis, &mut memories, &mut state, &obs, &mut rng);
-        let out = domain.step(&action)?;
-        total += out.reward;
-        if out.done() {
-            return Ok(EpisodeResult {
-                undiscounted_return: total,
-                steps: domain.elapsed(),
-                success: domain.succeeded(),
-            });
-        }
-    }
+    run_episode_with(domain, seed, |obs, rng| {
+        rule.act(basis, &mut memories, &mut state, obs, rng)
+    })
 }
 
 /// Evaluates `rule` over `episodes` seeded episodes, on every core.

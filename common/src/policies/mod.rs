@@ -89,12 +89,23 @@ pub fn run_episode(
     policy: &dyn Policy,
     seed: u64,
 ) -> crate::Result<EpisodeResult> {
-    let mut rng = crate::seed::rng(crate::seed::derive(seed, &[crate::seed::stream::POLICY]));
     let mut memory = policy.initial_memory();
+    run_episode_with(domain, seed, |obs, rng| policy.act(obs, &mut memory, rng))
+}
+
+/// Runs one episode of `domain` from `seed`, each action from `act(observation,
+/// rng)`; `rng` is the policy stream derived from `seed`. The one episode loop of
+/// every evaluation, so all of them seed and score episodes alike.
+pub fn run_episode_with(
+    domain: &mut dyn Domain,
+    seed: u64,
+    mut act: impl FnMut(&[f64], &mut SimRng) -> Action,
+) -> crate::Result<EpisodeResult> {
+    let mut rng = crate::seed::rng(crate::seed::derive(seed, &[crate::seed::stream::POLICY]));
     let mut total = 0.0;
     domain.reset(seed);
     loop {
-        let action = policy.act(domain.observation(), &mut memory, &mut rng);
+        let action = act(domain.observation(), &mut rng);
         let out = domain.step(&action)?;
         total += out.reward;
         if out.done() {

@@ -18,9 +18,13 @@ use crate::{Error, Result};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BasisConfig {
-    /// `rbf-q` for the car domains (Q(lambda)); Hybrid Control always uses `lqr`.
+    /// `rbf-q` for the car domains (Q(lambda)), or `trpo` (a network trained by this
+    /// system's TRPO on each single-dynamics map, noise included); Hybrid Control
+    /// always uses `lqr`.
     pub kind: BasisKind,
     pub q_lambda: QLambdaConfig,
+    /// How `trpo` basis policies are trained.
+    pub trpo: TrpoBasisConfig,
     /// Seeded episodes over which each basis policy is evaluated.
     pub evaluation_episodes: usize,
     /// Use these policy files (paths relative to the config) as the basis policies
@@ -38,6 +42,68 @@ pub struct BasisConfig {
 pub enum BasisKind {
     RbfQ,
     Lqr,
+    Trpo,
+}
+
+/// `[basis.trpo]`: a new policy over the domain's actions, trained by TRPO on each
+/// basis policy's own map (e.g. the GRU basis policies of the sensing-noise
+/// experiment). The rest of TRPO's settings are the experiment's `[trpo]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrpoBasisConfig {
+    pub network: NetworkKind,
+    pub iterations: usize,
+    pub batch_size: usize,
+    /// The KL bound of each update: larger than the paper's 0.001 for the
+    /// experiment, since these stand for policies trained long before it.
+    pub step_size: f64,
+    /// Share of training episodes that start anywhere in the room. Without them a
+    /// policy knows only the states on its own path from the start, and fails when
+    /// another policy hands it the car elsewhere (at 5% sensing noise, basis seeds
+    /// 0-3 composed region by region to 60%, 58%, 6% and 0.5% success).
+    pub exploring_starts: f64,
+    /// Training seed, separate from the run seed so that every seed of the
+    /// experiment shares one set of basis policies.
+    pub seed: u64,
+}
+
+impl Default for TrpoBasisConfig {
+    fn default() -> Self {
+        TrpoBasisConfig {
+            network: NetworkKind::Gru,
+            iterations: 100,
+            batch_size: 4000,
+            step_size: 0.01,
+            exploring_starts: 0.3,
+            seed: 0,
+        }
+    }
+}
+
+impl TrpoBasisConfig {
+    fn validate(&self, key: &str) -> Result<()> {
+        for (name, v) in [
+            ("iterations", self.iterations),
+            ("batch_size", self.batch_size),
+        ] {
+            if v == 0 {
+                return Err(Error::invalid(format!("{key}.{name}"), "must be positive"));
+            }
+        }
+        if !(self.step_size.is_finite() && self.step_size > 0.0) {
+            return Err(Error::invalid(
+                format!("{key}.step_size"),
+                format!("must be positive, got {}", self.step_size),
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.exploring_starts) {
+            return Err(Error::invalid(
+                format!("{key}.exploring_starts"),
+                format!("must be a share in [0, 1], got {}", self.exploring_starts),
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for BasisConfig {
@@ -45,6 +111,7 @@ impl Default for BasisConfig {
         BasisConfig {
             kind: BasisKind::RbfQ,
             q_lambda: QLambdaConfig::default(),
+            trpo: TrpoBasisConfig::default(),
             evaluation_episodes: 200,
             files: Vec::new(),
             distractors: 0,
@@ -271,6 +338,13 @@ impl ExperimentConfig {
     pub fn validate(&self) -> Result<()> {
         self.domain.validate()?;
         self.basis.q_lambda.validate("basis.q_lambda")?;
+        self.basis.trpo.validate("basis.trpo")?;
+        if self.basis.kind == BasisKind::Trpo && matches!(self.domain, DomainConfig::Hybrid(_)) {
+            return Err(Error::invalid(
+                "basis.kind",
+                "\"trpo\" is for the car domains; Hybrid Control's basis policies are the LQR gains of its models",
+            ));
+        }
         if self.basis.evaluation_episodes == 0 {
             return Err(Error::invalid(
                 "basis.evaluation_episodes",

@@ -115,12 +115,12 @@ pub fn evaluate_region_matched(
         let mut total = 0.0;
         loop {
             let chosen = d.region().min(policies.len() - 1);
+            let action = policies[chosen].act(d.observation(), &mut memories[chosen], &mut rng);
             for (j, p) in policies.iter().enumerate() {
                 if j != chosen && p.is_recurrent() {
-                    p.observe(d.observation(), &mut memories[j]);
+                    p.observe(d.observation(), &action, &mut memories[j]);
                 }
             }
-            let action = policies[chosen].act(d.observation(), &mut memories[chosen], &mut rng);
             let out = d.step(&action)?;
             total += out.reward;
             if out.done() {

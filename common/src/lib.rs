@@ -8,6 +8,7 @@
 //! - [`math`] and [`seed`]: bit-reproducible arithmetic and seed derivation, so that a
 //!   run gives the same bits on every host and with any number of workers.
 
+pub mod allocator;
 pub mod composition;
 pub mod config;
 pub mod domains;

@@ -88,13 +88,14 @@ pub fn rollout(
                 let j = dist.sample_discrete(&dist_params, &mut choice_rng);
                 network.record_action(&mut memory, j);
                 traj.choices.push(j);
+                let action = basis[j].act(&obs, &mut basis_memory[j], &mut basis_rng);
                 // Recurrent basis policies see every observation, chosen or not.
                 for (k, p) in basis.iter().enumerate() {
                     if k != j && p.is_recurrent() {
-                        p.observe(&obs, &mut basis_memory[k]);
+                        p.observe(&obs, &action, &mut basis_memory[k]);
                     }
                 }
-                basis[j].act(&obs, &mut basis_memory[j], &mut basis_rng)
+                action
             }
             (Distribution::Categorical { .. }, Controller::Direct) => {
                 let a = dist.sample_discrete(&dist_params, &mut choice_rng);

@@ -18,6 +18,7 @@ pub mod stream {
     pub const MAP: u64 = 0x4d41_5053;
     pub const TRAINING: u64 = 0x5452_4149;
     pub const EVALUATION: u64 = 0x4556_414c;
+    pub const EXPLORING: u64 = 0x4558_504c;
 }
 
 /// SplitMix64 finaliser: a bijective mix with good avalanche.

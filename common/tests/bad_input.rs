@@ -90,6 +90,15 @@ fn out_of_range_values_name_the_key() {
     assert!(e.contains("domain.models"), "{e}");
     let e = config_error("[domain]\nkind = \"car-sd\"\n[basis.q_lambda]\nlambda = 2.0\n");
     assert!(e.contains("basis.q_lambda.lambda"), "{e}");
+    let e = config_error("[domain]\nkind = \"car-sd\"\n[basis.trpo]\nbatch_size = 0\n");
+    assert!(e.contains("basis.trpo.batch_size"), "{e}");
+    let e = config_error("[domain]\nkind = \"car-sd\"\n[basis.trpo]\nstep_size = -0.1\n");
+    assert!(
+        e.contains("basis.trpo.step_size") && e.contains("-0.1"),
+        "{e}"
+    );
+    let e = config_error("[domain]\nkind = \"hybrid\"\n[basis]\nkind = \"trpo\"\n");
+    assert!(e.contains("basis.kind") && e.contains("LQR"), "{e}");
     let e = config_error("[domain]\nkind = \"car-barrier\"\nbarrier = [0.1, -0.1, -1.0, 1.0]\n");
     assert!(e.contains("domain.barrier"), "{e}");
     let e = config_error("[domain]\nkind = \"car-sd\"\n[service]\nmax_workers = 0\n");

@@ -294,7 +294,16 @@ pub fn run(
 
     let domain = cfg.domain.build()?;
     let basis_files = match cfg.train.policy {
-        PolicyKind::Meta => load_basis_files(&cfg, config_path)?,
+        PolicyKind::Meta => {
+            let (files, summary) = load_basis_files(&cfg, config_path)?;
+            // The run keeps how its basis policies measured (own map, split task,
+            // region-matched composition), for the report and for whoever reads it.
+            if let Some(summary) = summary.filter(|s| s.exists()) {
+                std::fs::copy(&summary, dir.join("basis_summary.json"))
+                    .with_context(|| format!("copying {}", summary.display()))?;
+            }
+            files
+        }
         PolicyKind::New => Vec::new(),
     };
     let basis_names: Vec<String> = basis_files.iter().map(|f| f.name.clone()).collect();
@@ -477,10 +486,24 @@ pub fn run(
     Ok(summary)
 }
 
+/// Makes sure the basis policies of the experiment at `config_path` exist (trains
+/// and caches them on a miss), without running it. A new-policy experiment has none.
+pub fn prepare_basis(config_path: &Path) -> Result<()> {
+    let cfg = ExperimentConfig::load(config_path)?;
+    if cfg.train.policy == PolicyKind::Meta {
+        load_basis_files(&cfg, config_path)?;
+    }
+    Ok(())
+}
+
 /// The basis policy files: `[basis] files` (relative to the config), else the cache
-/// (training them on a miss).
-fn load_basis_files(cfg: &ExperimentConfig, config_path: &Path) -> Result<Vec<PolicyFile>> {
-    let mut files = if let Some(other) = &cfg.basis.from {
+/// (training them on a miss); with the cache entry's `summary.json` when they came
+/// from there.
+fn load_basis_files(
+    cfg: &ExperimentConfig,
+    config_path: &Path,
+) -> Result<(Vec<PolicyFile>, Option<PathBuf>)> {
+    let (mut files, cached) = if let Some(other) = &cfg.basis.from {
         let path = config_path.parent().unwrap_or(Path::new(".")).join(other);
         let source = ExperimentConfig::load(&path)
             .with_context(|| format!("basis.from = {}", other.display()))?;
@@ -489,21 +512,25 @@ fn load_basis_files(cfg: &ExperimentConfig, config_path: &Path) -> Result<Vec<Po
             .basis_cache
             .clone()
             .unwrap_or_else(|| PathBuf::from("runs/basis-cache"));
-        crate::train_basis::load_or_train(&source, &cache)?
+        let (files, dir) = crate::train_basis::load_or_train(&source, &cache)?;
+        (files, Some(dir.join("summary.json")))
     } else if cfg.basis.files.is_empty() {
         let cache = cfg
             .run
             .basis_cache
             .clone()
             .unwrap_or_else(|| PathBuf::from("runs/basis-cache"));
-        crate::train_basis::load_or_train(cfg, &cache)?
+        let (files, dir) = crate::train_basis::load_or_train(cfg, &cache)?;
+        (files, Some(dir.join("summary.json")))
     } else {
         let base = config_path.parent().unwrap_or(Path::new("."));
-        cfg.basis
+        let files = cfg
+            .basis
             .files
             .iter()
             .map(|f| PolicyFile::load(&base.join(f)))
-            .collect::<common::Result<_>>()?
+            .collect::<common::Result<_>>()?;
+        (files, None)
     };
     // `basis.distractors` random policies after the trained ones.
     if cfg.basis.distractors > 0 {
@@ -517,7 +544,7 @@ fn load_basis_files(cfg: &ExperimentConfig, config_path: &Path) -> Result<Vec<Po
             ));
         }
     }
-    Ok(files)
+    Ok((files, cached))
 }
 
 fn network_action_space(arch: &Architecture) -> ActionSpace {

@@ -55,6 +55,13 @@ enum Command {
         /// Where the report and its runs go.
         #[arg(long, default_value = "runs/report")]
         out: PathBuf,
+        /// Runs at once (default: one per core).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Also serve remote workers on this address: the runs of the first job slot
+        /// take them (workers reconnect from one run to the next by themselves).
+        #[arg(long)]
+        listen: Option<String>,
     },
     /// Train the basis policies of an experiment; writes policy files and summary.json.
     TrainBasis {
@@ -68,14 +75,32 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    common::allocator::keep_large_blocks_on_heap();
     init_tracing();
     let cli = Cli::parse();
     let result = match (cli.command, cli.config) {
         (Some(Command::TrainBasis { config, out }), _) => train_basis::run(&config, &out),
-        (Some(Command::Report { config, quick, out }), _) => {
+        (
+            Some(Command::Report {
+                config,
+                quick,
+                out,
+                jobs,
+                listen,
+            }),
+            _,
+        ) => {
             let stop = Arc::new(AtomicBool::new(false));
             watch_signals(stop.clone());
-            learner::report::run(&config, quick, &out, stop)
+            let jobs = jobs.unwrap_or_else(|| {
+                std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+            });
+            let options = learner::report::ReportOptions {
+                quick,
+                jobs,
+                listen,
+            };
+            learner::report::run(&config, &options, &out, stop)
         }
         (None, Some(config)) => {
             let stop = Arc::new(AtomicBool::new(false));

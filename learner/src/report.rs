@@ -70,6 +70,13 @@ impl Default for QuickMode {
 pub struct SuiteExperiment {
     pub name: String,
     pub config: PathBuf,
+    /// Whether `--quick` runs it too (default true).
+    #[serde(default = "yes")]
+    pub quick: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// One finished run of one experiment and seed.
@@ -78,6 +85,8 @@ struct RunResult {
     summary: Value,
     /// (iteration, batch average return, batch success rate, cumulative env steps)
     progress: Vec<[f64; 4]>,
+    /// How the run's basis policies measured (`basis_summary.json`), when trained.
+    basis: Option<Value>,
 }
 
 impl RunResult {
@@ -105,6 +114,18 @@ impl RunResult {
     fn final_level(&self) -> f64 {
         let tail = &self.progress[self.progress.len().saturating_sub(10)..];
         tail.iter().map(|p| p[1]).sum::<f64>() / tail.len().max(1) as f64
+    }
+
+    /// The mean batch return of iterations `from..=to` (1-based; those that ran).
+    fn batch_return_over(&self, from: usize, to: usize) -> f64 {
+        let rows: Vec<f64> = self
+            .progress
+            .iter()
+            .skip(from.saturating_sub(1))
+            .take(to + 1 - from.max(1))
+            .map(|p| p[1])
+            .collect();
+        rows.iter().sum::<f64>() / rows.len().max(1) as f64
     }
 
     fn converged_at(&self) -> Option<f64> {
@@ -173,8 +194,38 @@ pub struct Verdict {
     pub measured: String,
 }
 
+/// One (experiment, seed) of the suite, resolved to a config file of its own.
+struct PlannedRun {
+    experiment: usize,
+    seed: u64,
+    name: String,
+    config_path: PathBuf,
+    run_dir: PathBuf,
+    /// Whether an earlier report finished this run with the same config.
+    reusable: bool,
+}
+
+/// How `learner report` runs the suite.
+#[derive(Clone, Debug, Default)]
+pub struct ReportOptions {
+    /// Fewer seeds and iterations (the suite's `[quick]`), for CI.
+    pub quick: bool,
+    /// Runs at once. Each TRPO update is single-threaded, so one run per core keeps
+    /// every core busy; results do not depend on it (every run is deterministic).
+    pub jobs: usize,
+    /// Serve remote workers on this address from the runs of the first job slot,
+    /// one run after another; workers reconnect from one run to the next.
+    pub listen: Option<String>,
+}
+
 /// Runs the suite and writes the report into `out`.
-pub fn run(suite_path: &Path, quick: bool, out: &Path, stop: Arc<AtomicBool>) -> Result<()> {
+pub fn run(
+    suite_path: &Path,
+    options: &ReportOptions,
+    out: &Path,
+    stop: Arc<AtomicBool>,
+) -> Result<()> {
+    let (quick, jobs) = (options.quick, options.jobs.max(1));
     let started = Instant::now();
     let text = std::fs::read_to_string(suite_path)
         .with_context(|| format!("reading {}", suite_path.display()))?;
@@ -190,10 +241,119 @@ pub fn run(suite_path: &Path, quick: bool, out: &Path, stop: Arc<AtomicBool>) ->
     };
     let base = suite_path.parent().unwrap_or(Path::new("."));
     std::fs::create_dir_all(out.join("configs"))?;
-    let mut results: Vec<(String, Vec<RunResult>)> = Vec::new();
+    let plan = plan_runs(&suite, base, quick, seeds, out)?;
+
+    // Basis policies first, one experiment at a time: runs of one basis set share a
+    // cache entry, and training it twice at once would race on its files.
+    let mut prepared = std::collections::HashSet::new();
+    for r in plan.iter().filter(|r| !r.reusable) {
+        if prepared.insert(r.experiment) {
+            info!(experiment = %r.name, "basis policies");
+            experiment::prepare_basis(&r.config_path)
+                .with_context(|| format!("basis policies of experiment {}", r.name))?;
+        }
+    }
+
+    let pending: Vec<&PlannedRun> = plan.iter().filter(|r| !r.reusable).collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let failure: std::sync::Mutex<Option<anyhow::Error>> = std::sync::Mutex::new(None);
+    std::thread::scope(|s| {
+        for slot in 0..jobs.min(pending.len().max(1)) {
+            let (next, failure, pending, stop) = (&next, &failure, &pending, &stop);
+            let listen = if slot == 0 {
+                options.listen.clone()
+            } else {
+                None
+            };
+            s.spawn(move || {
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                    let Some(r) = pending.get(k) else { break };
+                    if stop.load(std::sync::atomic::Ordering::SeqCst) {
+                        break;
+                    }
+                    info!(experiment = %r.name, seed = r.seed, "running");
+                    let outcome =
+                        experiment::run(&r.config_path, Resume::No, listen.clone(), stop.clone())
+                            .with_context(|| format!("experiment {} seed {}", r.name, r.seed))
+                            .and_then(|summary| match summary.evaluation {
+                                Some(_) => Ok(()),
+                                None => bail!(
+                                    "stopped before experiment {} seed {} finished",
+                                    r.name,
+                                    r.seed
+                                ),
+                            });
+                    if let Err(e) = outcome {
+                        // The first failure is the report's error; the others stop.
+                        let mut first = failure.lock().unwrap_or_else(|p| p.into_inner());
+                        if first.is_none() {
+                            *first = Some(e);
+                        }
+                        stop.store(true, std::sync::atomic::Ordering::SeqCst);
+                        break;
+                    }
+                }
+            });
+        }
+    });
+    if let Some(e) = failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(e);
+    }
+    if stop.load(std::sync::atomic::Ordering::SeqCst) {
+        bail!("stopped by a signal before every run finished; run the report again to continue");
+    }
+
+    let mut results: Vec<(String, Vec<RunResult>)> = suite
+        .experiment
+        .iter()
+        .map(|e| (e.name.clone(), Vec::new()))
+        .collect();
     let (mut rollout_seconds, mut update_seconds) = (0.0, 0.0);
-    for e in &suite.experiment {
-        let mut runs = Vec::new();
+    for r in &plan {
+        let summary_path = r.run_dir.join("summary.json");
+        let summary: Value = serde_json::from_slice(
+            &std::fs::read(&summary_path).with_context(|| format!("{}", summary_path.display()))?,
+        )
+        .with_context(|| format!("{}", summary_path.display()))?;
+        rollout_seconds += summary["rollout_seconds"].as_f64().unwrap_or(0.0);
+        update_seconds += summary["update_seconds"].as_f64().unwrap_or(0.0);
+        results[r.experiment].1.push(RunResult {
+            seed: r.seed,
+            summary,
+            progress: read_progress(&r.run_dir.join("progress.csv"))?,
+            basis: std::fs::read(r.run_dir.join("basis_summary.json"))
+                .ok()
+                .and_then(|b| serde_json::from_slice(&b).ok()),
+        });
+    }
+    // Experiments `--quick` skipped.
+    results.retain(|(_, runs)| !runs.is_empty());
+    let seconds = started.elapsed().as_secs_f64();
+    write_report(
+        out,
+        &results,
+        quick,
+        seeds,
+        [seconds, rollout_seconds, update_seconds],
+        jobs,
+    )
+}
+
+/// Resolves every (experiment, seed) of the suite to a config file under
+/// `out/configs/` with absolute paths, and notes which runs can be reused.
+fn plan_runs(
+    suite: &Suite,
+    base: &Path,
+    quick: bool,
+    seeds: u64,
+    out: &Path,
+) -> Result<Vec<PlannedRun>> {
+    let mut plan = Vec::new();
+    for (experiment, e) in suite.experiment.iter().enumerate() {
+        if quick && !e.quick {
+            continue;
+        }
         for seed in 0..seeds {
             let config_path = base.join(&e.config);
             let mut cfg = ExperimentConfig::load(&config_path)?;
@@ -212,41 +372,30 @@ pub fn run(suite_path: &Path, quick: bool, out: &Path, stop: Arc<AtomicBool>) ->
             let run_dir = out.join("runs").join(&e.name).join(format!("seed-{seed}"));
             cfg.run.dir = Some(std::path::absolute(&run_dir)?);
             let resolved = cfg.to_toml();
-            let summary_path = run_dir.join("summary.json");
-            let reusable = std::fs::read_to_string(run_dir.join("config.toml"))
-                .is_ok_and(|t| t == resolved)
-                && summary_path.exists();
+            // A run that served remote workers recorded the address; that does not
+            // change its results, so it is not part of the comparison.
+            let reusable =
+                ExperimentConfig::load(&run_dir.join("config.toml")).is_ok_and(|mut done| {
+                    done.service.listen = cfg.service.listen.clone();
+                    done.to_toml() == resolved
+                }) && run_dir.join("summary.json").exists();
+            let path = out
+                .join("configs")
+                .join(format!("{}-seed-{seed}.toml", e.name));
             if !reusable {
-                let path = out
-                    .join("configs")
-                    .join(format!("{}-seed-{seed}.toml", e.name));
                 write_atomically(&path, resolved.as_bytes())?;
-                info!(experiment = %e.name, seed, iterations = cfg.train.iterations, "running");
-                let summary = experiment::run(&path, Resume::No, None, stop.clone())
-                    .with_context(|| format!("experiment {} seed {seed}", e.name))?;
-                if summary.evaluation.is_none() {
-                    bail!("stopped before experiment {} seed {seed} finished", e.name);
-                }
             }
-            let summary: Value = serde_json::from_slice(&std::fs::read(&summary_path)?)?;
-            rollout_seconds += summary["rollout_seconds"].as_f64().unwrap_or(0.0);
-            update_seconds += summary["update_seconds"].as_f64().unwrap_or(0.0);
-            runs.push(RunResult {
+            plan.push(PlannedRun {
+                experiment,
                 seed,
-                summary,
-                progress: read_progress(&run_dir.join("progress.csv"))?,
+                name: e.name.clone(),
+                config_path: path,
+                run_dir,
+                reusable,
             });
         }
-        results.push((e.name.clone(), runs));
     }
-    let seconds = started.elapsed().as_secs_f64();
-    write_report(
-        out,
-        &results,
-        quick,
-        seeds,
-        [seconds, rollout_seconds, update_seconds],
-    )
+    Ok(plan)
 }
 
 fn read_progress(path: &Path) -> Result<Vec<[f64; 4]>> {
@@ -314,13 +463,14 @@ fn write_report(
     quick: bool,
     seeds: u64,
     [seconds, rollout_seconds, update_seconds]: [f64; 3],
+    jobs: usize,
 ) -> Result<()> {
     let mut md = String::new();
     let mut verdicts: Vec<Verdict> = Vec::new();
     let mut tables = serde_json::Map::new();
     let _ = writeln!(
         md,
-        "# metapolicy: the paper's experiments, re-run\n\n{} mode, {seeds} seed(s) per experiment; {seconds:.0} s in all ({rollout_seconds:.0} s of rollouts, {update_seconds:.0} s of TRPO updates, the rest basis training and evaluation).\n",
+        "# metapolicy: the paper's experiments, re-run\n\n{} mode, {seeds} seed(s) per experiment; {seconds:.0} s wall clock with {jobs} run(s) at once. Summed over all runs (reused ones included): {rollout_seconds:.0} s of rollouts and {update_seconds:.0} s of TRPO updates; the rest is basis training and evaluation.\n",
         if quick { "Quick" } else { "Full" }
     );
     md.push_str(DEFINITIONS);
@@ -371,6 +521,7 @@ fn write_report(
             &controllers,
         )?;
     }
+    noise_section(&mut md, &mut verdicts, &mut tables, out, results)?;
     shaping_section(&mut md, &mut verdicts, &mut tables, results);
     if let Some(runs) = find(results, "car-barrier-distractors-3") {
         ucb_section(&mut md, &mut verdicts, runs);
@@ -384,6 +535,7 @@ fn write_report(
             && !n.starts_with("car-barrier-distractors-")
             && !n.starts_with("hybrid-")
             && !n.starts_with("car-sd-shaping-")
+            && !n.starts_with("car-sd-noise-")
     };
     for (name, runs) in results.iter().filter(|(n, _)| generic(n)) {
         let file = format!("{name}.svg");
@@ -417,7 +569,6 @@ fn write_report(
         };
         let _ = writeln!(md, "| {} | {verdict} | {} |", v.claim, v.measured);
     }
-    md.push_str(NOT_YET);
     write_atomically(&out.join("report.md"), md.as_bytes())?;
     let json = json!({
         "quick": quick,
@@ -441,9 +592,6 @@ const DEFINITIONS: &str = "## Definitions (used for every method)\n\n\
 - **Iterations / env steps to reach R**: the first TRPO iteration whose training batch's average return is >= R, and the environment steps used up to and including it (the exploration it took).\n\
 - **Converged**: reached 90% of the way from the first iteration's batch return to the final level (mean batch return of the last 10 iterations).\n\
 - **±**: 95% confidence interval of the mean over seeds (Student's t); the bands in plots are the seeds' range.\n\n";
-
-const NOT_YET: &str = "\n## Not run yet\n\n\
-The suite does not yet hold these experiments of SPEC section 8, so the report makes no claim about them: sensing noise (meta GRU/MLP vs new GRU/MLP at several magnitudes, with GRU basis policies trained by TRPO on the noisy single-dynamics maps).\n";
 
 fn car_sd_section(
     md: &mut String,
@@ -900,6 +1048,231 @@ fn stitched_section(md: &mut String, out: &Path, runs: &[RunResult]) {
 }
 
 /// Reward shaping: meta vs new policy under each per-step cost.
+/// The four methods of the sensing-noise experiment, as the suite names them
+/// (`car-sd-noise-<percent>-<method>`).
+const NOISE_METHODS: [(&str, &str); 4] = [
+    ("meta-gru", "meta-policy, GRU"),
+    ("meta-mlp", "meta-policy, MLP"),
+    ("new-gru", "new policy, GRU"),
+    ("new-mlp", "new policy, MLP"),
+];
+
+/// Sensing noise on Car-SD (paper Fig. 4): meta GRU/MLP vs new GRU/MLP at each noise
+/// magnitude, and the paper's five statements about them.
+fn noise_section(
+    md: &mut String,
+    verdicts: &mut Vec<Verdict>,
+    tables: &mut serde_json::Map<String, Value>,
+    out: &Path,
+    results: &[(String, Vec<RunResult>)],
+) -> Result<()> {
+    // Levels: the percentages that have all four methods, smallest first.
+    let mut levels: Vec<u32> = results
+        .iter()
+        .filter_map(|(n, _)| {
+            n.strip_prefix("car-sd-noise-")?
+                .split('-')
+                .next()?
+                .parse()
+                .ok()
+        })
+        .collect();
+    levels.sort_unstable();
+    levels.dedup();
+    let runs_of =
+        |pct: u32, method: &str| find(results, &format!("car-sd-noise-{pct:02}-{method}"));
+    levels.retain(|&pct| NOISE_METHODS.iter().all(|(m, _)| runs_of(pct, m).is_some()));
+    if levels.is_empty() {
+        return Ok(());
+    }
+    let _ = writeln!(
+        md,
+        "## Car-SD with sensing noise (paper Fig. 4)\n\n\
+With probability 0.5 a step's observation gets Gaussian noise whose standard deviation is the given share of each state dimension's half-range (x, y: 2 m; speed: 0.3 m/s; heading: pi rad); rewards and dynamics use the true state. \
+The basis policies are GRUs that TRPO trained on the noisy D1 and D2 maps (`basis.kind = \"trpo\"`). Batch 4,000 steps, step size 0.001, as in the paper. \
+The paper gives no numbers here, only that the meta-policy converges in ~50 iterations while the new policy has not converged after 200, that a memory-less (MLP) meta-policy converges faster than a GRU one, and that history-dependent policies gain as the noise grows.\n\n\
+| noise | method | iterations | return (final policy) | success | converged at iteration | batch return, iterations 41-50 | batch return, last 10 iterations |\n|---|---|---|---|---|---|---|---|"
+    );
+    struct Row {
+        final_return: Estimate,
+        success: Estimate,
+        converged: Estimate,
+        at_50: Estimate,
+        last_10: Estimate,
+    }
+    let mut rows: Vec<Vec<Row>> = Vec::new();
+    let mut plots = Vec::new();
+    for &pct in &levels {
+        let mut curves = Vec::new();
+        let mut level_rows = Vec::new();
+        for (method, label) in NOISE_METHODS {
+            let runs = runs_of(pct, method).unwrap_or_default();
+            let e = |f: &dyn Fn(&RunResult) -> f64| {
+                Estimate::of(&runs.iter().map(f).collect::<Vec<_>>())
+            };
+            let row = Row {
+                final_return: e(&RunResult::final_return),
+                success: e(&RunResult::final_success),
+                converged: e(&|r| r.converged_at().unwrap_or(f64::NAN)),
+                at_50: e(&|r| r.batch_return_over(41, 50)),
+                last_10: e(&RunResult::final_level),
+            };
+            let iterations = runs.iter().map(|r| r.progress.len()).max().unwrap_or(0);
+            let _ = writeln!(
+                md,
+                "| {pct}% | {label} | {iterations} | {} | {:.1}% | {} | {} | {} |",
+                row.final_return.show(),
+                100.0 * row.success.mean,
+                row.converged.show(),
+                row.at_50.show(),
+                row.last_10.show()
+            );
+            tables.insert(
+                format!("noise {pct}% {method}"),
+                json!({
+                    "final_return": row.final_return, "success": row.success,
+                    "converged_at": row.converged, "batch_return_41_50": row.at_50,
+                    "batch_return_last_10": row.last_10,
+                }),
+            );
+            curves.push(seed_curve(label, runs, 1));
+            level_rows.push(row);
+        }
+        let file = format!("noise_{pct:02}.svg");
+        write_atomically(
+            &out.join(&file),
+            comparison_curves(
+                &format!("Car-SD, sensing noise {pct}% of each half-range"),
+                "TRPO iteration (batch of 4,000 steps)",
+                "average return per episode (undiscounted)",
+                &curves,
+                &[],
+            )
+            .as_bytes(),
+        )?;
+        plots.push(format!("![noise {pct}%]({file})\n"));
+        rows.push(level_rows);
+    }
+    md.push('\n');
+    md.push_str(&plots.join("\n"));
+    // What the meta-policies had to work with: the GRU basis policies of each level.
+    md.push_str("\nThe basis policies of each level, over 200 seeded episodes (SPEC 3.2's conditions: each >= 90% on its own map, < 40% alone on the split task, >= 90% composed region by region):\n\n| noise | D1 policy: own map / split task | D2 policy: own map / split task | region-matched composition | conditions |\n|---|---|---|---|---|\n");
+    for &pct in &levels {
+        let Some(b) = runs_of(pct, "meta-gru")
+            .and_then(|runs| runs.first())
+            .and_then(|r| r.basis.as_ref())
+        else {
+            continue;
+        };
+        let rate = |v: &Value| {
+            v["success_rate"]
+                .as_f64()
+                .map_or("—".into(), |x| format!("{:.1}%", 100.0 * x))
+        };
+        let policy = |k: usize| {
+            let p = &b["policies"][k];
+            format!("{} / {}", rate(&p["own_map"]), rate(&p["mixed_task"]))
+        };
+        let holds = b["criteria"]
+            .as_array()
+            .is_some_and(|c| c.iter().all(|c| c["holds"].as_bool() == Some(true)));
+        let _ = writeln!(
+            md,
+            "| {pct}% | {} | {} | {} | {} |",
+            policy(0),
+            policy(1),
+            rate(&b["region_matched_composition"]),
+            if holds { "hold" } else { "**do not all hold**" }
+        );
+    }
+    md.push('\n');
+    let (meta_gru, meta_mlp, new_gru, new_mlp) = (0, 1, 2, 3);
+    let show_levels = |f: &dyn Fn(&[Row]) -> String| {
+        levels
+            .iter()
+            .zip(&rows)
+            .map(|(pct, r)| format!("{pct}%: {}", f(r)))
+            .collect::<Vec<_>>()
+            .join("; ")
+    };
+
+    // 1. The meta-policy converges in ~50 iterations, to a policy that succeeds.
+    let fast = rows.iter().all(|r| {
+        [meta_gru, meta_mlp]
+            .iter()
+            .all(|&m| r[m].converged.mean <= 75.0 && r[m].success.mean >= 0.9)
+    });
+    verdicts.push(Verdict {
+        claim: "Sensing noise: the meta-policy (GRU and MLP) converges in ~50 iterations (converged at <= 75, final success >= 90%) at every magnitude".into(),
+        holds: Some(fast),
+        measured: show_levels(&|r| {
+            format!(
+                "GRU at {:.0} ({:.0}%), MLP at {:.0} ({:.0}%)",
+                r[meta_gru].converged.mean,
+                100.0 * r[meta_gru].success.mean,
+                r[meta_mlp].converged.mean,
+                100.0 * r[meta_mlp].success.mean
+            )
+        }),
+    });
+    // 2. After 4x the iterations the new policy is still below the meta-policy at 50.
+    let behind = rows.iter().all(|r| {
+        let meta_at_50 = r[meta_gru].at_50.mean.min(r[meta_mlp].at_50.mean);
+        r[new_gru].last_10.mean < meta_at_50 && r[new_mlp].last_10.mean < meta_at_50
+    });
+    verdicts.push(Verdict {
+        claim: "Sensing noise: the new policy (GRU and MLP) after 200 iterations is still below the meta-policy after 50 (batch return of its last 10 iterations < the meta-policies' over iterations 41-50)".into(),
+        holds: Some(behind),
+        measured: show_levels(&|r| {
+            format!(
+                "new {:.1} / {:.1} vs meta {:.1} / {:.1} (GRU / MLP)",
+                r[new_gru].last_10.mean,
+                r[new_mlp].last_10.mean,
+                r[meta_gru].at_50.mean,
+                r[meta_mlp].at_50.mean
+            )
+        }),
+    });
+    // 3. The paper's surprise: the memory-less meta-policy converges faster.
+    let mlp_faster = rows
+        .iter()
+        .all(|r| r[meta_mlp].converged.mean < r[meta_gru].converged.mean);
+    verdicts.push(Verdict {
+        claim: "Sensing noise: a memory-less (MLP) meta-policy converges faster than a GRU one at every magnitude".into(),
+        holds: Some(mlp_faster),
+        measured: show_levels(&|r| {
+            format!(
+                "MLP at {:.0} vs GRU at {:.0}",
+                r[meta_mlp].converged.mean, r[meta_gru].converged.mean
+            )
+        }),
+    });
+    // 4 and 5: what grows with the noise, from the smallest magnitude to the largest.
+    let (low, high) = (&rows[0], &rows[rows.len() - 1]);
+    let gru_gain = |r: &[Row]| r[new_gru].final_return.mean - r[new_mlp].final_return.mean;
+    verdicts.push(Verdict {
+        claim: "Sensing noise: a history-dependent (GRU) new policy gains on a memory-less one as the noise grows (its return lead is larger, and positive, at the largest magnitude)".into(),
+        holds: (levels.len() > 1).then(|| gru_gain(high) > gru_gain(low) && gru_gain(high) > 0.0),
+        measured: show_levels(&|r| format!("GRU - MLP return {:+.1}", gru_gain(r))),
+    });
+    let meta_lead = |r: &[Row]| {
+        r[meta_gru]
+            .final_return
+            .mean
+            .max(r[meta_mlp].final_return.mean)
+            - r[new_gru]
+                .final_return
+                .mean
+                .max(r[new_mlp].final_return.mean)
+    };
+    verdicts.push(Verdict {
+        claim: "Sensing noise: the meta-policy's lead over the new policy grows with the noise (best meta minus best new return: larger at the largest magnitude than at the smallest, and positive there)".into(),
+        holds: (levels.len() > 1).then(|| meta_lead(high) > meta_lead(low) && meta_lead(high) > 0.0),
+        measured: show_levels(&|r| format!("lead {:+.1}", meta_lead(r))),
+    });
+    Ok(())
+}
+
 fn shaping_section(
     md: &mut String,
     verdicts: &mut Vec<Verdict>,

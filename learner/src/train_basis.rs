@@ -1,9 +1,13 @@
 //! `learner train-basis`: make an experiment's basis policies and measure them.
 //!
-//! - Car-SD: an `rbf-q` policy on a D1-only map and one on a D2-only map; each is
-//!   measured on its own map and on the split-dynamics task, and so is the oracle
-//!   composition (D1's policy inside the slip region, D2's outside).
-//! - Car-Barrier: the one viable `rbf-q` policy, measured on the room.
+//! - Car-SD: a policy on a D1-only map and one on a D2-only map; each is measured on
+//!   its own map and on the split-dynamics task, and so is the oracle composition
+//!   (D1's policy inside the slip region, D2's outside).
+//! - Car-Barrier: the one viable policy, measured on the room.
+//!
+//! Car policies are `rbf-q` (Q(lambda), on noiseless maps) or, with `basis.kind =
+//! "trpo"`, networks trained by this system's TRPO on the maps as configured, sensing
+//! noise included (the GRU basis policies of the noise experiment).
 //! - Hybrid Control: the LQR gain of every model; each controller is measured on a map
 //!   with its model everywhere and on the partitioned map, and so is the oracle
 //!   composition (each region's own controller).
@@ -11,10 +15,15 @@
 //! Writes `<name>.policy.json` per policy and `summary.json` with every rate.
 
 use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use common::config::{ExperimentConfig, write_atomically};
+use common::config::{
+    BasisConfig, BasisKind, CompareConfig, ExperimentConfig, PolicyKind, ServiceConfig,
+    write_atomically,
+};
 use common::domains::car_sd::{CarSdConfig, SplitDynamics};
 use common::domains::hybrid::{HybridConfig, HybridWorld};
 use common::domains::{Domain, DomainConfig};
@@ -100,7 +109,7 @@ pub fn train_and_save(
 ) -> Result<(Vec<PolicyFile>, serde_json::Value)> {
     std::fs::create_dir_all(out)
         .with_context(|| format!("creating output directory {}", out.display()))?;
-    let (files, summary) = train(cfg)?;
+    let (files, summary) = train(cfg, out)?;
     for f in &files {
         f.save(&out.join(format!("{}.policy.json", f.name)))?;
     }
@@ -112,12 +121,13 @@ pub fn train_and_save(
     Ok((files, summary))
 }
 
-/// Trains (or computes, for LQR) the basis policies of `cfg` and measures them.
-fn train(cfg: &ExperimentConfig) -> Result<(Vec<PolicyFile>, Summary)> {
+/// Trains (or computes, for LQR) the basis policies of `cfg` and measures them;
+/// `out` holds the training runs of `trpo` policies.
+fn train(cfg: &ExperimentConfig, out: &Path) -> Result<(Vec<PolicyFile>, Summary)> {
     let started = Instant::now();
     let (files, mut summary) = match &cfg.domain {
-        DomainConfig::CarSd(sd) => car_sd(cfg, sd)?,
-        DomainConfig::CarBarrier(_) => car_barrier(cfg)?,
+        DomainConfig::CarSd(sd) => car_sd(cfg, sd, out)?,
+        DomainConfig::CarBarrier(_) => car_barrier(cfg, out)?,
         DomainConfig::Hybrid(h) => hybrid(cfg, h)?,
         DomainConfig::Rccar(_) => bail!(
             "train-basis has no basis-policy recipe for `rccar` (it is RLPy's room for cross-checks); use car-sd, car-barrier or hybrid"
@@ -137,8 +147,12 @@ fn train(cfg: &ExperimentConfig) -> Result<(Vec<PolicyFile>, Summary)> {
 }
 
 /// The basis policies of `cfg`: from `cache/<key>/` when an earlier run trained them
-/// with the same domain and basis config, else trained now and stored there.
-pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<Vec<PolicyFile>> {
+/// with the same domain and basis config, else trained now and stored there. Also
+/// returns that directory (its `summary.json` measures the policies).
+pub fn load_or_train(
+    cfg: &ExperimentConfig,
+    cache: &Path,
+) -> Result<(Vec<PolicyFile>, std::path::PathBuf)> {
     // The run seed is not part of the key: basis training depends on the basis seed
     // alone, so every meta-policy seed shares one set of basis policies.
     #[derive(Serialize)]
@@ -157,6 +171,23 @@ pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<Vec<PolicyF
     })?;
     let dir = cache.join(format!("{:016x}", fnv1a(text.as_bytes())));
     let index = dir.join("policies.txt");
+    // Runs started together (a report, two terminals) wait for the one training
+    // these policies instead of training them into the same files at once.
+    std::fs::create_dir_all(&dir)
+        .with_context(|| format!("creating basis cache {}", dir.display()))?;
+    let lock = std::fs::File::create(dir.join(".lock"))
+        .with_context(|| format!("creating {}", dir.join(".lock").display()))?;
+    match lock.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            info!(dir = %dir.display(), "another run is making these basis policies: waiting for it");
+            lock.lock()
+                .with_context(|| format!("locking basis cache {}", dir.display()))?;
+        }
+        Err(std::fs::TryLockError::Error(e)) => {
+            return Err(e).with_context(|| format!("locking basis cache {}", dir.display()));
+        }
+    }
     if let Ok(names) = std::fs::read_to_string(&index) {
         let files: Result<Vec<_>> = names
             .lines()
@@ -164,7 +195,7 @@ pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<Vec<PolicyF
             .collect();
         if let Ok(files) = files {
             info!(dir = %dir.display(), "loaded cached basis policies");
-            return Ok(files);
+            return Ok((files, dir));
         }
     }
     info!(dir = %dir.display(), "training basis policies (not cached yet)");
@@ -175,7 +206,7 @@ pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<Vec<PolicyF
         .map(|f| format!("{}.policy.json", f.name))
         .collect();
     write_atomically(&index, names.join("\n").as_bytes())?;
-    Ok(files)
+    Ok((files, dir))
 }
 
 /// The dynamics each basis policy of `cfg`'s recipe was trained in, in the recipe's
@@ -277,20 +308,112 @@ fn train_rbf_q(
     Ok((file, policy, report))
 }
 
-fn car_sd(cfg: &ExperimentConfig, sd: &CarSdConfig) -> Result<(Vec<PolicyFile>, Summary)> {
-    let map = |dynamics| {
-        CarSdConfig {
-            dynamics,
-            noise: None,
-            ..sd.clone()
-        }
-        .build()
+/// Trains a new policy by TRPO on `map` and measures it there. The training is an
+/// ordinary run of this system (one local worker, so two train at once on two
+/// cores) in `out/training-<name>/`, whose final policy becomes the basis policy.
+fn train_trpo(
+    cfg: &ExperimentConfig,
+    name: &str,
+    map: DomainConfig,
+    salt: u64,
+    out: &Path,
+) -> Result<(PolicyFile, Box<dyn Policy>, BasisReport)> {
+    let t = &cfg.basis.trpo;
+    let mut training_map = map.clone();
+    match &mut training_map {
+        DomainConfig::CarSd(c) => c.exploring_starts = t.exploring_starts,
+        DomainConfig::CarBarrier(c) => c.exploring_starts = t.exploring_starts,
+        DomainConfig::Hybrid(_) | DomainConfig::Rccar(_) => {}
+    }
+    let mut run = ExperimentConfig {
+        // A TOML integer is an i64, and the run's config is written as TOML.
+        seed: seed::derive(t.seed, &[stream::TRAINING, salt]) & i64::MAX as u64,
+        domain: training_map,
+        basis: BasisConfig::default(),
+        compare: CompareConfig::default(),
+        service: ServiceConfig::default(),
+        ..cfg.clone()
+    };
+    run.train.policy = PolicyKind::New;
+    run.train.network = t.network;
+    run.train.iterations = t.iterations;
+    run.train.batch_size = t.batch_size;
+    run.train.local_workers = 1;
+    run.train.map_at.clear();
+    run.trpo.step_size = t.step_size;
+    let dir = std::path::absolute(out.join(format!("training-{name}")))?;
+    run.run.dir = Some(dir.clone());
+    let config_path = out.join(format!("training-{name}.toml"));
+    write_atomically(&config_path, run.to_toml().as_bytes())?;
+    let started = Instant::now();
+    let summary = crate::experiment::run(
+        &config_path,
+        crate::experiment::Resume::No,
+        None,
+        Arc::new(AtomicBool::new(false)),
+    )
+    .with_context(|| format!("training basis policy {name} by TRPO"))?;
+    let seconds = started.elapsed().as_secs_f64();
+    info!(
+        name,
+        seconds,
+        steps = summary.env_steps,
+        "trained a trpo basis policy"
+    );
+    let mut file = PolicyFile::load(&dir.join("policy.json"))?;
+    file.name = name.into();
+    let training = json!({
+        "iterations": summary.iterations,
+        "steps": summary.env_steps,
+        "final_batch_return": summary.final_average_return,
+        "final_batch_success_rate": summary.final_success_rate,
+        "network": t.network,
+    });
+    file.metadata = json!({ "trained_on": name, "trainer": "trpo", "training": training });
+    let policy = file.build()?;
+    // Measured from the map's own starts, not the exploring ones.
+    let own_map = evaluate(
+        map.build()?.as_ref(),
+        policy.as_ref(),
+        cfg.basis.evaluation_episodes,
+        seed::derive(cfg.seed, &[stream::EVALUATION, salt]),
+    )?;
+    let report = BasisReport {
+        name: name.into(),
+        file: format!("{name}.policy.json"),
+        kind: "trpo",
+        training_seconds: seconds,
+        training: Some(training),
+        own_map,
+        mixed_task: None,
+    };
+    Ok((file, policy, report))
+}
+
+fn car_sd(
+    cfg: &ExperimentConfig,
+    sd: &CarSdConfig,
+    out: &Path,
+) -> Result<(Vec<PolicyFile>, Summary)> {
+    // rbf-q learns on noiseless maps; trpo policies on the noisy ones, since they
+    // are the history-dependent policies of the noise experiment.
+    let map = |dynamics| CarSdConfig {
+        dynamics,
+        noise: match cfg.basis.kind {
+            BasisKind::Trpo => sd.noise.clone(),
+            _ => None,
+        },
+        ..sd.clone()
+    };
+    let train_one = |name: &str, dynamics, salt| match cfg.basis.kind {
+        BasisKind::Trpo => train_trpo(cfg, name, DomainConfig::CarSd(map(dynamics)), salt, out),
+        _ => train_rbf_q(cfg, name, &mut map(dynamics).build(), salt),
     };
     let mixed = sd.build();
     // The two basis policies train at once, one per core.
     let (first, second) = std::thread::scope(|s| {
-        let d1 = s.spawn(|| train_rbf_q(cfg, "car-sd-d1", &mut map(SplitDynamics::D1), 1));
-        let d2 = s.spawn(|| train_rbf_q(cfg, "car-sd-d2", &mut map(SplitDynamics::D2), 2));
+        let d1 = s.spawn(|| train_one("car-sd-d1", SplitDynamics::D1, 1));
+        let d2 = s.spawn(|| train_one("car-sd-d2", SplitDynamics::D2, 2));
         (d1.join(), d2.join())
     });
     let (f1, p1, mut r1) = first.map_err(|_| anyhow::anyhow!("training thread panicked"))??;
@@ -332,9 +455,12 @@ fn car_sd(cfg: &ExperimentConfig, sd: &CarSdConfig) -> Result<(Vec<PolicyFile>, 
     Ok((vec![f1, f2], summary))
 }
 
-fn car_barrier(cfg: &ExperimentConfig) -> Result<(Vec<PolicyFile>, Summary)> {
-    let mut domain = cfg.domain.build()?;
-    let (file, _, report) = train_rbf_q(cfg, "car-barrier-viable", domain.as_mut(), 1)?;
+fn car_barrier(cfg: &ExperimentConfig, out: &Path) -> Result<(Vec<PolicyFile>, Summary)> {
+    let name = "car-barrier-viable";
+    let (file, _, report) = match cfg.basis.kind {
+        BasisKind::Trpo => train_trpo(cfg, name, cfg.domain.clone(), 1, out)?,
+        _ => train_rbf_q(cfg, name, cfg.domain.build()?.as_mut(), 1)?,
+    };
     let criteria = vec![Criterion::at_least(
         "car-barrier-viable reaches the goal",
         report.own_map.success_rate,

@@ -65,3 +65,30 @@ fn hybrid_lqr_controllers_solve_their_own_model_and_only_together_the_map() {
     assert!(rate(&s["region_matched_composition"]) >= 0.9);
     assert_criteria(&s);
 }
+
+/// The noise experiment's basis policies: GRUs trained by TRPO on the noisy D1 and D2
+/// maps (`basis.kind = "trpo"`), as configs/paper/car_sd_noise_10_meta_gru.toml asks.
+#[test]
+fn car_sd_gru_basis_policies_trained_by_trpo_under_noise_meet_the_same_conditions() {
+    let out = tempfile::tempdir().unwrap();
+    train_basis("paper/car_sd_noise_10_meta_gru.toml", out.path());
+    let s: Value =
+        serde_json::from_slice(&std::fs::read(out.path().join("summary.json")).unwrap()).unwrap();
+    let policies = s["policies"].as_array().unwrap();
+    assert_eq!(policies.len(), 2);
+    for p in policies {
+        assert_eq!(p["kind"], "trpo");
+        assert!(rate(&p["own_map"]) >= 0.9, "{p}");
+        assert!(rate(&p["mixed_task"]) < 0.4, "{p}");
+        // A recurrent network, which keeps its state whether or not it is chosen.
+        let file =
+            common::policies::file::PolicyFile::load(&out.path().join(p["file"].as_str().unwrap()))
+                .unwrap();
+        assert!(file.build().unwrap().is_recurrent(), "{}", file.name);
+        // Its training run is kept beside it, as an ordinary run directory.
+        let run = out.path().join(format!("training-{}", file.name));
+        assert!(run.join("progress.csv").exists(), "{}", run.display());
+    }
+    assert!(rate(&s["region_matched_composition"]) >= 0.9);
+    assert_criteria(&s);
+}

@@ -171,6 +171,10 @@ impl Drop for Cluster {
     }
 }
 
+/// Iterations of the experiment: enough (~25 s on 2 cores) that the faults below,
+/// one after another, all land before the run ends.
+const ITERATIONS: usize = 60;
+
 /// The experiment: Car-SD meta-policy, long rollouts (batch 20,000) so faults land
 /// mid-iteration, checkpoints every iteration, quick fault detection.
 fn experiment(run_dir: &str, remote: bool, basis_cache: &str) -> String {
@@ -181,7 +185,7 @@ fn experiment(run_dir: &str, remote: bool, basis_cache: &str) -> String {
     };
     let workers = if remote { 0 } else { 2 };
     format!(
-        "seed = 5\n[domain]\nkind = \"car-sd\"\n[basis.q_lambda]\nseed = 1\n[train]\npolicy = \"meta\"\niterations = 20\nbatch_size = 20000\ncheckpoint_every = 1\nlocal_workers = {workers}\n[run]\ndir = {run_dir:?}\nbasis_cache = {basis_cache:?}\n{service}"
+        "seed = 5\n[domain]\nkind = \"car-sd\"\n[basis.q_lambda]\nseed = 1\n[train]\npolicy = \"meta\"\niterations = {ITERATIONS}\nbatch_size = 20000\ncheckpoint_every = 1\nlocal_workers = {workers}\n[run]\ndir = {run_dir:?}\nbasis_cache = {basis_cache:?}\n{service}"
     )
 }
 
@@ -285,7 +289,7 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
     // --resume-if-present, and the workers find it again.
     let done = cluster.iterations_done("/runs/faults");
     assert!(
-        done < 19,
+        done + 1 < ITERATIONS,
         "the run ended before the learner could be restarted ({done} iterations)"
     );
     docker_ok(&["restart", "-t", "30", &cluster.learner()]);

@@ -27,11 +27,27 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
         "## Claims",
         "## Definitions",
         "car_sd_curves.svg",
+        "## Car-SD with sensing noise",
+        "noise_10.svg",
     ] {
         assert!(md.contains(needle), "report.md lacks {needle}:\n{md}");
     }
     let svg = std::fs::read_to_string(out.join("car_sd_curves.svg")).unwrap();
     assert!(svg.contains("TRPO iteration") && svg.contains("meta-policy"));
+    // The sensing-noise figure: the quick mode runs its 10% level only.
+    let svg = std::fs::read_to_string(out.join("noise_10.svg")).unwrap();
+    for label in [
+        "meta-policy, GRU",
+        "meta-policy, MLP",
+        "new policy, GRU",
+        "new policy, MLP",
+    ] {
+        assert!(svg.contains(label), "noise_10.svg lacks {label}");
+    }
+    assert!(
+        !out.join("noise_05.svg").exists(),
+        "--quick ran a level it skips"
+    );
 
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();

@@ -72,6 +72,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    common::allocator::keep_large_blocks_on_heap();
     let filter =
         tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
     tracing_subscriber::fmt()

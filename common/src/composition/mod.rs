@@ -69,11 +69,17 @@ pub fn evaluate(
     Ok(EvaluationSummary::from_results(&results))
 }
 
-/// Lets every recurrent basis policy but `acting` see `obs`.
-fn observe_others(basis: &[&dyn Policy], memories: &mut [Memory], obs: &[f64], acting: usize) {
+/// Lets every recurrent basis policy but `acting` see `obs` and the action taken.
+fn observe_others(
+    basis: &[&dyn Policy],
+    memories: &mut [Memory],
+    obs: &[f64],
+    acting: usize,
+    taken: &Action,
+) {
     for (j, p) in basis.iter().enumerate() {
         if j != acting && p.is_recurrent() {
-            p.observe(obs, &mut memories[j]);
+            p.observe(obs, taken, &mut memories[j]);
         }
     }
 }

@@ -191,8 +191,8 @@ impl CompositionRule for TransitionEstimator {
             self.confidences(&row, action)
         };
         let chosen = draw_proportional(&weights, rng);
-        observe_others(basis, memories, obs, chosen);
         let action = basis[chosen].act(obs, &mut memories[chosen], rng);
+        observe_others(basis, memories, obs, chosen, &action);
         state[0] = 1.0;
         state[1..1 + self.obs_dim].copy_from_slice(obs);
         match &action {

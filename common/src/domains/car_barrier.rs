@@ -22,6 +22,10 @@ pub struct CarBarrierConfig {
     pub dt: f64,
     pub start: [f64; 4],
     pub jitter: [f64; 3],
+    /// Share of episodes that start anywhere in the room: exploring starts, for
+    /// training basis policies (`basis.trpo.exploring_starts` sets it on their
+    /// maps). 0 for the task itself.
+    pub exploring_starts: f64,
     pub goal: [f64; 2],
     pub goal_radius: f64,
     pub goal_reward: f64,
@@ -45,6 +49,7 @@ impl Default for CarBarrierConfig {
             dt: 0.3,
             start: [-1.5, 0.0, 0.0, 0.0],
             jitter: [0.1, 0.1, 0.2],
+            exploring_starts: 0.0,
             goal: [1.5, 0.0],
             goal_radius: 0.4,
             goal_reward: 500.0,
@@ -78,6 +83,7 @@ impl CarBarrierConfig {
             self.goal_radius,
             self.horizon,
         )?;
+        check::probability(key, "exploring_starts", self.exploring_starts)?;
         self.barrier.validate(&format!("{key}.barrier"))?;
         check::finite(key, "goal_reward", &[self.goal_reward, self.crash_reward])?;
         self.shaping.validate(&format!("{key}.shaping"))?;
@@ -90,6 +96,7 @@ impl CarBarrierConfig {
             model: CarModel::new(self.car.clone(), self.dt, self.room),
             start: self.start,
             jitter: self.jitter,
+            exploring_starts: self.exploring_starts,
             goal: self.goal,
             goal_radius: self.goal_radius,
             goal_max_speed: None,

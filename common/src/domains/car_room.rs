@@ -70,6 +70,9 @@ pub struct CarRoomSpec {
     pub start: [f64; 4],
     /// Uniform start jitter half-widths: x, y, heading.
     pub jitter: [f64; 3],
+    /// Share of episodes that start anywhere in the room instead (as
+    /// `reset_anywhere`): exploring starts for training basis policies.
+    pub exploring_starts: f64,
     pub goal: [f64; 2],
     pub goal_radius: f64,
     /// Success also needs |v| below this, when set.
@@ -212,6 +215,13 @@ impl Domain for CarRoom {
     }
 
     fn reset(&mut self, seed: u64) -> &[f64] {
+        // Its own stream, drawn only when on, so the fixed starts stay as they were.
+        if self.spec.exploring_starts > 0.0 {
+            let mut coin = seed::rng(seed::derive(seed, &[seed::stream::EXPLORING]));
+            if seed::uniform(&mut coin, 0.0, 1.0) < self.spec.exploring_starts {
+                return self.reset_anywhere(seed);
+            }
+        }
         let mut rng = seed::rng(seed);
         let [jx, jy, jh] = self.spec.jitter;
         let mut s = self.spec.start;

@@ -39,6 +39,10 @@ pub struct CarSdConfig {
     pub start: [f64; 4],
     /// Uniform start jitter half-widths (x, y, heading in radians); zeros for none.
     pub jitter: [f64; 3],
+    /// Share of episodes that start anywhere in the room: exploring starts, for
+    /// training basis policies (`basis.trpo.exploring_starts` sets it on their
+    /// maps). 0 for the task itself.
+    pub exploring_starts: f64,
     pub goal: [f64; 2],
     pub goal_radius: f64,
     pub goal_max_speed: f64,
@@ -71,6 +75,7 @@ impl Default for CarSdConfig {
             dt: 0.3,
             start: [-1.5, 0.0, 0.0, 0.0],
             jitter: [0.1, 0.1, 0.2],
+            exploring_starts: 0.0,
             goal: [1.5, 0.0],
             goal_radius: 0.2,
             goal_max_speed: 0.2,
@@ -103,6 +108,7 @@ impl CarSdConfig {
             self.goal_radius,
             self.horizon,
         )?;
+        check::probability(key, "exploring_starts", self.exploring_starts)?;
         check::positive(key, "goal_max_speed", self.goal_max_speed)?;
         check::finite(key, "goal_reward", &[self.goal_reward])?;
         check::finite(key, "wall_reward", &[self.wall_reward])?;
@@ -143,6 +149,7 @@ impl CarSdConfig {
             model: CarModel::new(self.car.clone(), self.dt, self.room),
             start: self.start,
             jitter: self.jitter,
+            exploring_starts: self.exploring_starts,
             goal: self.goal,
             goal_radius: self.goal_radius,
             goal_max_speed: Some(self.goal_max_speed),

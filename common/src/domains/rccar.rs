@@ -73,6 +73,7 @@ impl RcCarConfig {
             model: CarModel::new(self.car.clone(), self.dt, self.room),
             start: self.start,
             jitter: [0.0; 3],
+            exploring_starts: 0.0,
             goal: self.goal,
             goal_radius: self.goal_radius,
             goal_max_speed: None,

@@ -41,9 +41,11 @@ pub trait Policy: Send + Sync {
     /// from `rng`, which the caller seeds per episode.
     fn act(&self, obs: &[f64], memory: &mut Memory, rng: &mut SimRng) -> Action;
 
-    /// Sees `obs` on a step where this policy does not act. Memoryless policies
-    /// ignore it; recurrent ones must update `memory` as `act` would.
-    fn observe(&self, _obs: &[f64], _memory: &mut Memory) {}
+    /// Sees `obs` on a step where another policy acted, and the action `taken` that
+    /// the car (or point) executed. Memoryless policies ignore it; recurrent ones
+    /// update `memory` as if they had acted and chosen `taken`, so that their state
+    /// follows the trajectory that actually happened.
+    fn observe(&self, _obs: &[f64], _taken: &Action, _memory: &mut Memory) {}
 
     /// Whether `observe` does anything (lets callers skip it for memoryless policies).
     fn is_recurrent(&self) -> bool {

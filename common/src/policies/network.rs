@@ -178,13 +178,14 @@ impl Policy for NetworkPolicy {
         }
     }
 
-    /// A recurrent policy that does not act still updates its state; its own most
-    /// likely choice stands in for the action it would have taken.
-    fn observe(&self, obs: &[f64], memory: &mut Memory) {
+    /// A recurrent policy that does not act still updates its state, with the
+    /// action that was executed as its previous action (its GRU input).
+    fn observe(&self, obs: &[f64], taken: &Action, memory: &mut Memory) {
         if self.recurrent {
-            let d = self.network.step(&self.params, memory, obs);
-            let best = (0..d.len()).fold(0, |b, i| if d[i] > d[b] { i } else { b });
-            self.network.record_action(memory, best);
+            self.network.step(&self.params, memory, obs);
+            if let Action::Discrete(a) = taken {
+                self.network.record_action(memory, *a);
+            }
         }
     }
 

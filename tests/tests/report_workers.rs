@@ -1,0 +1,111 @@
+//! `learner report --listen`: remote workers join the report's runs one after
+//! another (reconnecting by themselves between runs), and the report's runs give the
+//! same bits as a report made without them.
+
+use std::path::Path;
+use std::time::Duration;
+
+use metapolicy_tests::{
+    Reaped, car_sd_meta_config, final_parameters, free_port, progress_without_time,
+};
+
+/// A suite of two small Car-SD meta-policy experiments, two seeds each.
+fn suite(dir: &Path) -> std::path::PathBuf {
+    let scratch = dir.join("unused-run");
+    for (name, train) in [
+        ("short", "iterations = 25\nlocal_workers = 1"),
+        (
+            "wide",
+            "iterations = 8\nbatch_size = 3000\nlocal_workers = 1",
+        ),
+    ] {
+        car_sd_meta_config(dir, name, 0, train, &scratch);
+    }
+    let path = dir.join("suite.toml");
+    std::fs::write(
+        &path,
+        "seeds = 2\n[[experiment]]\nname = \"short\"\nconfig = \"short.toml\"\n\n[[experiment]]\nname = \"wide\"\nconfig = \"wide.toml\"\n",
+    )
+    .unwrap();
+    path
+}
+
+fn report(dir: &Path, suite: &Path, out: &Path, extra: &[&str]) -> Reaped {
+    let mut args = vec![
+        "report",
+        "--config",
+        suite.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let log = dir.join(format!(
+        "{}.log",
+        out.file_name().unwrap().to_string_lossy()
+    ));
+    Reaped::spawn("learner", &args, &[], &log)
+}
+
+#[test]
+fn a_report_with_remote_workers_gives_the_report_without_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let suite = suite(dir.path());
+    let alone = dir.path().join("alone");
+    // Two runs at once here, one at a time below: that must not matter either.
+    let status =
+        report(dir.path(), &suite, &alone, &["--jobs", "2"]).wait(Duration::from_secs(300));
+    assert!(status.success());
+
+    let port = free_port();
+    let address = format!("127.0.0.1:{port}");
+    let served = dir.path().join("served");
+    let mut learner = report(
+        dir.path(),
+        &suite,
+        &served,
+        &["--jobs", "1", "--listen", &address],
+    );
+    let url = format!("http://{address}");
+    let mut worker = Reaped::spawn(
+        "worker",
+        &["--connect", &url, "--threads", "1", "--name", "helper"],
+        &[],
+        &dir.path().join("worker.log"),
+    );
+    let status = learner.wait(Duration::from_secs(300));
+    assert!(status.success(), "{}", learner.log_text());
+    // The worker served more than one run of the first job slot.
+    let sessions = learner
+        .log_text()
+        .lines()
+        .filter(|l| l.contains("worker connected") && l.contains("helper"))
+        .count();
+    assert!(
+        sessions >= 2,
+        "the worker joined {sessions} run(s):\n{}",
+        worker.log_text()
+    );
+    worker.signal("TERM");
+    worker.wait(Duration::from_secs(30));
+
+    for experiment in ["short", "wide"] {
+        for seed in 0..2 {
+            let run = |out: &Path| {
+                out.join("runs")
+                    .join(experiment)
+                    .join(format!("seed-{seed}"))
+            };
+            assert_eq!(
+                progress_without_time(&run(&alone)),
+                progress_without_time(&run(&served)),
+                "{experiment} seed {seed}"
+            );
+            assert_eq!(
+                final_parameters(&run(&alone)),
+                final_parameters(&run(&served)),
+                "{experiment} seed {seed}"
+            );
+        }
+    }
+    assert!(served.join("report.md").exists());
+}

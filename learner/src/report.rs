@@ -336,7 +336,7 @@ pub fn run(
         quick,
         seeds,
         [seconds, rollout_seconds, update_seconds],
-        jobs,
+        [jobs, pending.len(), plan.len() - pending.len()],
     )
 }
 
@@ -463,14 +463,14 @@ fn write_report(
     quick: bool,
     seeds: u64,
     [seconds, rollout_seconds, update_seconds]: [f64; 3],
-    jobs: usize,
+    [jobs, made, reused]: [usize; 3],
 ) -> Result<()> {
     let mut md = String::new();
     let mut verdicts: Vec<Verdict> = Vec::new();
     let mut tables = serde_json::Map::new();
     let _ = writeln!(
         md,
-        "# metapolicy: the paper's experiments, re-run\n\n{} mode, {seeds} seed(s) per experiment; {seconds:.0} s wall clock with {jobs} run(s) at once. Summed over all runs (reused ones included): {rollout_seconds:.0} s of rollouts and {update_seconds:.0} s of TRPO updates; the rest is basis training and evaluation.\n",
+        "# metapolicy: the paper's experiments, re-run\n\n{} mode, {seeds} seed(s) per experiment; this invocation made {made} run(s) and reused {reused} finished ones in {seconds:.0} s wall clock, {jobs} run(s) at once. Summed over all runs (reused ones included): {rollout_seconds:.0} s of rollouts and {update_seconds:.0} s of TRPO updates; the rest is basis training and evaluation.\n",
         if quick { "Quick" } else { "Full" }
     );
     md.push_str(DEFINITIONS);
@@ -1090,7 +1090,8 @@ fn noise_section(
         "## Car-SD with sensing noise (paper Fig. 4)\n\n\
 With probability 0.5 a step's observation gets Gaussian noise whose standard deviation is the given share of each state dimension's half-range (x, y: 2 m; speed: 0.3 m/s; heading: pi rad); rewards and dynamics use the true state. \
 The basis policies are GRUs that TRPO trained on the noisy D1 and D2 maps (`basis.kind = \"trpo\"`). Batch 4,000 steps, step size 0.001, as in the paper. \
-The paper gives no numbers here, only that the meta-policy converges in ~50 iterations while the new policy has not converged after 200, that a memory-less (MLP) meta-policy converges faster than a GRU one, and that history-dependent policies gain as the noise grows.\n\n\
+The paper gives no numbers here, only that the meta-policy converges in ~50 iterations while the new policy has not converged after 200, that a memory-less (MLP) meta-policy converges faster than a GRU one, and that history-dependent policies gain as the noise grows. \
+Where our numbers differ, so does our setting: the paper does not say how its GRU basis policies were trained (ours: 100 TRPO iterations, step size 0.01, 30% exploring starts), how well two recurrent policies compose depends on their training seed (the basis table below), and a basis policy that is not acting follows the executed action. The new policies' Car-SD task is the SPEC's (9 actions, reward of SPEC 3.2), on which a TRPO MLP with 4,000-step batches can learn without the basis policies.\n\n\
 | noise | method | iterations | return (final policy) | success | converged at iteration | batch return, iterations 41-50 | batch return, last 10 iterations |\n|---|---|---|---|---|---|---|---|"
     );
     struct Row {

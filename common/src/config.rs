@@ -9,7 +9,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::domains::DomainConfig;
+use crate::domains::{DomainConfig, check};
 use crate::networks::NetworkKind;
 use crate::policies::q_lambda::QLambdaConfig;
 use crate::{Error, Result};
@@ -90,19 +90,8 @@ impl TrpoBasisConfig {
                 return Err(Error::invalid(format!("{key}.{name}"), "must be positive"));
             }
         }
-        if !(self.step_size.is_finite() && self.step_size > 0.0) {
-            return Err(Error::invalid(
-                format!("{key}.step_size"),
-                format!("must be positive, got {}", self.step_size),
-            ));
-        }
-        if !(0.0..=1.0).contains(&self.exploring_starts) {
-            return Err(Error::invalid(
-                format!("{key}.exploring_starts"),
-                format!("must be a share in [0, 1], got {}", self.exploring_starts),
-            ));
-        }
-        Ok(())
+        check::positive(key, "step_size", self.step_size)?;
+        check::probability(key, "exploring_starts", self.exploring_starts)
     }
 }
 

@@ -279,7 +279,7 @@ fn train_rbf_q(
     let outcome = q_lambda::train(domain, &qcfg)?;
     let seconds = started.elapsed().as_secs_f64();
     info!(name, seconds, steps = outcome.steps, "trained rbf-q");
-    let mut file = PolicyFile::new(
+    let file = PolicyFile::new(
         name,
         domain.obs_dim(),
         domain.action_space().clone(),
@@ -287,21 +287,49 @@ fn train_rbf_q(
     );
     let training =
         json!({ "steps": outcome.steps, "success_share_by_tenth": outcome.success_by_tenth });
-    file.metadata = json!({ "trained_on": name, "trainer": "q-lambda", "training": training });
-    let file_name = format!("{name}.policy.json");
+    let trained = Trained {
+        trainer: "q-lambda",
+        training,
+        seconds,
+    };
+    measure_on_own_map(cfg, file, trained, domain, salt)
+}
+
+/// How a basis policy was trained, for its file's metadata and its report.
+struct Trained {
+    trainer: &'static str,
+    training: serde_json::Value,
+    seconds: f64,
+}
+
+/// Stamps `file` with its training and measures it on `own_map` over the basis
+/// evaluation episodes.
+fn measure_on_own_map(
+    cfg: &ExperimentConfig,
+    mut file: PolicyFile,
+    trained: Trained,
+    own_map: &dyn Domain,
+    salt: u64,
+) -> Result<(PolicyFile, Box<dyn Policy>, BasisReport)> {
+    let name = file.name.clone();
+    file.metadata = json!({
+        "trained_on": name,
+        "trainer": trained.trainer,
+        "training": trained.training,
+    });
     let policy = file.build()?;
     let own_map = evaluate(
-        domain,
+        own_map,
         policy.as_ref(),
         cfg.basis.evaluation_episodes,
         seed::derive(cfg.seed, &[stream::EVALUATION, salt]),
     )?;
     let report = BasisReport {
-        name: name.into(),
-        file: file_name,
-        kind: "rbf-q",
-        training_seconds: seconds,
-        training: Some(training),
+        file: format!("{name}.policy.json"),
+        name,
+        kind: file.policy.kind(),
+        training_seconds: trained.seconds,
+        training: Some(trained.training),
         own_map,
         mixed_task: None,
     };
@@ -369,25 +397,13 @@ fn train_trpo(
         "final_batch_success_rate": summary.final_success_rate,
         "network": t.network,
     });
-    file.metadata = json!({ "trained_on": name, "trainer": "trpo", "training": training });
-    let policy = file.build()?;
-    // Measured from the map's own starts, not the exploring ones.
-    let own_map = evaluate(
-        map.build()?.as_ref(),
-        policy.as_ref(),
-        cfg.basis.evaluation_episodes,
-        seed::derive(cfg.seed, &[stream::EVALUATION, salt]),
-    )?;
-    let report = BasisReport {
-        name: name.into(),
-        file: format!("{name}.policy.json"),
-        kind: "trpo",
-        training_seconds: seconds,
-        training: Some(training),
-        own_map,
-        mixed_task: None,
+    let trained = Trained {
+        trainer: "trpo",
+        training,
+        seconds,
     };
-    Ok((file, policy, report))
+    // Measured from the map's own starts, not the exploring ones.
+    measure_on_own_map(cfg, file, trained, map.build()?.as_ref(), salt)
 }
 
 fn car_sd(

@@ -1,12 +1,12 @@
 //! Speed of the simulation core: one Car-SD step, one rbf-q greedy action, and
 //! Q(lambda) training throughput.
 
-use common::domains::car_sd::CarSdConfig;
-use common::domains::{Action, Domain};
-use common::policies::q_lambda::{self, QLambdaConfig};
-use common::policies::rbf_q::{RbfQParameters, RbfQPolicy};
-use common::seed;
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
+use metapolicy_common::domains::car_sd::CarSdConfig;
+use metapolicy_common::domains::{Action, Domain};
+use metapolicy_common::policies::q_lambda::{self, QLambdaConfig};
+use metapolicy_common::policies::rbf_q::{RbfQParameters, RbfQPolicy};
+use metapolicy_common::seed;
 
 fn car_sd_step(c: &mut Criterion) {
     let mut domain = CarSdConfig::default().build();
@@ -89,7 +89,7 @@ fn q_lambda_training(c: &mut Criterion) {
     group.bench_function("train_200_episodes_car_sd_d1", |b| {
         b.iter(|| {
             let mut domain = CarSdConfig {
-                dynamics: common::domains::car_sd::SplitDynamics::D1,
+                dynamics: metapolicy_common::domains::car_sd::SplitDynamics::D1,
                 ..Default::default()
             }
             .build();

@@ -1,6 +1,6 @@
-use common::domains::car_sd::{CarSdConfig, SplitDynamics};
-use common::domains::{Action, Domain};
-use common::policies::file::PolicyFile;
+use metapolicy_common::domains::car_sd::{CarSdConfig, SplitDynamics};
+use metapolicy_common::domains::{Action, Domain};
+use metapolicy_common::policies::file::PolicyFile;
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let policy = PolicyFile::load(std::path::Path::new(&args[1]))
@@ -21,7 +21,7 @@ fn main() {
     .build();
     let seed: u64 = args[3].parse().unwrap();
     d.reset(seed);
-    let mut rng = common::seed::rng(1);
+    let mut rng = metapolicy_common::seed::rng(1);
     let mut mem = vec![];
     loop {
         let a = policy.act(d.observation(), &mut mem, &mut rng);

@@ -4,15 +4,16 @@
 //! results are gathered in episode order, so the figures do not depend on the number
 //! of threads.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::domains::Domain;
-use crate::policies::{EpisodeResult, Memory, Policy, run_episode};
+use crate::episode::{self, EpisodeResult, observe_others};
+use crate::policies::{Memory, Policy, run_episode};
 use crate::seed::{self, stream};
 use crate::{Error, Result};
 
 /// Success rate and return statistics over a set of episodes.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EvaluationSummary {
     pub episodes: usize,
     pub success_rate: f64,
@@ -40,8 +41,8 @@ impl EvaluationSummary {
     }
 }
 
-/// The seed of evaluation episode `i`.
-pub fn episode_seed(base: u64, i: usize) -> u64 {
+/// The seed of evaluation episode `i` of an evaluation based on `base`.
+pub fn evaluation_episode_seed(base: u64, i: usize) -> u64 {
     seed::derive(base, &[stream::EVALUATION, i as u64])
 }
 
@@ -93,7 +94,7 @@ pub fn evaluate(
 ) -> Result<EvaluationSummary> {
     let results = run_parallel(episodes, available_threads(), |i| {
         let mut d = domain.box_clone();
-        run_episode(d.as_mut(), policy, episode_seed(base_seed, i))
+        run_episode(d.as_mut(), policy, evaluation_episode_seed(base_seed, i))
     })?;
     Ok(EvaluationSummary::from_results(&results))
 }
@@ -108,29 +109,21 @@ pub fn evaluate_region_matched(
 ) -> Result<EvaluationSummary> {
     let results = run_parallel(episodes, available_threads(), |i| {
         let mut d = domain.box_clone();
-        let s = episode_seed(base_seed, i);
+        let s = evaluation_episode_seed(base_seed, i);
         let mut rng = seed::rng(seed::derive(s, &[stream::POLICY]));
         let mut memories: Vec<Memory> = policies.iter().map(|p| p.initial_memory()).collect();
-        d.reset(s);
-        let mut total = 0.0;
-        loop {
+        episode::run(d.as_mut(), s, &mut |d: &dyn Domain| {
             let chosen = d.region().min(policies.len() - 1);
             let action = policies[chosen].act(d.observation(), &mut memories[chosen], &mut rng);
-            for (j, p) in policies.iter().enumerate() {
-                if j != chosen && p.is_recurrent() {
-                    p.observe(d.observation(), &action, &mut memories[j]);
-                }
-            }
-            let out = d.step(&action)?;
-            total += out.reward;
-            if out.done() {
-                return Ok(EpisodeResult {
-                    undiscounted_return: total,
-                    steps: d.elapsed(),
-                    success: d.succeeded(),
-                });
-            }
-        }
+            observe_others(
+                policies.iter().copied(),
+                &mut memories,
+                d.observation(),
+                chosen,
+                &action,
+            );
+            action
+        })
     })?;
     Ok(EvaluationSummary::from_results(&results))
 }

@@ -12,12 +12,15 @@ pub mod allocator;
 pub mod composition;
 pub mod config;
 pub mod domains;
+pub mod episode;
 pub mod error;
 pub mod evaluation;
+pub mod files;
 pub mod math;
 pub mod networks;
 pub mod policies;
 pub mod rollout;
 pub mod seed;
+pub mod simulation;
 
 pub use error::{Error, Result};

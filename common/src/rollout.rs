@@ -6,11 +6,12 @@
 //! alone, so its trajectory depends on nothing but (weights, seed).
 
 use crate::Result;
-use crate::domains::{Action, Domain};
+use crate::domains::{Action, Domain, StepOutcome};
+use crate::episode::{self, Actor, observe_others};
 use crate::networks::PolicyNetwork;
 use crate::networks::distributions::Distribution;
 use crate::policies::{Memory, Policy};
-use crate::seed::{self, stream};
+use crate::seed::{self, SimRng, stream};
 
 /// What the network's choices mean.
 pub enum Controller<'a> {
@@ -51,8 +52,8 @@ impl Trajectory {
     }
 }
 
-/// The seed of episode `episode` of iteration `iteration`.
-pub fn episode_seed(run_seed: u64, iteration: u64, episode: u64) -> u64 {
+/// The seed of training episode `episode` of iteration `iteration`.
+pub fn training_episode_seed(run_seed: u64, iteration: u64, episode: u64) -> u64 {
     seed::derive(run_seed, &[stream::EPISODE, iteration, episode])
 }
 
@@ -64,61 +65,91 @@ pub fn rollout(
     controller: &Controller,
     seed: u64,
 ) -> Result<Trajectory> {
-    let mut choice_rng = seed::rng(seed::derive(seed, &[stream::POLICY, 0]));
-    let mut basis_rng = seed::rng(seed::derive(seed, &[stream::POLICY, 1]));
-    let dist = network.distribution();
-    let mut memory = network.initial_memory(params);
-    let mut basis_memory: Vec<Memory> = match controller {
-        Controller::Meta { basis } => basis.iter().map(|p| p.initial_memory()).collect(),
-        Controller::Direct => Vec::new(),
+    let mut recorder = Recorder {
+        network,
+        params,
+        controller,
+        dist: network.distribution(),
+        choice_rng: seed::rng(seed::derive(seed, &[stream::POLICY, 0])),
+        basis_rng: seed::rng(seed::derive(seed, &[stream::POLICY, 1])),
+        memory: network.initial_memory(params),
+        basis_memory: match controller {
+            Controller::Meta { basis } => basis.iter().map(|p| p.initial_memory()).collect(),
+            Controller::Direct => Vec::new(),
+        },
+        traj: Trajectory {
+            obs_dim: domain.obs_dim(),
+            ..Default::default()
+        },
     };
-    let obs_dim = domain.obs_dim();
-    let mut traj = Trajectory {
-        obs_dim,
-        ..Default::default()
-    };
-    domain.reset(seed);
-    loop {
-        let obs = domain.observation().to_vec();
+    let end = episode::run(domain, seed, &mut recorder)?;
+    let mut traj = recorder.traj;
+    traj.terminated = end.terminated;
+    traj.success = end.success;
+    Ok(traj)
+}
+
+/// The network acting (directly or through a basis policy), recording the trajectory.
+struct Recorder<'a> {
+    network: &'a dyn PolicyNetwork,
+    params: &'a [f64],
+    controller: &'a Controller<'a>,
+    dist: Distribution,
+    choice_rng: SimRng,
+    basis_rng: SimRng,
+    memory: Memory,
+    basis_memory: Vec<Memory>,
+    traj: Trajectory,
+}
+
+impl Actor for Recorder<'_> {
+    fn act(&mut self, domain: &dyn Domain) -> Action {
+        let obs = domain.observation();
         let s = domain.state();
-        traj.positions.push([s[0], s[1]]);
-        let dist_params = network.step(params, &mut memory, &obs);
-        let action = match (dist, controller) {
+        self.traj.positions.push([s[0], s[1]]);
+        let dist_params = self.network.step(self.params, &mut self.memory, obs);
+        let action = match (self.dist, self.controller) {
             (Distribution::Categorical { .. }, Controller::Meta { basis }) => {
-                let j = dist.sample_discrete(&dist_params, &mut choice_rng);
-                network.record_action(&mut memory, j);
-                traj.choices.push(j);
-                let action = basis[j].act(&obs, &mut basis_memory[j], &mut basis_rng);
+                let j = self
+                    .dist
+                    .sample_discrete(&dist_params, &mut self.choice_rng);
+                self.network.record_action(&mut self.memory, j);
+                self.traj.choices.push(j);
+                let action = basis[j].act(obs, &mut self.basis_memory[j], &mut self.basis_rng);
                 // Recurrent basis policies see every observation, chosen or not.
-                for (k, p) in basis.iter().enumerate() {
-                    if k != j && p.is_recurrent() {
-                        p.observe(&obs, &action, &mut basis_memory[k]);
-                    }
-                }
+                observe_others(
+                    basis.iter().map(|b| b.as_ref()),
+                    &mut self.basis_memory,
+                    obs,
+                    j,
+                    &action,
+                );
                 action
             }
             (Distribution::Categorical { .. }, Controller::Direct) => {
-                let a = dist.sample_discrete(&dist_params, &mut choice_rng);
-                network.record_action(&mut memory, a);
-                traj.choices.push(a);
+                let a = self
+                    .dist
+                    .sample_discrete(&dist_params, &mut self.choice_rng);
+                self.network.record_action(&mut self.memory, a);
+                self.traj.choices.push(a);
                 Action::Discrete(a)
             }
             (Distribution::DiagGaussian { .. }, Controller::Direct) => {
-                let u = dist.sample_continuous(&dist_params, &mut choice_rng);
-                traj.continuous_actions.extend_from_slice(&u);
+                let u = self
+                    .dist
+                    .sample_continuous(&dist_params, &mut self.choice_rng);
+                self.traj.continuous_actions.extend_from_slice(&u);
                 Action::Continuous(u)
             }
             (Distribution::DiagGaussian { .. }, Controller::Meta { .. }) => {
                 unreachable!("a meta-policy's choice is discrete")
             }
         };
-        traj.observations.extend_from_slice(&obs);
-        let out = domain.step(&action)?;
-        traj.rewards.push(out.reward);
-        if out.done() {
-            traj.terminated = out.terminated;
-            traj.success = domain.succeeded();
-            return Ok(traj);
-        }
+        self.traj.observations.extend_from_slice(obs);
+        action
+    }
+
+    fn stepped(&mut self, outcome: &StepOutcome) {
+        self.traj.rewards.push(outcome.reward);
     }
 }

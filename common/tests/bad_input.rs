@@ -3,13 +3,13 @@
 
 use std::path::Path;
 
-use common::config::ExperimentConfig;
-use common::domains::ActionSpace;
-use common::domains::car_sd::CarSdConfig;
-use common::domains::hybrid::HybridConfig;
-use common::policies::file::{PolicyFile, PolicyParameters};
-use common::policies::lqr::LqrParameters;
-use common::policies::rbf_q::RbfQParameters;
+use metapolicy_common::config::ExperimentConfig;
+use metapolicy_common::domains::ActionSpace;
+use metapolicy_common::domains::car_sd::CarSdConfig;
+use metapolicy_common::domains::hybrid::HybridConfig;
+use metapolicy_common::policies::file::{PolicyFile, PolicyParameters};
+use metapolicy_common::policies::lqr::LqrParameters;
+use metapolicy_common::policies::rbf_q::RbfQParameters;
 
 fn config_error(text: &str) -> String {
     ExperimentConfig::from_toml(text, Path::new("exp.toml"))
@@ -227,11 +227,11 @@ fn a_policy_that_does_not_fit_the_domain_says_why() {
     let lqr = lqr_file().build().unwrap();
     assert!(rbf.fits(&car).is_ok());
     assert!(lqr.fits(&hybrid).is_ok());
-    let e = lqr.fits(&car).unwrap_err();
+    let e = lqr.fits(&car).unwrap_err().to_string();
     assert!(
         e.contains("observes 2 dimensions, the domain gives 4"),
         "{e}"
     );
-    let e = rbf.fits(&hybrid).unwrap_err();
+    let e = rbf.fits(&hybrid).unwrap_err().to_string();
     assert!(e.contains("observes 4"), "{e}");
 }

@@ -2,12 +2,12 @@
 //! their definitions, episodes terminate exactly at success or crash and truncate
 //! exactly at the horizon, and the same seed gives the same trajectory bit for bit.
 
-use common::domains::car_barrier::CarBarrierConfig;
-use common::domains::car_sd::{CarSdConfig, SplitDynamics};
-use common::domains::hybrid::HybridConfig;
-use common::domains::rccar::RcCarConfig;
-use common::domains::sensing_noise::{NoiseConfig, NoiseKind, NoiseStd};
-use common::domains::{Action, Domain, DomainConfig, StepOutcome};
+use metapolicy_common::domains::car_barrier::CarBarrierConfig;
+use metapolicy_common::domains::car_sd::{CarSdConfig, SplitDynamics};
+use metapolicy_common::domains::hybrid::HybridConfig;
+use metapolicy_common::domains::rccar::RcCarConfig;
+use metapolicy_common::domains::sensing_noise::{NoiseConfig, NoiseKind, NoiseStd};
+use metapolicy_common::domains::{Action, Domain, DomainConfig, StepOutcome};
 use proptest::prelude::*;
 
 /// One recorded episode: every state, observation and outcome, as bits.

@@ -1,10 +1,10 @@
 //! `rccar` follows RLPy's RCCar rules (SPEC 3.1) on hand-computed cases.
 
-use common::domains::car_dynamics::decode_action;
-use common::domains::rccar::RcCarConfig;
-use common::domains::{Action, Domain};
+use metapolicy_common::domains::car_dynamics::decode_action;
+use metapolicy_common::domains::rccar::RcCarConfig;
+use metapolicy_common::domains::{Action, Domain};
 
-fn step(d: &mut dyn Domain, a: usize) -> common::domains::StepOutcome {
+fn step(d: &mut dyn Domain, a: usize) -> metapolicy_common::domains::StepOutcome {
     d.step(&Action::Discrete(a)).unwrap()
 }
 
@@ -92,7 +92,7 @@ fn a_wall_contact_zeroes_the_speed() {
 #[test]
 fn heading_wraps_into_minus_pi_pi() {
     // A room large enough for the turning circle (radius L / tan 30 deg = 0.52).
-    let room = common::domains::car_dynamics::Rect {
+    let room = metapolicy_common::domains::car_dynamics::Rect {
         xmin: -5.0,
         xmax: 5.0,
         ymin: -5.0,

@@ -2,9 +2,9 @@
 //! the observation and the action that was executed, and its state becomes exactly
 //! the state it would have had if it had acted and chosen that action.
 
-use common::domains::Action;
-use common::policies::Policy;
-use common::policies::network::{Architecture, NetworkParameters, NetworkPolicy};
+use metapolicy_common::domains::Action;
+use metapolicy_common::policies::Policy;
+use metapolicy_common::policies::network::{Architecture, NetworkParameters, NetworkPolicy};
 
 fn gru_policy() -> (NetworkPolicy, Architecture, Vec<f64>) {
     let architecture = Architecture::CategoricalGru {

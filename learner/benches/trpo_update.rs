@@ -1,12 +1,12 @@
 //! One TRPO update (10 CG iterations, line search) of the meta-policy networks on a
 //! batch of 4000 steps: the categorical MLP (2 x 32 tanh) and the categorical GRU (32).
 
-use common::networks::categorical_gru::CategoricalGru;
-use common::networks::categorical_mlp::CategoricalMlp;
-use common::networks::{EpisodeBatch, PolicyNetwork};
-use common::seed;
 use criterion::{Criterion, criterion_group, criterion_main};
-use learner::trpo::{self, TrpoConfig};
+use metapolicy_common::networks::categorical_gru::CategoricalGru;
+use metapolicy_common::networks::categorical_mlp::CategoricalMlp;
+use metapolicy_common::networks::{EpisodeBatch, PolicyNetwork};
+use metapolicy_common::seed;
+use metapolicy_learner::trpo::{self, TrpoConfig};
 
 /// 4000 steps in 40 episodes of Car-SD-like observations and 2 choices.
 fn batch() -> (EpisodeBatch, Vec<f64>) {

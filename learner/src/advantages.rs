@@ -5,7 +5,8 @@
 //!   delta_t  = r_t + gamma b_{t+1} - b_t,  b_T = 0              (TD residuals)
 //!   A_t      = sum_l (gamma lambda)^l delta_{t+l}               (advantages)
 //!
-//! then the advantages of the whole batch are centred and scaled to unit variance.
+//! then the advantages of the whole batch are centred and scaled to unit variance,
+//! and the baseline's fit is scored by the share of the returns' variance it explains.
 
 /// y_t = x_t + factor y_{t+1}, from the end.
 pub fn discount_cumsum(x: &[f64], factor: f64) -> Vec<f64> {
@@ -43,6 +44,25 @@ pub fn center_and_scale(advantages: &mut [f64]) {
     advantages
         .iter_mut()
         .for_each(|a| *a = (*a - mean) / (std + 1e-8));
+}
+
+/// How much of the returns' variance the baseline explains (rllab's
+/// explained_variance_1d): 1 - Var(returns - predictions) / Var(returns).
+pub fn explained_variance(predictions: &[f64], returns: &[f64]) -> f64 {
+    let var = |x: &[f64]| {
+        let m = x.iter().sum::<f64>() / x.len() as f64;
+        x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / x.len() as f64
+    };
+    let vy = var(returns);
+    if vy < 1e-8 {
+        return if var(predictions) < 1e-8 { 1.0 } else { 0.0 };
+    }
+    let diff: Vec<f64> = returns
+        .iter()
+        .zip(predictions)
+        .map(|(y, p)| y - p)
+        .collect();
+    1.0 - var(&diff) / vy
 }
 
 #[cfg(test)]

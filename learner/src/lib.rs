@@ -1,19 +1,31 @@
-//! The metapolicy learner: basis-policy training, and the pieces of TRPO meta-policy
-//! learning, one file per algorithm piece.
+//! The metapolicy learner: it trains meta-policies that compose basis policies with
+//! TRPO, on rollouts from local and remote workers.
 //!
-//! - [`baseline`]: rllab's linear feature baseline.
-//! - [`advantages`]: discounted returns and GAE.
-//! - [`trpo`]: the TRPO update (surrogate, exact Fisher-vector product, conjugate
-//!   gradient, line search).
-//! - [`train_basis`]: `learner train-basis`.
+//! - [`experiment`]: an experiment ready to run (its config resolved once, at the edge).
+//! - [`basis`]: the basis policies (given files, another experiment's, or the cache,
+//!   made by the domain's recipe on a miss): `learner train-basis`.
+//! - [`run`]: one experiment trained to the end (`learner --config`): the training
+//!   loop, progress.csv, checkpoints, the final evaluation and figures.
+//! - [`trpo`], [`advantages`], [`linear_baseline`]: the algorithm, one file each.
+//! - [`scheduler`]: which worker simulates which episode; batches in index order.
+//! - [`service`]: the gRPC rollout service for remote workers.
+//! - [`compare`]: the fixed composition baselines a meta-policy is compared with.
+//! - [`report`]: the paper's experiments over seeds, with verdicts (`learner report`).
+//! - [`plots`]: self-contained SVG figures.
+//! - [`stop`] and [`error`]: the one shutdown flag, and the error type.
 
 pub mod advantages;
-pub mod baseline;
-pub mod baselines;
+pub mod basis;
+pub mod compare;
+pub mod error;
 pub mod experiment;
+pub mod linear_baseline;
 pub mod plots;
 pub mod report;
+pub mod run;
 pub mod scheduler;
-pub mod server;
-pub mod train_basis;
+pub mod service;
+pub mod stop;
 pub mod trpo;
+
+pub use error::{Error, Result};

@@ -10,11 +10,14 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
-use learner::{experiment, train_basis};
+use metapolicy_learner::error::Context;
+use metapolicy_learner::experiment::Experiment;
+use metapolicy_learner::report::ReportOptions;
+use metapolicy_learner::run::{Resume, RunOptions};
+use metapolicy_learner::stop::Stop;
+use metapolicy_learner::{Error, basis, report, run};
 
 #[derive(Parser)]
 #[command(
@@ -75,11 +78,32 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    common::allocator::keep_large_blocks_on_heap();
+    metapolicy_common::allocator::keep_large_blocks_on_heap();
     init_tracing();
     let cli = Cli::parse();
-    let result = match (cli.command, cli.config) {
-        (Some(Command::TrainBasis { config, out }), _) => train_basis::run(&config, &out),
+    match dispatch(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        // A requested stop, not a failure.
+        Err(e) if e.is_stopped_while_waiting() => {
+            eprintln!("{e}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {:#}", anyhow::Error::from(e));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Resolves the command line (configs loaded, checked, every path absolute) and runs
+/// the command.
+fn dispatch(cli: Cli) -> Result<(), Error> {
+    match (cli.command, cli.config) {
+        (Some(Command::TrainBasis { config, out }), _) => {
+            let experiment = Experiment::load(&config)?;
+            let out = absolute(&out)?;
+            basis::train::run(&experiment, &out).context(|| config.display().to_string())
+        }
         (
             Some(Command::Report {
                 config,
@@ -90,72 +114,39 @@ fn main() -> ExitCode {
             }),
             _,
         ) => {
-            let stop = Arc::new(AtomicBool::new(false));
-            watch_signals(stop.clone());
+            let stop = Stop::on_signals();
             let jobs = jobs.unwrap_or_else(|| {
                 std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
             });
-            let options = learner::report::ReportOptions {
+            let options = ReportOptions {
                 quick,
                 jobs,
                 listen,
             };
-            learner::report::run(&config, &options, &out, stop)
+            report::run(&absolute(&config)?, &options, &absolute(&out)?, &stop)
         }
         (None, Some(config)) => {
-            let stop = Arc::new(AtomicBool::new(false));
-            watch_signals(stop.clone());
+            let stop = Stop::on_signals();
             let resume = match (cli.resume, cli.resume_if_present) {
-                (true, _) => experiment::Resume::Yes,
-                (false, true) => experiment::Resume::IfPresent,
-                (false, false) => experiment::Resume::No,
+                (true, _) => Resume::Yes,
+                (false, true) => Resume::IfPresent,
+                (false, false) => Resume::No,
             };
-            experiment::run(&config, resume, cli.listen, stop).map(|_| ())
+            let experiment = Experiment::load(&config)?.listening_on(cli.listen)?;
+            // Basis policies first (made and cached on a miss), then the run.
+            let basis = basis::obtain(&experiment.config)?;
+            run::run(&experiment, &basis, &RunOptions { resume, stop }).map(|_| ())
         }
-        (None, None) => Err(anyhow::anyhow!(
-            "nothing to do: give --config FILE (or a subcommand; see --help)"
+        (None, None) => Err(Error::invalid(
+            "nothing to do",
+            "give --config FILE (or a subcommand; see --help)",
         )),
-    };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        // A requested stop, not a failure.
-        Err(e)
-            if e.downcast_ref::<experiment::StoppedWhileWaiting>()
-                .is_some() =>
-        {
-            eprintln!("{e}");
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
     }
 }
 
-/// Sets `stop` on SIGINT or SIGTERM; the training loop then checkpoints and returns.
-fn watch_signals(stop: Arc<AtomicBool>) {
-    std::thread::spawn(move || {
-        let Ok(rt) = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-        else {
-            return;
-        };
-        rt.block_on(async {
-            let mut term =
-                match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                    Ok(s) => s,
-                    Err(_) => return,
-                };
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-            tracing::info!("signal received: finishing the iteration and writing a checkpoint");
-            stop.store(true, Ordering::SeqCst);
-        });
-    });
+/// `path` against the current directory.
+fn absolute(path: &std::path::Path) -> Result<PathBuf, Error> {
+    std::path::absolute(path).map_err(|e| Error::io(format!("resolving {}", path.display()), e))
 }
 
 fn init_tracing() {

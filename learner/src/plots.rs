@@ -7,6 +7,8 @@
 
 use std::fmt::Write;
 
+use metapolicy_common::domains::Layout;
+
 /// Colours of the basis policies (colour-blind-safe palette).
 pub const PALETTE: [&str; 8] = [
     "#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F0E442", "#000000",
@@ -234,21 +236,10 @@ pub struct MapRollout {
     pub choices: Vec<usize>,
 }
 
-/// What the map draws besides the rollouts.
-pub struct RoomDrawing {
-    pub room: [f64; 4],
-    pub goal: [f64; 2],
-    pub goal_radius: f64,
-    /// A circle around the goal marking a dynamics region (Car-SD's D1), if any.
-    pub region_radius: Option<f64>,
-    /// A barrier rectangle [xmin, xmax, ymin, ymax], if any.
-    pub barrier: Option<[f64; 4]>,
-}
-
 /// Rollouts on the room, each step coloured by the basis policy that acted.
 pub fn switching_map(
     title: &str,
-    room: &RoomDrawing,
+    room: &Layout,
     rollouts: &[MapRollout],
     names: &[String],
 ) -> String {
@@ -478,7 +469,7 @@ mod tests {
             .collect();
         let svg = learning_curve("t <1>", &points);
         assert!(svg.starts_with("<svg") && svg.ends_with("</svg>") && svg.contains("t &lt;1&gt;"));
-        let room = RoomDrawing {
+        let room = Layout {
             room: [-3.5, 3.5, -2.0, 2.0],
             goal: [1.5, 0.0],
             goal_radius: 0.2,

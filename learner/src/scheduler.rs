@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-use common::rollout::Trajectory;
+use metapolicy_common::rollout::Trajectory;
 
 /// Who asks for work: local workers and remote sessions each have an id.
 pub type WorkerId = u64;

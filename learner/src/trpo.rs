@@ -12,11 +12,11 @@
 //! ```
 //! If no j is accepted the parameters stay at theta_old.
 
-use common::math::exp;
-use common::networks::distributions::ActionRef;
-use common::networks::{EpisodeBatch, PolicyNetwork};
+use metapolicy_common::math::exp;
+use metapolicy_common::networks::distributions::ActionRef;
+use metapolicy_common::networks::{EpisodeBatch, PolicyNetwork};
 
-pub use common::config::TrpoConfig;
+pub use metapolicy_common::config::TrpoConfig;
 
 /// What one update did.
 #[derive(Clone, Debug, PartialEq)]
@@ -72,7 +72,7 @@ pub fn surrogate_gradient(
     net: &dyn PolicyNetwork,
     params: &[f64],
     batch: &EpisodeBatch,
-    cache: &common::networks::Cache,
+    cache: &metapolicy_common::networks::Cache,
     old_dist: &[f64],
     new_dist: &[f64],
     advantages: &[f64],
@@ -136,7 +136,7 @@ pub fn fisher_vector_product(
     net: &dyn PolicyNetwork,
     params: &[f64],
     batch: &EpisodeBatch,
-    cache: &common::networks::Cache,
+    cache: &metapolicy_common::networks::Cache,
     dist_params: &[f64],
     v: &[f64],
     damping: f64,

@@ -83,7 +83,7 @@ fn train_basis_writes_loadable_policies_and_a_summary() {
     assert_eq!(summary["policies"].as_array().unwrap().len(), 6);
     for i in 0..6 {
         let file = out.join(format!("hybrid-lqr-{i}.policy.json"));
-        let loaded = common::policies::file::PolicyFile::load(&file).unwrap();
+        let loaded = metapolicy_common::policies::file::PolicyFile::load(&file).unwrap();
         assert_eq!(loaded.policy.kind(), "lqr");
     }
 }

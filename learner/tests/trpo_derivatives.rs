@@ -3,12 +3,12 @@
 //! guarantees: an accepted step keeps mean KL <= step_size and improves the
 //! surrogate, a rejected one leaves the parameters unchanged.
 
-use common::networks::categorical_gru::CategoricalGru;
-use common::networks::categorical_mlp::CategoricalMlp;
-use common::networks::gaussian_mlp::GaussianMlp;
-use common::networks::{EpisodeBatch, PolicyNetwork};
-use common::seed;
-use learner::trpo::{self, TrpoConfig};
+use metapolicy_common::networks::categorical_gru::CategoricalGru;
+use metapolicy_common::networks::categorical_mlp::CategoricalMlp;
+use metapolicy_common::networks::gaussian_mlp::GaussianMlp;
+use metapolicy_common::networks::{EpisodeBatch, PolicyNetwork};
+use metapolicy_common::seed;
+use metapolicy_learner::trpo::{self, TrpoConfig};
 
 /// Three episodes (5, 7 and 4 steps) of random observations and actions.
 fn batch(obs_dim: usize, actions: Result<usize, usize>, s: u64) -> EpisodeBatch {

@@ -1,9 +1,16 @@
-//! The learner <-> worker rollout protocol, generated from `proto/metapolicy.proto`.
+//! The learner <-> worker rollout protocol.
 //!
-//! The message and service definitions live in the `.proto` file so that workers in
-//! other languages can speak the protocol; this crate only re-exports the generated
-//! Rust types.
+//! The message and service definitions live in `proto/metapolicy.proto` (so that
+//! workers in other languages can speak the protocol) and are generated into this
+//! crate's root; [`wire`] holds everything else both sides must agree on: the
+//! protocol version, the message size limit, heartbeats, and the conversions between
+//! the simulation's trajectories and their messages.
 
-#![allow(clippy::all, missing_docs)]
+#[allow(clippy::all, missing_docs)]
+mod generated {
+    tonic::include_proto!("metapolicy.v1");
+}
 
-tonic::include_proto!("metapolicy.v1");
+pub use generated::*;
+
+pub mod wire;

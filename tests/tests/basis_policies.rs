@@ -15,7 +15,7 @@ fn train(config: &str) -> Value {
     // Every policy named in the summary was written and loads.
     for p in summary["policies"].as_array().unwrap() {
         let path = out.path().join(p["file"].as_str().unwrap());
-        common::policies::file::PolicyFile::load(&path).unwrap();
+        metapolicy_common::policies::file::PolicyFile::load(&path).unwrap();
     }
     summary
 }
@@ -81,9 +81,10 @@ fn car_sd_gru_basis_policies_trained_by_trpo_under_noise_meet_the_same_condition
         assert!(rate(&p["own_map"]) >= 0.9, "{p}");
         assert!(rate(&p["mixed_task"]) < 0.4, "{p}");
         // A recurrent network, which keeps its state whether or not it is chosen.
-        let file =
-            common::policies::file::PolicyFile::load(&out.path().join(p["file"].as_str().unwrap()))
-                .unwrap();
+        let file = metapolicy_common::policies::file::PolicyFile::load(
+            &out.path().join(p["file"].as_str().unwrap()),
+        )
+        .unwrap();
         assert!(file.build().unwrap().is_recurrent(), "{}", file.name);
         // Its training run is kept beside it, as an ordinary run directory.
         let run = out.path().join(format!("training-{}", file.name));

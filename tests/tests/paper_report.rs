@@ -1,7 +1,12 @@
 //! `learner report --quick` on configs/paper/all.toml, as CI runs it: the report is
-//! written, every claim gets a verdict, and the Car-SD ordering holds.
+//! written, every claim gets a verdict, the Car-SD ordering holds, and report.json
+//! (less its wall-clock seconds) has the bits recorded before the learner's
+//! redesign (issue 11).
 
-use metapolicy_tests::{binary, workspace};
+use metapolicy_tests::{binary, fnv1a, workspace};
+
+/// The quick report's report.json without its timings, hashed (see below).
+const REPORT_JSON_HASH: u64 = 0x2d7a_7421_e2c5_b437;
 
 #[test]
 fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
@@ -91,6 +96,16 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
         meta_s > voting_s && voting_s > best_basis_success,
         "success rates {meta_s} > {voting_s} > {best_basis_success}"
     );
+    // Every number and word of report.json but the timings, pinned: serde_json's
+    // maps are sorted, so the text is canonical.
+    let mut pinned = report.clone();
+    for timing in ["seconds", "rollout_seconds", "update_seconds"] {
+        pinned.as_object_mut().unwrap().remove(timing);
+    }
+    let hash = fnv1a(serde_json::to_string(&pinned).unwrap().as_bytes());
+    println!("report.json hash {hash:#018x}");
+    assert_eq!(hash, REPORT_JSON_HASH, "report.json changed: {hash:#018x}");
+
     let claims = report["claims"].as_array().unwrap();
     assert!(claims.len() >= 4, "{claims:?}");
     assert!(

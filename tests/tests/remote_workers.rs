@@ -2,6 +2,10 @@
 //! binaries: every run here must give the same progress.csv (minus time columns) and
 //! final parameters as the local run of the same config and seed, whatever happens to
 //! its workers, its learner or its network peers.
+//!
+//! It is longer than 500 lines because its ten fault scenarios share one reference
+//! run and one set of helpers (spawning, waiting, comparing); split up, each file
+//! would train the reference again.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -500,7 +504,7 @@ mod bad_client {
                 Ok(Some(LearnerMessage {
                     body: Some(In::Experiment(e)),
                 })) => {
-                    let cfg = common::config::ExperimentConfig::from_toml(
+                    let cfg = metapolicy_common::config::ExperimentConfig::from_toml(
                         &e.config_toml,
                         std::path::Path::new("experiment"),
                     )

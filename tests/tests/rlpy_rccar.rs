@@ -2,8 +2,8 @@
 //! sequences (random, runs into walls, goal-seeking, reversing) produced by a
 //! transcription of RLPy's `RCCar.step` (fixtures/rlpy_rccar_reference.py).
 
-use common::domains::rccar::RcCarConfig;
-use common::domains::{Action, Domain};
+use metapolicy_common::domains::rccar::RcCarConfig;
+use metapolicy_common::domains::{Action, Domain};
 
 #[test]
 fn rccar_matches_rlpy_reference_trajectories() {

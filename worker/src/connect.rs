@@ -8,41 +8,28 @@
 
 use std::collections::HashMap;
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result, anyhow};
-use common::config::{ExperimentConfig, HEARTBEATS_MISSED_LIMIT, PolicyKind};
-use common::policies::Policy;
-use common::policies::file::PolicyFile;
-use common::policies::network::Architecture;
-use common::rollout::{Controller, episode_seed, rollout};
+use metapolicy_common::config::HEARTBEATS_MISSED_LIMIT;
 use metapolicy_proto::learner_message::Body as In;
 use metapolicy_proto::rollout_client::RolloutClient;
+use metapolicy_proto::wire::{MAX_MESSAGE_BYTES, PROTOCOL_VERSION, heartbeat_now};
 use metapolicy_proto::worker_message::Body as Out;
 use metapolicy_proto::{Register, TrajectoryBatch, WorkerMessage};
 use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
 use tracing::{info, warn};
 
-/// Protocol version spoken (the learner refuses others).
-const PROTOCOL_VERSION: u32 = 1;
-const MAX_MESSAGE_BYTES: usize = 16 << 20;
+pub use crate::endpoint::ClientTls;
+use crate::endpoint::{endpoint, fatal, hint};
+use crate::rollouts::{Job, Received};
+
 /// Longest wait between reconnection attempts.
 const MAX_BACKOFF: Duration = Duration::from_secs(5);
 /// How long a stopping worker waits for the learner to take its last results.
 const DRAIN_GRACE: Duration = Duration::from_secs(10);
-
-/// TLS settings for reaching a learner at an https:// URL.
-#[derive(Clone, Debug, Default)]
-pub struct ClientTls {
-    /// Trust this CA (PEM) for the learner's certificate; default: public roots.
-    pub ca_cert: Option<PathBuf>,
-    /// A client certificate and key (PEM), for a learner that asks for one.
-    pub identity: Option<(PathBuf, PathBuf)>,
-    /// The name to check the learner's certificate against; default: the URL's host.
-    pub domain: Option<String>,
-}
 
 /// Everything `worker --connect` was told.
 #[derive(Clone, Debug)]
@@ -113,100 +100,12 @@ pub fn run(options: &ConnectOptions) -> Result<()> {
     })
 }
 
-/// Errors that retrying cannot fix: the worker exits with them.
-fn fatal(e: &anyhow::Error, url: &str) -> Option<anyhow::Error> {
-    let status = e.downcast_ref::<tonic::Status>()?;
-    match status.code() {
-        tonic::Code::Unauthenticated => Some(anyhow!(
-            "the learner at {url} refused this worker: {}",
-            status.message()
-        )),
-        tonic::Code::FailedPrecondition => Some(anyhow!(
-            "the learner at {url} cannot work with this worker: {}",
-            status.message()
-        )),
-        _ => None,
-    }
-}
-
-/// A hint for connection errors that usually mean TLS on one side only.
-fn hint(e: &anyhow::Error, url: &str) -> &'static str {
-    let text = format!("{e:#}").to_lowercase();
-    let transport = e.downcast_ref::<tonic::Status>().is_none()
-        || text.contains("connection")
-        || text.contains("h2 protocol error")
-        || text.contains("transport");
-    if !transport {
-        ""
-    } else if url.starts_with("http://")
-        && (text.contains("connection reset")
-            || text.contains("connection closed")
-            || text.contains("broken pipe")
-            || text.contains("h2 protocol error")
-            || text.contains("frame"))
-    {
-        " (if the learner serves TLS, connect to https://... and pass --ca-cert)"
-    } else if url.starts_with("https://")
-        && (text.contains("corrupt message")
-            || text.contains("invalid content type")
-            || text.contains("tls")
-            || text.contains("certificate"))
-    {
-        " (a TLS problem: is the learner serving TLS, and does --ca-cert hold the CA that signed its certificate?)"
-    } else {
-        ""
-    }
-}
-
 /// Spreads reconnections of many workers over time (up to +25%).
 fn jitter(d: Duration) -> Duration {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |t| t.subsec_nanos());
     d + d.mul_f64(f64::from(nanos % 1000) / 4000.0)
-}
-
-/// The learner's endpoint, with TLS set up for an https:// URL.
-fn endpoint(options: &ConnectOptions) -> Result<tonic::transport::Endpoint> {
-    let url = &options.url;
-    if !(url.starts_with("http://") || url.starts_with("https://")) {
-        return Err(anyhow!(
-            "`{url}` is not a learner URL: write http://HOST:PORT or https://HOST:PORT"
-        ));
-    }
-    let mut endpoint = tonic::transport::Endpoint::from_shared(url.clone())
-        .with_context(|| format!("`{url}` is not a learner URL"))?
-        .connect_timeout(Duration::from_secs(5))
-        .http2_keep_alive_interval(Duration::from_secs(10))
-        .keep_alive_timeout(Duration::from_secs(20));
-    let tls = &options.tls;
-    let wants_tls = tls.ca_cert.is_some() || tls.identity.is_some() || tls.domain.is_some();
-    if url.starts_with("https://") {
-        let mut config = tonic::transport::ClientTlsConfig::new();
-        config = match &tls.ca_cert {
-            Some(path) => config.ca_certificate(tonic::transport::Certificate::from_pem(
-                std::fs::read(path).with_context(|| format!("--ca-cert {}", path.display()))?,
-            )),
-            None => config.with_webpki_roots(),
-        };
-        if let Some((cert, key)) = &tls.identity {
-            let cert =
-                std::fs::read(cert).with_context(|| format!("--tls-cert {}", cert.display()))?;
-            let key = std::fs::read(key).with_context(|| format!("--tls-key {}", key.display()))?;
-            config = config.identity(tonic::transport::Identity::from_pem(cert, key));
-        }
-        if let Some(domain) = &tls.domain {
-            config = config.domain_name(domain.clone());
-        }
-        endpoint = endpoint
-            .tls_config(config)
-            .context("setting up TLS (are --ca-cert, --tls-cert and --tls-key PEM files?)")?;
-    } else if wants_tls {
-        return Err(anyhow!(
-            "TLS options were given but `{url}` is plaintext: connect to https://..."
-        ));
-    }
-    Ok(endpoint)
 }
 
 async fn shutdown_signal() {
@@ -217,123 +116,6 @@ async fn shutdown_signal() {
     tokio::select! {
         _ = tokio::signal::ctrl_c() => {}
         _ = term.recv() => {}
-    }
-}
-
-/// One episode to simulate.
-struct Job {
-    iteration: u64,
-    version: u64,
-    episode: u64,
-    params: Arc<Vec<f64>>,
-}
-
-/// What a worker builds from the learner's `Experiment` message.
-struct Simulation {
-    domain: Box<dyn common::domains::Domain>,
-    network: Arc<dyn common::networks::PolicyNetwork>,
-    basis: Arc<Vec<Box<dyn Policy>>>,
-    meta: bool,
-    run_seed: u64,
-    heartbeat: Duration,
-}
-
-impl Simulation {
-    fn from_experiment(e: &metapolicy_proto::Experiment) -> Result<Self> {
-        let cfg = ExperimentConfig::from_toml(
-            &e.config_toml,
-            std::path::Path::new("<experiment from the learner>"),
-        )?;
-        let domain = cfg.domain.build()?;
-        let basis: Vec<Box<dyn Policy>> = e
-            .basis_policies
-            .iter()
-            .enumerate()
-            .map(|(i, b)| {
-                let path = format!("<basis policy {i} from the learner>");
-                Ok(PolicyFile::from_bytes(b, std::path::Path::new(&path))?.build()?)
-            })
-            .collect::<Result<_>>()?;
-        let arch = Architecture::for_experiment(
-            &cfg,
-            domain.obs_dim(),
-            domain.action_space(),
-            basis.len(),
-        );
-        Ok(Simulation {
-            network: Arc::from(arch.build()),
-            domain,
-            basis: Arc::new(basis),
-            meta: cfg.train.policy == PolicyKind::Meta,
-            run_seed: e.run_seed,
-            heartbeat: Duration::from_secs_f64(cfg.service.heartbeat_seconds),
-        })
-    }
-
-    /// Starts `threads` rollout threads that take jobs and send trajectories (or a
-    /// failure) to `out`.
-    fn spawn_threads(
-        &self,
-        threads: usize,
-        jobs: std::sync::mpsc::Receiver<Job>,
-        out: &mpsc::Sender<Out>,
-    ) -> Vec<std::thread::JoinHandle<()>> {
-        let jobs = Arc::new(Mutex::new(jobs));
-        (0..threads)
-            .map(|_| {
-                let (jobs, out) = (jobs.clone(), out.clone());
-                let (network, basis) = (self.network.clone(), self.basis.clone());
-                let mut domain = self.domain.box_clone();
-                let (meta, run_seed) = (self.meta, self.run_seed);
-                std::thread::spawn(move || {
-                    loop {
-                        let Ok(job) = jobs.lock().expect("job lock").recv() else {
-                            return;
-                        };
-                        let controller = if meta {
-                            Controller::Meta { basis: &basis }
-                        } else {
-                            Controller::Direct
-                        };
-                        let seed = episode_seed(run_seed, job.iteration, job.episode);
-                        let body = match rollout(
-                            domain.as_mut(),
-                            network.as_ref(),
-                            &job.params,
-                            &controller,
-                            seed,
-                        ) {
-                            Ok(t) => Out::Trajectories(TrajectoryBatch {
-                                trajectories: vec![metapolicy_proto::Trajectory {
-                                    version: job.version,
-                                    iteration: job.iteration,
-                                    episode: job.episode,
-                                    obs_dim: t.obs_dim as u32,
-                                    observations: t.observations,
-                                    actions: t.choices.iter().map(|&c| c as u32).collect(),
-                                    rewards: t.rewards,
-                                    terminated: t.terminated,
-                                    continuous_actions: t.continuous_actions,
-                                    success: t.success,
-                                }],
-                            }),
-                            Err(e) => {
-                                warn!(episode = job.episode, error = %e, "episode failed");
-                                Out::Failure(metapolicy_proto::Failure {
-                                    iteration: job.iteration,
-                                    episode: job.episode,
-                                    message: e.to_string(),
-                                })
-                            }
-                        };
-                        let failed = matches!(body, Out::Failure(_));
-                        if out.blocking_send(body).is_err() || failed {
-                            return;
-                        }
-                    }
-                })
-            })
-            .collect()
     }
 }
 
@@ -387,12 +169,12 @@ async fn session(
             ));
         }
     };
-    let simulation = Simulation::from_experiment(&experiment)
+    let received = Received::from_experiment(&experiment)
         .context("the learner's experiment cannot be simulated here")?;
     info!(
         worker = experiment.worker_id,
-        domain = simulation.domain.name(),
-        basis = simulation.basis.len(),
+        domain = received.simulation.domain().name(),
+        basis = received.simulation.basis().len(),
         "experiment received"
     );
     // The learner never has more than `max_in_flight` episodes out with us; more is a
@@ -400,11 +182,11 @@ async fn session(
     let max_in_flight = (experiment.max_in_flight as usize).clamp(threads, 64 * threads);
     let (job_tx, job_rx) = std::sync::mpsc::sync_channel::<Job>(max_in_flight);
     let (results_tx, results_rx) = mpsc::channel::<Out>(max_in_flight);
-    let handles = simulation.spawn_threads(threads, job_rx, &results_tx);
+    let handles = received.spawn_threads(threads, job_rx, &results_tx);
     drop(results_tx);
     let sender = tokio::spawn(send_results(results_rx, out_tx.clone()));
     let heartbeats = {
-        let (out, period) = (out_tx.clone(), simulation.heartbeat);
+        let (out, period) = (out_tx.clone(), received.heartbeat);
         let status_file = options.status_file.clone();
         tokio::spawn(async move {
             let mut tick = tokio::time::interval(period);
@@ -416,11 +198,7 @@ async fn session(
                     warn!(path = %path.display(), error = %e, "cannot write the status file");
                 }
                 let beat = WorkerMessage {
-                    body: Some(Out::Heartbeat(metapolicy_proto::Heartbeat {
-                        unix_millis: std::time::SystemTime::now()
-                            .duration_since(std::time::UNIX_EPOCH)
-                            .map_or(0, |d| d.as_millis() as u64),
-                    })),
+                    body: Some(Out::Heartbeat(heartbeat_now())),
                 };
                 if out.send(beat).await.is_err() {
                     return;
@@ -428,7 +206,7 @@ async fn session(
             }
         })
     };
-    let silence = simulation.heartbeat * HEARTBEATS_MISSED_LIMIT;
+    let silence = received.heartbeat * HEARTBEATS_MISSED_LIMIT;
 
     // Weights by version; an assignment names the version it must run with.
     let mut weights: HashMap<u64, Arc<Vec<f64>>> = HashMap::new();

@@ -6,6 +6,8 @@
 //! line of standard input) and prints one JSON object per step.
 
 mod connect;
+mod endpoint;
+mod rollouts;
 mod simulate;
 
 use std::path::PathBuf;
@@ -72,7 +74,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    common::allocator::keep_large_blocks_on_heap();
+    metapolicy_common::allocator::keep_large_blocks_on_heap();
     let filter =
         tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
     tracing_subscriber::fmt()

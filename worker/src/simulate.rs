@@ -8,8 +8,8 @@ use std::io::{BufRead, Write};
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use common::config::ExperimentConfig;
-use common::domains::{Action, ActionSpace, Domain};
+use metapolicy_common::config::ExperimentConfig;
+use metapolicy_common::domains::{Action, ActionSpace, Domain};
 use serde_json::json;
 
 pub fn run(config: &Path, seed: u64, actions: Option<&str>) -> Result<()> {
@@ -102,7 +102,7 @@ fn print_line(
     domain: &dyn Domain,
     t: usize,
     action: Option<&Action>,
-    outcome: Option<common::domains::StepOutcome>,
+    outcome: Option<metapolicy_common::domains::StepOutcome>,
 ) -> Result<()> {
     let line = json!({
         "t": t,

@@ -17,8 +17,11 @@ pub mod voting;
 
 use crate::Result;
 use crate::domains::{Action, Domain};
-use crate::evaluation::{EvaluationSummary, available_threads, episode_seed, run_parallel};
-use crate::policies::{EpisodeResult, Memory, Policy, run_episode_with};
+use crate::episode::{self, EpisodeResult};
+use crate::evaluation::{
+    EvaluationSummary, available_threads, evaluation_episode_seed, run_parallel,
+};
+use crate::policies::{Memory, Policy};
 use crate::seed::{self, SimRng};
 
 /// A per-step rule that picks the action from the basis policies.
@@ -49,8 +52,9 @@ pub fn run_episode(
 ) -> Result<EpisodeResult> {
     let mut memories: Vec<Memory> = basis.iter().map(|p| p.initial_memory()).collect();
     let mut state = rule.initial_state();
-    run_episode_with(domain, seed, |obs, rng| {
-        rule.act(basis, &mut memories, &mut state, obs, rng)
+    let mut rng = seed::rng(seed::derive(seed, &[seed::stream::POLICY]));
+    episode::run(domain, seed, &mut |d: &dyn Domain| {
+        rule.act(basis, &mut memories, &mut state, d.observation(), &mut rng)
     })
 }
 
@@ -64,24 +68,14 @@ pub fn evaluate(
 ) -> Result<EvaluationSummary> {
     let results = run_parallel(episodes, available_threads(), |i| {
         let mut d = domain.box_clone();
-        run_episode(d.as_mut(), basis, rule, episode_seed(base_seed, i))
+        run_episode(
+            d.as_mut(),
+            basis,
+            rule,
+            evaluation_episode_seed(base_seed, i),
+        )
     })?;
     Ok(EvaluationSummary::from_results(&results))
-}
-
-/// Lets every recurrent basis policy but `acting` see `obs` and the action taken.
-fn observe_others(
-    basis: &[&dyn Policy],
-    memories: &mut [Memory],
-    obs: &[f64],
-    acting: usize,
-    taken: &Action,
-) {
-    for (j, p) in basis.iter().enumerate() {
-        if j != acting && p.is_recurrent() {
-            p.observe(obs, taken, &mut memories[j]);
-        }
-    }
 }
 
 /// Draws an index with probability proportional to `weights` (all >= 0, some > 0).

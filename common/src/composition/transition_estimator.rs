@@ -10,9 +10,10 @@
 //! its density of the last transition (s_{t-1}, a_{t-1}, s_t); the first step draws
 //! uniformly.
 
-use super::{CompositionRule, draw_proportional, observe_others};
+use super::{CompositionRule, draw_proportional};
 use crate::Result;
 use crate::domains::{Action, Domain};
+use crate::episode::observe_others;
 use crate::math;
 use crate::policies::{Memory, Policy};
 use crate::seed::{self, SimRng, stream};
@@ -192,7 +193,7 @@ impl CompositionRule for TransitionEstimator {
         };
         let chosen = draw_proportional(&weights, rng);
         let action = basis[chosen].act(obs, &mut memories[chosen], rng);
-        observe_others(basis, memories, obs, chosen, &action);
+        observe_others(basis.iter().copied(), memories, obs, chosen, &action);
         state[0] = 1.0;
         state[1..1 + self.obs_dim].copy_from_slice(obs);
         match &action {

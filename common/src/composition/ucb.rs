@@ -4,11 +4,11 @@
 
 use crate::Result;
 use crate::domains::Domain;
-use crate::evaluation::episode_seed;
+use crate::evaluation::evaluation_episode_seed;
 use crate::policies::{Policy, run_episode};
 
 /// What UCB1 did over a run of episodes.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct UcbTrace {
     /// The policy chosen in each episode.
     pub chosen: Vec<usize>,
@@ -53,7 +53,7 @@ pub fn best_in_set(
                     .unwrap_or(0)
             }
         };
-        let r = run_episode(domain, basis[arm], episode_seed(base_seed, t))?;
+        let r = run_episode(domain, basis[arm], evaluation_episode_seed(base_seed, t))?;
         sums[arm] += r.undiscounted_return;
         counts[arm] += 1;
         lo = lo.min(r.undiscounted_return);

@@ -267,7 +267,7 @@ impl Domain for CarRoom {
         }
         self.action_space
             .check(action)
-            .map_err(|m| domain_error(self.spec.name, m))?;
+            .map_err(|m| domain_error(self.spec.name, m.to_string()))?;
         let Action::Discrete(a) = *action else {
             unreachable!("checked above")
         };

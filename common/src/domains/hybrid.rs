@@ -342,7 +342,7 @@ impl Domain for HybridControl {
         }
         self.action_space
             .check(action)
-            .map_err(|m| domain_error("hybrid", m))?;
+            .map_err(|m| domain_error("hybrid", m.to_string()))?;
         let Action::Continuous(u) = action else {
             unreachable!("checked above")
         };

@@ -7,9 +7,13 @@
 //! - [`hybrid`]: Hybrid Control, a point with region-dependent linear dynamics.
 //! - [`sensing_noise`]: wraps any domain and corrupts what the policy observes.
 //!
+//! - [`basis_recipe`]: what each domain says about its basis policies and drawings
+//!   (the only place outside a domain's own file that tells the domains apart).
+//!
 //! A domain always computes rewards and dynamics from its true state; `observation()`
 //! is what a policy sees (the state itself unless sensing noise is on).
 
+pub mod basis_recipe;
 pub mod car_barrier;
 pub mod car_dynamics;
 pub mod car_room;
@@ -19,6 +23,8 @@ pub mod rccar;
 pub mod sensing_noise;
 
 use serde::{Deserialize, Serialize};
+
+pub use basis_recipe::{BasisMap, BasisRecipe, Layout, LqrTarget, MixedTask};
 
 use crate::{Error, Result};
 
@@ -42,26 +48,29 @@ pub enum ActionSpace {
 
 impl ActionSpace {
     /// Checks that `action` belongs to this space, naming the problem if not.
-    pub fn check(&self, action: &Action) -> std::result::Result<(), String> {
+    pub fn check(&self, action: &Action) -> std::result::Result<(), InvalidAction> {
         match (self, action) {
             (ActionSpace::Discrete { n }, Action::Discrete(a)) if a < n => Ok(()),
             (ActionSpace::Discrete { n }, Action::Discrete(a)) => {
-                Err(format!("action {a} is out of range 0..{n}"))
+                Err(InvalidAction::OutOfRange { action: *a, n: *n })
             }
             (ActionSpace::Continuous { dim, .. }, Action::Continuous(u)) => {
                 if u.len() != *dim {
-                    Err(format!("action has {} components, expected {dim}", u.len()))
+                    Err(InvalidAction::Components {
+                        got: u.len(),
+                        expected: *dim,
+                    })
                 } else if u.iter().any(|x| !x.is_finite()) {
-                    Err(format!("action {u:?} has a non-finite component"))
+                    Err(InvalidAction::NonFinite(u.clone()))
                 } else {
                     Ok(())
                 }
             }
             (ActionSpace::Discrete { .. }, Action::Continuous(_)) => {
-                Err("a continuous action was given to a discrete domain".into())
+                Err(InvalidAction::ContinuousForDiscrete)
             }
             (ActionSpace::Continuous { .. }, Action::Discrete(_)) => {
-                Err("a discrete action was given to a continuous domain".into())
+                Err(InvalidAction::DiscreteForContinuous)
             }
         }
     }
@@ -73,6 +82,21 @@ impl ActionSpace {
             ActionSpace::Continuous { .. } => None,
         }
     }
+}
+
+/// Why an action does not belong to a domain's action space.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum InvalidAction {
+    #[error("action {action} is out of range 0..{n}")]
+    OutOfRange { action: usize, n: usize },
+    #[error("action has {got} components, expected {expected}")]
+    Components { got: usize, expected: usize },
+    #[error("action {0:?} has a non-finite component")]
+    NonFinite(Vec<f64>),
+    #[error("a continuous action was given to a discrete domain")]
+    ContinuousForDiscrete,
+    #[error("a discrete action was given to a continuous domain")]
+    DiscreteForContinuous,
 }
 
 /// What one step returned besides the new observation.

@@ -171,25 +171,37 @@ fn affine(params: &[f64], net: &Dense, l: usize, x: &[f64], rows: usize) -> Vec<
     z
 }
 
-/// out += sum_k coeffs[k] * m[k, :], m having rows of length `width`: the axpy form
-/// of a vector-matrix product, summing over k in order. On x86-64 CPUs with AVX2 the
-/// same loop runs 4 lanes wide; there is no fused multiply-add either way, so the
-/// bits are the same on every host (checked by a test).
-#[inline]
-pub fn axpy_rows(out: &mut [f64], coeffs: &[f64], m: &[f64], width: usize) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        unsafe { axpy_rows_avx2(out, coeffs, m, width) };
-        return;
-    }
-    axpy_rows_portable(out, coeffs, m, width);
+/// `pub fn $name(args)` that runs `$portable` compiled for AVX2 when the CPU has it,
+/// else as it is: the same code either way (no fused multiply-add), so the same bits
+/// on every host; only the vector width differs. The one place that dispatches.
+macro_rules! with_avx2 {
+    ($(#[$meta:meta])* pub fn $name:ident($($arg:ident: $ty:ty),*) => $portable:ident) => {
+        $(#[$meta])*
+        #[inline]
+        pub fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                unsafe fn avx2($($arg: $ty),*) {
+                    $portable($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU supports AVX2, checked just above.
+                    unsafe { avx2($($arg),*) };
+                    return;
+                }
+            }
+            $portable($($arg),*)
+        }
+    };
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn axpy_rows_avx2(out: &mut [f64], coeffs: &[f64], m: &[f64], width: usize) {
-    axpy_rows_portable(out, coeffs, m, width);
+with_avx2! {
+    /// out += sum_k coeffs[k] * m[k, :], m having rows of length `width`: the axpy form
+    /// of a vector-matrix product, summing over k in order. On x86-64 CPUs with AVX2 the
+    /// same loop runs 4 lanes wide; there is no fused multiply-add either way, so the
+    /// bits are the same on every host (checked by a test).
+    pub fn axpy_rows(out: &mut [f64], coeffs: &[f64], m: &[f64], width: usize) => axpy_rows_portable
 }
 
 #[inline(always)]
@@ -203,23 +215,11 @@ pub fn axpy_rows_portable(out: &mut [f64], coeffs: &[f64], m: &[f64], width: usi
     }
 }
 
-/// out[r, :] += sum_k a[r, k] * m[k, :] for every row r of a (rows x kdim) and out
-/// (rows x width): `axpy_rows` for a whole batch, in 4 x 8 register blocks. Every
-/// output still sums over k in order, so the bits equal the row-by-row loop's.
-pub fn gemm_acc(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        unsafe { gemm_acc_avx2(out, a, kdim, m, width) };
-        return;
-    }
-    gemm_acc_portable(out, a, kdim, m, width);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn gemm_acc_avx2(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
-    gemm_acc_portable(out, a, kdim, m, width);
+with_avx2! {
+    /// out[r, :] += sum_k a[r, k] * m[k, :] for every row r of a (rows x kdim) and out
+    /// (rows x width): `axpy_rows` for a whole batch, in 4 x 8 register blocks. Every
+    /// output still sums over k in order, so the bits equal the row-by-row loop's.
+    pub fn gemm_acc(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) => gemm_acc_portable
 }
 
 #[inline(always)]
@@ -279,22 +279,10 @@ pub fn gemm_acc_portable(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], wid
     }
 }
 
-/// out[j, :] += sum_r a[r, j] * b[r, :] (out: adim x bdim; a: rows x adim; b: rows x
-/// bdim), summing over r in order: the weight gradient of a layer.
-pub fn gemm_tn_acc(out: &mut [f64], a: &[f64], adim: usize, b: &[f64], bdim: usize) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        unsafe { gemm_tn_acc_avx2(out, a, adim, b, bdim) };
-        return;
-    }
-    gemm_tn_acc_portable(out, a, adim, b, bdim);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn gemm_tn_acc_avx2(out: &mut [f64], a: &[f64], adim: usize, b: &[f64], bdim: usize) {
-    gemm_tn_acc_portable(out, a, adim, b, bdim);
+with_avx2! {
+    /// out[j, :] += sum_r a[r, j] * b[r, :] (out: adim x bdim; a: rows x adim; b: rows x
+    /// bdim), summing over r in order: the weight gradient of a layer.
+    pub fn gemm_tn_acc(out: &mut [f64], a: &[f64], adim: usize, b: &[f64], bdim: usize) => gemm_tn_acc_portable
 }
 
 #[inline(always)]

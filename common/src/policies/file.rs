@@ -125,7 +125,7 @@ impl PolicyFile {
 
     /// Writes the file atomically (temp file, fsync, rename).
     pub fn save(&self, path: &Path) -> Result<()> {
-        crate::config::write_atomically(path, &self.to_bytes())
+        crate::files::write_atomically(path, &self.to_bytes())
     }
 
     /// The policy, after checking the parameters agree with the declared shape.
@@ -134,15 +134,18 @@ impl PolicyFile {
             path: PathBuf::from(&self.name),
             message,
         };
+        let invalid = |e: super::InvalidParameters| err(e.0);
         let policy: Box<dyn Policy> = match &self.policy {
             PolicyParameters::RbfQ(p) => {
-                Box::new(RbfQPolicy::from_parameters(p.clone()).map_err(err)?)
+                Box::new(RbfQPolicy::from_parameters(p.clone()).map_err(invalid)?)
             }
-            PolicyParameters::Lqr(p) => Box::new(LqrPolicy::from_parameters(p).map_err(err)?),
+            PolicyParameters::Lqr(p) => Box::new(LqrPolicy::from_parameters(p).map_err(invalid)?),
             PolicyParameters::Random(_) => {
                 Box::new(RandomPolicy::new(self.obs_dim, self.action_space.clone()))
             }
-            PolicyParameters::Trpo(p) => Box::new(NetworkPolicy::from_parameters(p).map_err(err)?),
+            PolicyParameters::Trpo(p) => {
+                Box::new(NetworkPolicy::from_parameters(p).map_err(invalid)?)
+            }
         };
         if policy.obs_dim() != self.obs_dim {
             return Err(err(format!(

@@ -8,7 +8,7 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use super::{Memory, Policy};
+use super::{InvalidParameters, Memory, Policy};
 use crate::domains::{Action, ActionSpace};
 use crate::seed::SimRng;
 
@@ -84,7 +84,11 @@ impl LqrPolicy {
         }
     }
 
-    pub fn from_parameters(p: &LqrParameters) -> Result<Self, String> {
+    pub fn from_parameters(p: &LqrParameters) -> Result<Self, InvalidParameters> {
+        Self::checked(p).map_err(InvalidParameters)
+    }
+
+    fn checked(p: &LqrParameters) -> Result<Self, String> {
         let rows = p.gain.len();
         let cols = p.gain.first().map_or(0, Vec::len);
         if rows == 0 || cols == 0 {

@@ -20,6 +20,7 @@ pub mod random;
 pub mod rbf_q;
 
 use crate::domains::{Action, ActionSpace, Domain};
+pub use crate::episode::EpisodeResult;
 use crate::seed::SimRng;
 
 /// A policy's per-episode state (empty for memoryless policies; a GRU's hidden state).
@@ -53,13 +54,12 @@ pub trait Policy: Send + Sync {
     }
 
     /// Checks that this policy can act in `domain`, saying why not.
-    fn fits(&self, domain: &dyn Domain) -> Result<(), String> {
+    fn fits(&self, domain: &dyn Domain) -> Result<(), Misfit> {
         if self.obs_dim() != domain.obs_dim() {
-            return Err(format!(
-                "the policy observes {} dimensions, the domain gives {}",
-                self.obs_dim(),
-                domain.obs_dim()
-            ));
+            return Err(Misfit::Observation {
+                policy: self.obs_dim(),
+                domain: domain.obs_dim(),
+            });
         }
         match (self.action_space(), domain.action_space()) {
             (ActionSpace::Discrete { n: a }, ActionSpace::Discrete { n: b }) if a == b => Ok(()),
@@ -68,54 +68,53 @@ pub trait Policy: Send + Sync {
             {
                 Ok(())
             }
-            (mine, theirs) => Err(format!(
-                "the policy acts in {mine:?}, the domain takes {theirs:?}"
-            )),
+            (mine, theirs) => Err(Misfit::Actions {
+                policy: mine.clone(),
+                domain: theirs.clone(),
+            }),
         }
     }
 }
 
-/// The outcome of running one policy for one episode.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct EpisodeResult {
-    pub undiscounted_return: f64,
-    pub steps: usize,
-    /// Ended by reaching the goal.
-    pub success: bool,
+/// Why a policy cannot act in a domain.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum Misfit {
+    #[error("the policy observes {policy} dimensions, the domain gives {domain}")]
+    Observation { policy: usize, domain: usize },
+    #[error("the policy acts in {policy:?}, the domain takes {domain:?}")]
+    Actions {
+        policy: ActionSpace,
+        domain: ActionSpace,
+    },
 }
 
-/// Runs `policy` for one episode of `domain` from `seed` (its own random draws come
-/// from a stream derived from the same seed).
+/// Policy parameters that are inconsistent (a policy file's, checked on load).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidParameters(pub String);
+
+impl From<String> for InvalidParameters {
+    fn from(message: String) -> Self {
+        InvalidParameters(message)
+    }
+}
+
+impl From<&str> for InvalidParameters {
+    fn from(message: &str) -> Self {
+        InvalidParameters(message.into())
+    }
+}
+
+/// Runs `policy` for one episode of `domain` from `seed`; its own random draws come
+/// from the policy stream derived from the same seed.
 pub fn run_episode(
     domain: &mut dyn Domain,
     policy: &dyn Policy,
     seed: u64,
 ) -> crate::Result<EpisodeResult> {
     let mut memory = policy.initial_memory();
-    run_episode_with(domain, seed, |obs, rng| policy.act(obs, &mut memory, rng))
-}
-
-/// Runs one episode of `domain` from `seed`, each action from `act(observation,
-/// rng)`; `rng` is the policy stream derived from `seed`. The one episode loop of
-/// every evaluation, so all of them seed and score episodes alike.
-pub fn run_episode_with(
-    domain: &mut dyn Domain,
-    seed: u64,
-    mut act: impl FnMut(&[f64], &mut SimRng) -> Action,
-) -> crate::Result<EpisodeResult> {
     let mut rng = crate::seed::rng(crate::seed::derive(seed, &[crate::seed::stream::POLICY]));
-    let mut total = 0.0;
-    domain.reset(seed);
-    loop {
-        let action = act(domain.observation(), &mut rng);
-        let out = domain.step(&action)?;
-        total += out.reward;
-        if out.done() {
-            return Ok(EpisodeResult {
-                undiscounted_return: total,
-                steps: domain.elapsed(),
-                success: domain.succeeded(),
-            });
-        }
-    }
+    crate::episode::run(domain, seed, &mut |d: &dyn Domain| {
+        policy.act(d.observation(), &mut memory, &mut rng)
+    })
 }

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Memory, Policy};
+use super::{InvalidParameters, Memory, Policy};
 use crate::config::{ExperimentConfig, PolicyKind};
 use crate::domains::{Action, ActionSpace};
 use crate::networks::categorical_gru::CategoricalGru;
@@ -90,6 +90,32 @@ impl Architecture {
         }
     }
 
+    /// What the network's outputs choose among: its categories, or a vector of the
+    /// Gaussian's dimension (unbounded: the domain clips it).
+    pub fn action_space(&self) -> ActionSpace {
+        match self {
+            Architecture::CategoricalMlp { choices, .. }
+            | Architecture::CategoricalGru { choices, .. } => ActionSpace::Discrete { n: *choices },
+            Architecture::GaussianMlp { dim, .. } => ActionSpace::Continuous {
+                dim: *dim,
+                max_norm: f64::INFINITY,
+            },
+        }
+    }
+
+    /// The seeded initial parameters of a network to train; a Gaussian policy's
+    /// log standard deviations start at `initial_log_std`.
+    pub fn initial_parameters(&self, seed: u64, initial_log_std: f64) -> Vec<f64> {
+        match self {
+            Architecture::GaussianMlp {
+                obs_dim,
+                hidden,
+                dim,
+            } => GaussianMlp::new(*obs_dim, hidden, *dim, initial_log_std).initial_parameters(seed),
+            other => other.build().initial_parameters(seed),
+        }
+    }
+
     pub fn obs_dim(&self) -> usize {
         match self {
             Architecture::CategoricalMlp { obs_dim, .. }
@@ -117,7 +143,11 @@ pub struct NetworkPolicy {
 }
 
 impl NetworkPolicy {
-    pub fn from_parameters(p: &NetworkParameters) -> Result<Self, String> {
+    pub fn from_parameters(p: &NetworkParameters) -> Result<Self, InvalidParameters> {
+        Self::checked(p).map_err(InvalidParameters)
+    }
+
+    fn checked(p: &NetworkParameters) -> Result<Self, String> {
         let network = p.architecture.build();
         if network.parameter_count() != p.parameters.len() {
             return Err(format!(

@@ -10,7 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Memory, Policy};
+use super::{InvalidParameters, Memory, Policy};
 use crate::domains::{Action, ActionSpace};
 use crate::math::{PI, exp_fast};
 use crate::seed::SimRng;
@@ -35,7 +35,11 @@ pub struct RbfQParameters {
 
 impl RbfQParameters {
     /// Checks internal consistency, naming the first problem.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), InvalidParameters> {
+        self.problem().map_err(InvalidParameters)
+    }
+
+    fn problem(&self) -> Result<(), String> {
         let d = self.widths.len();
         if d == 0 || self.centres.is_empty() || self.actions == 0 {
             return Err("rbf-q needs at least one kernel, one dimension and one action".into());
@@ -365,7 +369,7 @@ pub struct RbfQPolicy {
 }
 
 impl RbfQPolicy {
-    pub fn from_parameters(params: RbfQParameters) -> Result<Self, String> {
+    pub fn from_parameters(params: RbfQParameters) -> Result<Self, InvalidParameters> {
         params.check()?;
         let features = RbfFeatures::new(
             &params.centres,

@@ -3,11 +3,9 @@
 //! transfer (encode + decode + validation of 20,000 steps in 400 episodes of 50 steps,
 //! Car-SD-shaped: 4 observations, 2 choices).
 
-use std::sync::Arc;
-
 use criterion::{Criterion, criterion_group, criterion_main};
-use learner::scheduler::EpisodeAssignment;
-use learner::server::{TrajectoryShape, validate};
+use metapolicy_common::domains::ActionSpace;
+use metapolicy_proto::wire::{TrajectoryShape, trajectory_from_message};
 use metapolicy_proto::worker_message::Body;
 use metapolicy_proto::{Trajectory, TrajectoryBatch, Weights, WorkerMessage};
 use prost::Message;
@@ -44,19 +42,9 @@ fn bench(c: &mut Criterion) {
 
     let shape = TrajectoryShape {
         obs_dim: 4,
-        choices: Some(2),
-        action_dim: 0,
+        actions: ActionSpace::Discrete { n: 2 },
         horizon: 500,
     };
-    let params = Arc::new(Vec::new());
-    let assignments: Vec<EpisodeAssignment> = (0..EPISODES)
-        .map(|episode| EpisodeAssignment {
-            iteration: 3,
-            version: 3,
-            episode,
-            params: params.clone(),
-        })
-        .collect();
     // As workers send them: a message per episode, or batches of 8.
     for per_message in [1usize, 8] {
         let messages: Vec<Vec<u8>> = (0..EPISODES)
@@ -84,8 +72,7 @@ fn bench(c: &mut Criterion) {
                         unreachable!()
                     };
                     for t in batch.trajectories {
-                        let a = &assignments[t.episode as usize];
-                        steps += validate(t, a, &shape).unwrap().len();
+                        steps += trajectory_from_message(t, &shape).unwrap().len();
                     }
                 }
                 steps

@@ -3,30 +3,29 @@
 //! UCB1 best-in-set, each evaluated on the task over the same seeded episodes as the
 //! final meta-policy, into summary.json's `baselines`.
 
-use anyhow::Result;
-use common::composition::transition_estimator::TransitionEstimator;
-use common::composition::ucb::{UcbTrace, best_in_set};
-use common::composition::voting::Voting;
-use common::composition::{self, CompositionRule};
-use common::config::ExperimentConfig;
-use common::domains::Domain;
-use common::evaluation::{EvaluationSummary, evaluate};
-use common::policies::Policy;
-use common::seed::{self, stream};
-use serde::Serialize;
+use metapolicy_common::composition::transition_estimator::TransitionEstimator;
+use metapolicy_common::composition::ucb::{UcbTrace, best_in_set};
+use metapolicy_common::composition::voting::Voting;
+use metapolicy_common::composition::{self, CompositionRule};
+use metapolicy_common::config::ExperimentConfig;
+use metapolicy_common::domains::Domain;
+use metapolicy_common::evaluation::{EvaluationSummary, evaluate};
+use metapolicy_common::policies::Policy;
+use metapolicy_common::seed::{self, stream};
+use serde::{Deserialize, Serialize};
 use tracing::info;
 
-use crate::experiment::EVALUATION_EPISODES;
+use crate::error::Result;
 
 /// One basis policy acting alone on the task.
-#[derive(Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BasisAlone {
     pub name: String,
     pub evaluation: EvaluationSummary,
 }
 
 /// Every baseline's result.
-#[derive(Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Baselines {
     pub basis_alone: Vec<BasisAlone>,
     /// `None` for continuous actions (votes need a shared discrete action set).
@@ -37,12 +36,14 @@ pub struct Baselines {
     pub ucb_choice: Option<EvaluationSummary>,
 }
 
-/// Evaluates the baselines of `cfg` with `basis` (named `names`) on `domain`.
+/// Evaluates the baselines of `cfg` with `basis` (named `names`) on `domain`, over
+/// the `episodes` episodes of the final policy's evaluation.
 pub fn evaluate_baselines(
     cfg: &ExperimentConfig,
     domain: &dyn Domain,
     basis: &[Box<dyn Policy>],
     names: &[String],
+    episodes: usize,
 ) -> Result<Baselines> {
     // The same episodes as the final meta-policy evaluation.
     let base = seed::derive(cfg.seed, &[stream::EVALUATION]);
@@ -53,7 +54,7 @@ pub fn evaluate_baselines(
         .map(|(p, name)| {
             Ok(BasisAlone {
                 name: name.clone(),
-                evaluation: evaluate(domain, *p, EVALUATION_EPISODES, base)?,
+                evaluation: evaluate(domain, *p, episodes, base)?,
             })
         })
         .collect::<Result<Vec<_>>>()?;
@@ -62,12 +63,12 @@ pub fn evaluate_baselines(
             domain,
             &policies,
             &Voting { actions },
-            EVALUATION_EPISODES,
+            episodes,
             base,
         )?),
         None => None,
     };
-    let mut training = crate::train_basis::training_domains(cfg, policies.len())?;
+    let mut training = cfg.domain.basis_training_maps(policies.len())?;
     let estimator = TransitionEstimator::fit(
         &policies,
         &mut training,
@@ -78,7 +79,7 @@ pub fn evaluate_baselines(
         domain,
         &policies,
         &estimator as &dyn CompositionRule,
-        EVALUATION_EPISODES,
+        episodes,
         base,
     )?;
     let mut d = domain.box_clone();
@@ -89,7 +90,7 @@ pub fn evaluate_baselines(
         seed::derive(cfg.seed, &[stream::EVALUATION, 0x5543_4231]),
     )?;
     let ucb_choice = match ucb.settled_on {
-        Some(i) => Some(evaluate(domain, policies[i], EVALUATION_EPISODES, base)?),
+        Some(i) => Some(evaluate(domain, policies[i], episodes, base)?),
         None => None,
     };
     info!(

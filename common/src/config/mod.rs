@@ -1,18 +1,22 @@
-//! The experiment config (TOML) and the file helpers every command shares.
+//! The experiment config (TOML): one struct per section, with its defaults.
+//!
+//! - [`load`](ExperimentConfig::load) (in `load.rs`): parse, check, and resolve every
+//!   path, once, at the edge;
+//! - [`validate`](ExperimentConfig::validate) (in `validate.rs`): the range of every
+//!   value.
 //!
 //! Unknown keys are errors (`deny_unknown_fields` everywhere), and so are values out
 //! of range: each error names the file and the dotted key, and TOML syntax or type
 //! errors also give the line.
 
-use std::io::Write;
-use std::path::Path;
-
 use serde::{Deserialize, Serialize};
 
-use crate::domains::{DomainConfig, check};
+use crate::domains::DomainConfig;
 use crate::networks::NetworkKind;
 use crate::policies::q_lambda::QLambdaConfig;
-use crate::{Error, Result};
+
+mod load;
+mod validate;
 
 /// How the basis policies of an experiment are made (`learner train-basis`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -77,21 +81,6 @@ impl Default for TrpoBasisConfig {
             exploring_starts: 0.3,
             seed: 0,
         }
-    }
-}
-
-impl TrpoBasisConfig {
-    fn validate(&self, key: &str) -> Result<()> {
-        for (name, v) in [
-            ("iterations", self.iterations),
-            ("batch_size", self.batch_size),
-        ] {
-            if v == 0 {
-                return Err(Error::invalid(format!("{key}.{name}"), "must be positive"));
-            }
-        }
-        check::positive(key, "step_size", self.step_size)?;
-        check::probability(key, "exploring_starts", self.exploring_starts)
     }
 }
 
@@ -280,7 +269,7 @@ pub struct ExperimentConfig {
 }
 
 /// Fixed composition baselines evaluated next to a meta-policy run: the `[compare]`
-/// section (see `common::composition`).
+/// section (see `metapolicy_common::composition`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CompareConfig {
@@ -302,172 +291,4 @@ impl Default for CompareConfig {
             ucb_episodes: 300,
         }
     }
-}
-
-impl ExperimentConfig {
-    /// Parses TOML text; `path` names the source in errors.
-    pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
-        let cfg: ExperimentConfig = toml::from_str(text).map_err(|e| Error::Config {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        cfg.validate().map_err(|e| Error::Config {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        Ok(cfg)
-    }
-
-    pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| Error::io(format!("reading config {}", path.display()), e))?;
-        Self::from_toml(&text, path)
-    }
-
-    pub fn validate(&self) -> Result<()> {
-        self.domain.validate()?;
-        self.basis.q_lambda.validate("basis.q_lambda")?;
-        self.basis.trpo.validate("basis.trpo")?;
-        if self.basis.kind == BasisKind::Trpo && matches!(self.domain, DomainConfig::Hybrid(_)) {
-            return Err(Error::invalid(
-                "basis.kind",
-                "\"trpo\" is for the car domains; Hybrid Control's basis policies are the LQR gains of its models",
-            ));
-        }
-        if self.basis.evaluation_episodes == 0 {
-            return Err(Error::invalid(
-                "basis.evaluation_episodes",
-                "must be positive",
-            ));
-        }
-        self.validate_training()
-    }
-
-    fn validate_training(&self) -> Result<()> {
-        let t = &self.train;
-        let counts = [
-            ("train.iterations", t.iterations),
-            ("train.batch_size", t.batch_size),
-            ("train.gru_hidden", t.gru_hidden),
-            ("train.checkpoint_every", t.checkpoint_every),
-            ("trpo.cg_iterations", self.trpo.cg_iterations),
-            ("trpo.max_backtracks", self.trpo.max_backtracks),
-        ];
-        for (key, v) in counts {
-            if v == 0 {
-                return Err(Error::invalid(key, "must be positive"));
-            }
-        }
-        if t.hidden_sizes.is_empty() || t.hidden_sizes.contains(&0) {
-            return Err(Error::invalid(
-                "train.hidden_sizes",
-                format!("needs positive layer sizes, got {:?}", t.hidden_sizes),
-            ));
-        }
-        if t.local_workers > 256 {
-            return Err(Error::invalid(
-                "train.local_workers",
-                format!("at most 256, got {}", t.local_workers),
-            ));
-        }
-        for (key, v) in [
-            ("train.discount", t.discount),
-            ("train.gae_lambda", t.gae_lambda),
-            ("trpo.backtrack_ratio", self.trpo.backtrack_ratio),
-        ] {
-            if !(0.0..=1.0).contains(&v) {
-                return Err(Error::invalid(key, format!("must lie in [0, 1], got {v}")));
-            }
-        }
-        if !(self.trpo.step_size.is_finite() && self.trpo.step_size > 0.0) {
-            return Err(Error::invalid(
-                "trpo.step_size",
-                format!("must be positive, got {}", self.trpo.step_size),
-            ));
-        }
-        if !(self.trpo.cg_damping.is_finite() && self.trpo.cg_damping >= 0.0) {
-            return Err(Error::invalid(
-                "trpo.cg_damping",
-                format!("must be >= 0, got {}", self.trpo.cg_damping),
-            ));
-        }
-        if let Some(addr) = &self.service.listen
-            && addr.parse::<std::net::SocketAddr>().is_err()
-        {
-            return Err(Error::invalid(
-                "service.listen",
-                format!("`{addr}` is not an address like 127.0.0.1:50051"),
-            ));
-        }
-        if !(self.service.episode_timeout_seconds.is_finite()
-            && self.service.episode_timeout_seconds > 0.0)
-        {
-            return Err(Error::invalid(
-                "service.episode_timeout_seconds",
-                "must be positive",
-            ));
-        }
-        if self.service.max_workers == 0 || self.service.max_workers > 10_000 {
-            return Err(Error::invalid(
-                "service.max_workers",
-                format!(
-                    "must be between 1 and 10000, got {}",
-                    self.service.max_workers
-                ),
-            ));
-        }
-        if !(self.service.heartbeat_seconds.is_finite()
-            && (0.01..=3600.0).contains(&self.service.heartbeat_seconds))
-        {
-            return Err(Error::invalid(
-                "service.heartbeat_seconds",
-                format!(
-                    "must be between 0.01 and 3600, got {}",
-                    self.service.heartbeat_seconds
-                ),
-            ));
-        }
-        if !t.initial_log_std.is_finite() {
-            return Err(Error::invalid("train.initial_log_std", "must be finite"));
-        }
-        if t.network == NetworkKind::Gru
-            && t.policy == PolicyKind::New
-            && matches!(self.domain, DomainConfig::Hybrid(_))
-        {
-            return Err(Error::invalid(
-                "train.network",
-                "a GRU over continuous actions is not available; use \"mlp\" for a new Hybrid Control policy",
-            ));
-        }
-        Ok(())
-    }
-
-    /// The config as TOML, with every default written out (the run's resolved config).
-    pub fn to_toml(&self) -> String {
-        toml::to_string_pretty(self).expect("configs serialise to TOML")
-    }
-}
-
-/// Writes `bytes` to `path` so that a reader sees the old file or the new one, never a
-/// torn one: write a temp file beside it, fsync, rename.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let io = |what: &str, e| Error::io(format!("{what} {}", path.display()), e);
-    let mut file = std::fs::File::create(&tmp).map_err(|e| io("creating a temp file for", e))?;
-    file.write_all(bytes).map_err(|e| io("writing", e))?;
-    file.sync_all().map_err(|e| io("syncing", e))?;
-    drop(file);
-    std::fs::rename(&tmp, path).map_err(|e| io("renaming into place", e))?;
-    if let Ok(d) = std::fs::File::open(dir) {
-        let _ = d.sync_all();
-    }
-    Ok(())
 }

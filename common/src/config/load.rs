@@ -1,0 +1,104 @@
+//! Reading a config: parse the TOML, check every value, and make every path in it
+//! absolute, so that nothing downstream of `load` sees a relative path.
+
+use std::path::{Path, PathBuf};
+
+use super::ExperimentConfig;
+use crate::{Error, Result};
+
+impl ExperimentConfig {
+    /// Parses TOML text; `path` names the source in errors.
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
+        let cfg: ExperimentConfig = toml::from_str(text).map_err(|e| Error::Config {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        cfg.validate().map_err(|e| Error::Config {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Ok(cfg)
+    }
+
+    /// Reads, checks and resolves a config file: every relative path in it
+    /// (`basis.files`, `basis.from`, `service.tls.*`) is made absolute against the
+    /// file's directory, and `run.dir` and `run.basis_cache` against the current
+    /// directory, their defaults (`runs/<file stem>-seed<seed>`, `runs/basis-cache`)
+    /// filled in. Nothing downstream sees a relative path.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::io(format!("reading config {}", path.display()), e))?;
+        let mut cfg = Self::from_toml(&text, path)?;
+        cfg.resolve_paths(path).map_err(|e| Error::Config {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Ok(cfg)
+    }
+
+    /// Makes every path of a config read from `path` absolute (see [`Self::load`]).
+    pub fn resolve_paths(&mut self, path: &Path) -> Result<()> {
+        let here = |p: &Path, key: &str| -> Result<PathBuf> {
+            if p.as_os_str().is_empty() {
+                return Err(Error::invalid(key, "must not be empty"));
+            }
+            std::path::absolute(p).map_err(|e| Error::io(format!("resolving `{key}`"), e))
+        };
+        let config_dir = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => here(p, "the config's directory")?,
+            _ => here(Path::new("."), "the current directory")?,
+        };
+        let beside = |p: &Path, key: &str| -> Result<PathBuf> {
+            if p.as_os_str().is_empty() {
+                return Err(Error::invalid(key, "must not be empty"));
+            }
+            Ok(config_dir.join(p))
+        };
+        for f in &mut self.basis.files {
+            *f = beside(f, "basis.files")?;
+        }
+        if let Some(from) = &mut self.basis.from {
+            *from = beside(from, "basis.from")?;
+        }
+        if let Some(tls) = &mut self.service.tls {
+            tls.cert = beside(&tls.cert, "service.tls.cert")?;
+            tls.key = beside(&tls.key, "service.tls.key")?;
+            if let Some(ca) = &mut tls.client_ca {
+                *ca = beside(ca, "service.tls.client_ca")?;
+            }
+        }
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "run".into());
+        let dir = match &self.run.dir {
+            Some(d) => d.clone(),
+            None => PathBuf::from("runs").join(format!("{stem}-seed{}", self.seed)),
+        };
+        self.run.dir = Some(here(&dir, "run.dir")?);
+        let cache = match &self.run.basis_cache {
+            Some(c) => c.clone(),
+            None => PathBuf::from("runs/basis-cache"),
+        };
+        self.run.basis_cache = Some(here(&cache, "run.basis_cache")?);
+        Ok(())
+    }
+
+    /// The run directory (set by [`Self::load`]).
+    pub fn run_dir(&self) -> &Path {
+        self.run.dir.as_deref().unwrap_or(Path::new("runs/run"))
+    }
+
+    /// Where basis policies are cached (set by [`Self::load`]).
+    pub fn basis_cache(&self) -> &Path {
+        self.run
+            .basis_cache
+            .as_deref()
+            .unwrap_or(Path::new("runs/basis-cache"))
+    }
+
+    /// The config as TOML, with every default written out (the run's resolved config).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("configs serialise to TOML")
+    }
+}

@@ -1,0 +1,141 @@
+//! The range of every config value; each error names its dotted key.
+
+use super::{BasisKind, ExperimentConfig, PolicyKind, TrpoBasisConfig};
+use crate::domains::{DomainConfig, check};
+use crate::networks::NetworkKind;
+use crate::{Error, Result};
+
+impl TrpoBasisConfig {
+    fn validate(&self, key: &str) -> Result<()> {
+        for (name, v) in [
+            ("iterations", self.iterations),
+            ("batch_size", self.batch_size),
+        ] {
+            if v == 0 {
+                return Err(Error::invalid(format!("{key}.{name}"), "must be positive"));
+            }
+        }
+        check::positive(key, "step_size", self.step_size)?;
+        check::probability(key, "exploring_starts", self.exploring_starts)
+    }
+}
+
+impl ExperimentConfig {
+    pub fn validate(&self) -> Result<()> {
+        self.domain.validate()?;
+        self.basis.q_lambda.validate("basis.q_lambda")?;
+        self.basis.trpo.validate("basis.trpo")?;
+        if self.basis.kind == BasisKind::Trpo && matches!(self.domain, DomainConfig::Hybrid(_)) {
+            return Err(Error::invalid(
+                "basis.kind",
+                "\"trpo\" is for the car domains; Hybrid Control's basis policies are the LQR gains of its models",
+            ));
+        }
+        if self.basis.evaluation_episodes == 0 {
+            return Err(Error::invalid(
+                "basis.evaluation_episodes",
+                "must be positive",
+            ));
+        }
+        self.validate_training()
+    }
+
+    fn validate_training(&self) -> Result<()> {
+        let t = &self.train;
+        let counts = [
+            ("train.iterations", t.iterations),
+            ("train.batch_size", t.batch_size),
+            ("train.gru_hidden", t.gru_hidden),
+            ("train.checkpoint_every", t.checkpoint_every),
+            ("trpo.cg_iterations", self.trpo.cg_iterations),
+            ("trpo.max_backtracks", self.trpo.max_backtracks),
+        ];
+        for (key, v) in counts {
+            if v == 0 {
+                return Err(Error::invalid(key, "must be positive"));
+            }
+        }
+        if t.hidden_sizes.is_empty() || t.hidden_sizes.contains(&0) {
+            return Err(Error::invalid(
+                "train.hidden_sizes",
+                format!("needs positive layer sizes, got {:?}", t.hidden_sizes),
+            ));
+        }
+        if t.local_workers > 256 {
+            return Err(Error::invalid(
+                "train.local_workers",
+                format!("at most 256, got {}", t.local_workers),
+            ));
+        }
+        for (key, v) in [
+            ("train.discount", t.discount),
+            ("train.gae_lambda", t.gae_lambda),
+            ("trpo.backtrack_ratio", self.trpo.backtrack_ratio),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(Error::invalid(key, format!("must lie in [0, 1], got {v}")));
+            }
+        }
+        if !(self.trpo.step_size.is_finite() && self.trpo.step_size > 0.0) {
+            return Err(Error::invalid(
+                "trpo.step_size",
+                format!("must be positive, got {}", self.trpo.step_size),
+            ));
+        }
+        if !(self.trpo.cg_damping.is_finite() && self.trpo.cg_damping >= 0.0) {
+            return Err(Error::invalid(
+                "trpo.cg_damping",
+                format!("must be >= 0, got {}", self.trpo.cg_damping),
+            ));
+        }
+        if let Some(addr) = &self.service.listen
+            && addr.parse::<std::net::SocketAddr>().is_err()
+        {
+            return Err(Error::invalid(
+                "service.listen",
+                format!("`{addr}` is not an address like 127.0.0.1:50051"),
+            ));
+        }
+        if !(self.service.episode_timeout_seconds.is_finite()
+            && self.service.episode_timeout_seconds > 0.0)
+        {
+            return Err(Error::invalid(
+                "service.episode_timeout_seconds",
+                "must be positive",
+            ));
+        }
+        if self.service.max_workers == 0 || self.service.max_workers > 10_000 {
+            return Err(Error::invalid(
+                "service.max_workers",
+                format!(
+                    "must be between 1 and 10000, got {}",
+                    self.service.max_workers
+                ),
+            ));
+        }
+        if !(self.service.heartbeat_seconds.is_finite()
+            && (0.01..=3600.0).contains(&self.service.heartbeat_seconds))
+        {
+            return Err(Error::invalid(
+                "service.heartbeat_seconds",
+                format!(
+                    "must be between 0.01 and 3600, got {}",
+                    self.service.heartbeat_seconds
+                ),
+            ));
+        }
+        if !t.initial_log_std.is_finite() {
+            return Err(Error::invalid("train.initial_log_std", "must be finite"));
+        }
+        if t.network == NetworkKind::Gru
+            && t.policy == PolicyKind::New
+            && matches!(self.domain, DomainConfig::Hybrid(_))
+        {
+            return Err(Error::invalid(
+                "train.network",
+                "a GRU over continuous actions is not available; use \"mlp\" for a new Hybrid Control policy",
+            ));
+        }
+        Ok(())
+    }
+}

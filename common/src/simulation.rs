@@ -1,0 +1,120 @@
+//! What a rollout worker simulates: an experiment's domain, its policy network and
+//! basis policies, built once from the config and the basis policy files. The
+//! learner's local workers and the remote `worker --connect` use this one type, so
+//! an episode is the same function of (weights, run seed, iteration, index)
+//! wherever it runs.
+
+use std::sync::Arc;
+
+use crate::config::{ExperimentConfig, PolicyKind};
+use crate::domains::Domain;
+use crate::networks::PolicyNetwork;
+use crate::policies::Policy;
+use crate::policies::file::PolicyFile;
+use crate::policies::network::Architecture;
+use crate::rollout::{Controller, Trajectory, rollout, training_episode_seed};
+use crate::{Error, Result};
+
+/// An experiment's simulation; [`Simulation::fork`] gives each rollout thread its own
+/// domain (policies and network are shared, read-only).
+pub struct Simulation {
+    domain: Box<dyn Domain>,
+    architecture: Architecture,
+    network: Arc<dyn PolicyNetwork>,
+    basis: Arc<Vec<Box<dyn Policy>>>,
+    policy: PolicyKind,
+    run_seed: u64,
+}
+
+impl Simulation {
+    /// Builds the simulation of `cfg` over the basis policies in `files` (none for a
+    /// new-policy experiment); each must fit the domain.
+    pub fn new(cfg: &ExperimentConfig, files: &[PolicyFile]) -> Result<Self> {
+        let domain = cfg.domain.build()?;
+        let basis: Vec<Box<dyn Policy>> = files
+            .iter()
+            .map(|f| {
+                let p = f.build()?;
+                p.fits(domain.as_ref())
+                    .map_err(|message| Error::PolicyMismatch {
+                        policy: format!("{} ({} policy)", f.name, f.policy.kind()),
+                        domain: domain.name().to_string(),
+                        message: message.to_string(),
+                    })?;
+                Ok(p)
+            })
+            .collect::<Result<_>>()?;
+        let architecture =
+            Architecture::for_experiment(cfg, domain.obs_dim(), domain.action_space(), basis.len());
+        Ok(Simulation {
+            network: Arc::from(architecture.build()),
+            architecture,
+            domain,
+            basis: Arc::new(basis),
+            policy: cfg.train.policy,
+            run_seed: cfg.seed,
+        })
+    }
+
+    /// The same simulation with a domain of its own, for another thread.
+    pub fn fork(&self) -> Simulation {
+        Simulation {
+            domain: self.domain.box_clone(),
+            architecture: self.architecture.clone(),
+            network: self.network.clone(),
+            basis: self.basis.clone(),
+            policy: self.policy,
+            run_seed: self.run_seed,
+        }
+    }
+
+    /// Training episode `episode` of `iteration` with the weights `params`.
+    pub fn training_episode(
+        &mut self,
+        params: &[f64],
+        iteration: u64,
+        episode: u64,
+    ) -> Result<Trajectory> {
+        let seed = training_episode_seed(self.run_seed, iteration, episode);
+        self.episode(params, seed)
+    }
+
+    /// One episode from `seed` with the weights `params`.
+    pub fn episode(&mut self, params: &[f64], seed: u64) -> Result<Trajectory> {
+        let controller = match self.policy {
+            PolicyKind::Meta => Controller::Meta { basis: &self.basis },
+            PolicyKind::New => Controller::Direct,
+        };
+        rollout(
+            self.domain.as_mut(),
+            self.network.as_ref(),
+            params,
+            &controller,
+            seed,
+        )
+    }
+
+    /// What the network's choices mean in this experiment.
+    pub fn controller(&self) -> Controller<'_> {
+        match self.policy {
+            PolicyKind::Meta => Controller::Meta { basis: &self.basis },
+            PolicyKind::New => Controller::Direct,
+        }
+    }
+
+    pub fn domain(&self) -> &dyn Domain {
+        self.domain.as_ref()
+    }
+
+    pub fn architecture(&self) -> &Architecture {
+        &self.architecture
+    }
+
+    pub fn network(&self) -> &dyn PolicyNetwork {
+        self.network.as_ref()
+    }
+
+    pub fn basis(&self) -> &[Box<dyn Policy>] {
+        &self.basis
+    }
+}

@@ -1,0 +1,83 @@
+//! The basis cache: `<cache>/<hash of the domain and basis config>/` holds the
+//! policy files a recipe made, their index (`policies.txt`), the key they were made
+//! for (`key.toml`) and how they measured (`summary.json`). Every seed of an
+//! experiment shares one entry, and runs started together wait for the one that is
+//! making it (a file lock) instead of making it twice.
+
+use std::path::Path;
+
+use metapolicy_common::config::{BasisConfig, ExperimentConfig};
+use metapolicy_common::domains::DomainConfig;
+use metapolicy_common::files::write_atomically;
+use metapolicy_common::policies::file::PolicyFile;
+use serde::Serialize;
+use tracing::info;
+
+use crate::error::{Error, Result};
+use crate::run::BasisPolicies;
+
+/// The basis policies of `cfg`: from the cache when an earlier run made them with the
+/// same domain and basis config, else made now and stored there.
+pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<BasisPolicies> {
+    // The run seed is not part of the key: basis training depends on the basis seed
+    // alone, so every meta-policy seed shares one set of basis policies.
+    #[derive(Serialize)]
+    struct Key<'a> {
+        domain: &'a DomainConfig,
+        basis: &'a BasisConfig,
+    }
+    // Distractors are not trained: the same trained policies serve every count.
+    let basis = BasisConfig {
+        distractors: 0,
+        ..cfg.basis.clone()
+    };
+    let text = toml::to_string(&Key {
+        domain: &cfg.domain,
+        basis: &basis,
+    })
+    .map_err(|e| Error::parse("encoding the basis cache key", e))?;
+    let dir = cache.join(format!("{:016x}", fnv1a(text.as_bytes())));
+    let index = dir.join("policies.txt");
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| Error::io(format!("creating basis cache {}", dir.display()), e))?;
+    let lock_path = dir.join(".lock");
+    let lock = std::fs::File::create(&lock_path)
+        .map_err(|e| Error::io(format!("creating {}", lock_path.display()), e))?;
+    let locking = |e| Error::io(format!("locking basis cache {}", dir.display()), e);
+    match lock.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            info!(dir = %dir.display(), "another run is making these basis policies: waiting for it");
+            lock.lock().map_err(locking)?;
+        }
+        Err(std::fs::TryLockError::Error(e)) => return Err(locking(e)),
+    }
+    let summary = Some(dir.join("summary.json"));
+    if let Ok(names) = std::fs::read_to_string(&index) {
+        let files: metapolicy_common::Result<Vec<_>> = names
+            .lines()
+            .map(|n| PolicyFile::load(&dir.join(n)))
+            .collect();
+        if let Ok(files) = files {
+            info!(dir = %dir.display(), "loaded cached basis policies");
+            return Ok(BasisPolicies { files, summary });
+        }
+    }
+    info!(dir = %dir.display(), "training basis policies (not cached yet)");
+    let files = super::train::train_and_save(cfg, &dir)?;
+    std::fs::write(dir.join("key.toml"), text)
+        .map_err(|e| Error::io(format!("writing {}", dir.join("key.toml").display()), e))?;
+    let names: Vec<String> = files
+        .iter()
+        .map(|f| format!("{}.policy.json", f.name))
+        .collect();
+    write_atomically(&index, names.join("\n").as_bytes())?;
+    Ok(BasisPolicies { files, summary })
+}
+
+/// FNV-1a, 64 bits: a stable hash for cache keys (std's hasher is not stable).
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}

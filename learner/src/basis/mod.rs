@@ -1,0 +1,58 @@
+//! The basis policies of a meta-policy experiment, obtained in one of three ways:
+//!
+//! - `[basis] files = [...]`: policy files given by the user;
+//! - `[basis] from = "other.toml"`: the basis policies of another experiment (e.g. the
+//!   same policies under another reward shaping);
+//! - otherwise the experiment's own: from the basis cache ([`cache`]), or made now by
+//!   the domain's recipe ([`train`]) and stored there.
+//!
+//! `basis.distractors` random policies are appended after them.
+
+pub mod cache;
+pub mod train;
+mod trainers;
+
+use metapolicy_common::config::{ExperimentConfig, PolicyKind};
+use metapolicy_common::policies::file::{PolicyFile, PolicyParameters};
+use metapolicy_common::policies::random::RandomParameters;
+
+use crate::error::{Context, Result};
+use crate::run::BasisPolicies;
+
+/// The basis policies of `cfg` (none for a new-policy experiment), made and cached on
+/// a miss.
+pub fn obtain(cfg: &ExperimentConfig) -> Result<BasisPolicies> {
+    if cfg.train.policy != PolicyKind::Meta {
+        return Ok(BasisPolicies::default());
+    }
+    let mut set = if let Some(other) = &cfg.basis.from {
+        let source = ExperimentConfig::load(other)
+            .context(|| format!("basis.from = {}", other.display()))?;
+        cache::load_or_train(&source, cfg.basis_cache())?
+    } else if cfg.basis.files.is_empty() {
+        cache::load_or_train(cfg, cfg.basis_cache())?
+    } else {
+        let files = cfg
+            .basis
+            .files
+            .iter()
+            .map(|f| PolicyFile::load(f))
+            .collect::<metapolicy_common::Result<_>>()?;
+        BasisPolicies {
+            files,
+            summary: None,
+        }
+    };
+    if cfg.basis.distractors > 0 {
+        let domain = cfg.domain.build()?;
+        for k in 0..cfg.basis.distractors {
+            set.files.push(PolicyFile::new(
+                format!("random-{k}"),
+                domain.obs_dim(),
+                domain.action_space().clone(),
+                PolicyParameters::Random(RandomParameters {}),
+            ));
+        }
+    }
+    Ok(set)
+}

@@ -1,0 +1,104 @@
+//! `learner report --config configs/paper/all.toml [--quick] [--out DIR]`: runs the
+//! paper's experiments over several seeds and writes a self-contained report
+//! (`report.md` with SVG plots, and `report.json`) that puts this system's numbers
+//! next to the paper's and gives each claim a verdict.
+//!
+//! - [`suite`]: the suite file: experiments, seeds, and each section's experiments
+//!   and paper numbers;
+//! - [`plan`]: the runs, reused or carried out `--jobs` at once;
+//! - [`stats`]: the statistics every table uses (with their definitions);
+//! - [`render`]: the report being written, and its files;
+//! - `sections/`: one file per section family.
+//!
+//! Runs already finished with the same config are reused, so a stopped report
+//! continues where it was.
+
+pub mod plan;
+pub mod render;
+mod sections;
+pub mod stats;
+pub mod suite;
+
+use std::path::Path;
+use std::time::Instant;
+
+use tracing::info;
+
+use self::render::{DEFINITIONS, Report, ReportHeader};
+use self::sections::Results;
+use self::stats::RunResult;
+use self::suite::Suite;
+use crate::basis::train::BasisSummary;
+use crate::error::{Error, Result};
+use crate::run::progress::ProgressFile;
+use crate::run::summary::SummaryFile;
+use crate::stop::Stop;
+
+/// How `learner report` runs the suite.
+#[derive(Clone, Debug, Default)]
+pub struct ReportOptions {
+    /// Fewer seeds and iterations (the suite's `[quick]`), for CI.
+    pub quick: bool,
+    /// Runs at once. Each TRPO update is single-threaded, so one run per core keeps
+    /// every core busy; results do not depend on it (every run is deterministic).
+    pub jobs: usize,
+    /// Serve remote workers on this address from the runs of the first job slot,
+    /// one run after another; workers reconnect from one run to the next.
+    pub listen: Option<String>,
+}
+
+/// Runs the suite at `suite_path` and writes the report into `out`.
+pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) -> Result<()> {
+    let started = Instant::now();
+    let suite = Suite::load(suite_path)?;
+    let seeds = if options.quick {
+        suite.quick.seeds
+    } else {
+        suite.seeds
+    };
+    std::fs::create_dir_all(out)
+        .map_err(|e| Error::io(format!("creating {}", out.display()), e))?;
+    let plan = plan::plan(&suite, suite_path, options.quick, out)?;
+    let jobs = options.jobs.max(1);
+    let made = plan::execute(&plan, jobs, options.listen.as_deref(), stop)?;
+
+    let mut results = Results(
+        suite
+            .experiment
+            .iter()
+            .map(|e| (e.name.clone(), Vec::new()))
+            .collect(),
+    );
+    let (mut rollout_seconds, mut update_seconds) = (0.0, 0.0);
+    for r in &plan {
+        let summary = SummaryFile::in_dir(r.dir()).read()?;
+        rollout_seconds += summary.rollout_seconds;
+        update_seconds += summary.update_seconds;
+        let basis_summary = r.dir().join("basis_summary.json");
+        results.0[r.experiment].1.push(RunResult {
+            seed: r.seed,
+            summary,
+            progress: ProgressFile::in_dir(r.dir()).read()?,
+            basis: BasisSummary::read(&basis_summary).ok(),
+        });
+    }
+    // Experiments `--quick` skipped.
+    results.0.retain(|(_, runs)| !runs.is_empty());
+    let header = ReportHeader {
+        quick: options.quick,
+        seeds,
+        seconds: started.elapsed().as_secs_f64(),
+        rollout_seconds,
+        update_seconds,
+        jobs,
+        made,
+        reused: plan.len() - made,
+    };
+    let mut report = Report::new(out);
+    report.md.push_str(&header.markdown());
+    report.md.push_str(DEFINITIONS);
+    sections::write_all(&mut report, &suite, &results)?;
+    report.write(header)?;
+    info!(report = %out.join("report.md").display(), seconds = header.seconds, "report written");
+    Ok(())
+}

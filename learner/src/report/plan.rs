@@ -1,0 +1,168 @@
+//! Which runs a report needs and how they are carried out: every (experiment, seed)
+//! of the suite becomes an [`Experiment`] in memory with its own run directory; runs
+//! an earlier report finished with the same config are reused; the rest run
+//! `--jobs` at once (each TRPO update is single-threaded), their basis policies made
+//! first, one experiment at a time.
+
+use std::collections::HashSet;
+use std::path::Path;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use metapolicy_common::config::ExperimentConfig;
+use tracing::info;
+
+use super::suite::Suite;
+use crate::error::{Context, Error, Result};
+use crate::experiment::Experiment;
+use crate::run::summary::SummaryFile;
+use crate::run::{Resume, RunOptions};
+use crate::stop::Stop;
+
+/// One (experiment, seed) of the suite.
+pub struct PlannedRun {
+    /// Index into the suite's experiments.
+    pub experiment: usize,
+    pub seed: u64,
+    pub name: String,
+    pub run: Experiment,
+    /// Whether an earlier report finished this run with the same config.
+    pub reusable: bool,
+}
+
+impl PlannedRun {
+    pub fn dir(&self) -> &Path {
+        self.run.config.run_dir()
+    }
+}
+
+/// Every run of `suite` (`quick`: its quick experiments, fewer iterations), with run
+/// directories under `out/runs/`.
+pub fn plan(suite: &Suite, suite_path: &Path, quick: bool, out: &Path) -> Result<Vec<PlannedRun>> {
+    let seeds = if quick {
+        suite.quick.seeds
+    } else {
+        suite.seeds
+    };
+    let base = suite_path.parent().unwrap_or(Path::new("."));
+    let mut plan = Vec::new();
+    for (experiment, e) in suite.experiment.iter().enumerate() {
+        if quick && !e.quick {
+            continue;
+        }
+        let source =
+            Experiment::load(&base.join(&e.config)).context(|| format!("experiment {}", e.name))?;
+        for seed in 0..seeds {
+            let mut cfg = source.config.clone();
+            cfg.seed = seed;
+            if quick {
+                let scaled = (cfg.train.iterations as f64 * suite.quick.iterations_scale).round();
+                cfg.train.iterations = (scaled as usize).max(5);
+            }
+            let run_dir = out.join("runs").join(&e.name).join(format!("seed-{seed}"));
+            cfg.run.dir = Some(
+                std::path::absolute(&run_dir)
+                    .map_err(|err| Error::io(format!("resolving {}", run_dir.display()), err))?,
+            );
+            let resolved = cfg.to_toml();
+            // A run that served remote workers recorded the address; that does not
+            // change its results, so it is not part of the comparison.
+            let reusable =
+                ExperimentConfig::load(&run_dir.join("config.toml")).is_ok_and(|mut done| {
+                    done.service.listen = cfg.service.listen.clone();
+                    done.to_toml() == resolved
+                }) && SummaryFile::in_dir(&run_dir).exists();
+            plan.push(PlannedRun {
+                experiment,
+                seed,
+                name: e.name.clone(),
+                run: Experiment::derived(format!("{}-seed-{seed}", e.name), cfg)?,
+                reusable,
+            });
+        }
+    }
+    Ok(plan)
+}
+
+/// Runs the runs that are not reusable, `jobs` at once; the first job slot serves
+/// remote workers on `listen`. The first failure stops the others and is returned.
+pub fn execute(
+    plan: &[PlannedRun],
+    jobs: usize,
+    listen: Option<&str>,
+    stop: &Stop,
+) -> Result<usize> {
+    let pending: Vec<&PlannedRun> = plan.iter().filter(|r| !r.reusable).collect();
+    // Basis policies first, one experiment at a time: runs of one basis set share a
+    // cache entry, and making it twice at once would race on its files.
+    let mut basis = std::collections::HashMap::new();
+    let mut prepared = HashSet::new();
+    for r in &pending {
+        if prepared.insert(r.experiment) {
+            info!(experiment = %r.name, "basis policies");
+            let set = crate::basis::obtain(&r.run.config)
+                .context(|| format!("basis policies of experiment {}", r.name))?;
+            basis.insert(r.experiment, set);
+        }
+    }
+    let next = AtomicUsize::new(0);
+    let failure: Mutex<Option<Error>> = Mutex::new(None);
+    std::thread::scope(|s| {
+        for slot in 0..jobs.min(pending.len().max(1)) {
+            let (next, failure, pending, basis) = (&next, &failure, &pending, &basis);
+            let listen = if slot == 0 { listen } else { None };
+            s.spawn(move || {
+                loop {
+                    let k = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(r) = pending.get(k) else { break };
+                    if stop.requested() {
+                        break;
+                    }
+                    info!(experiment = %r.name, seed = r.seed, "running");
+                    let outcome = run_one(r, &basis[&r.experiment], listen, stop);
+                    if let Err(e) = outcome {
+                        // The first failure is the report's error; the others stop.
+                        let mut first = failure.lock().unwrap_or_else(|p| p.into_inner());
+                        if first.is_none() {
+                            *first = Some(e);
+                        }
+                        stop.request();
+                        break;
+                    }
+                }
+            });
+        }
+    });
+    if let Some(e) = failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(e);
+    }
+    if stop.requested() {
+        return Err(Error::Stopped(
+            "stopped by a signal before every run finished; run the report again to continue"
+                .into(),
+        ));
+    }
+    Ok(pending.len())
+}
+
+fn run_one(
+    r: &PlannedRun,
+    basis: &crate::run::BasisPolicies,
+    listen: Option<&str>,
+    stop: &Stop,
+) -> Result<()> {
+    let what = || format!("experiment {} seed {}", r.name, r.seed);
+    let experiment = r.run.clone().listening_on(listen.map(String::from))?;
+    let options = RunOptions {
+        resume: Resume::No,
+        stop: stop.clone(),
+    };
+    let summary = crate::run::run(&experiment, basis, &options).context(what)?;
+    match summary.evaluation {
+        Some(_) => Ok(()),
+        None => Err(Error::Stopped(format!(
+            "stopped before {} finished",
+            what()
+        ))),
+    }
+}

@@ -1,0 +1,148 @@
+//! What a report is made of while it is written: the markdown, the claims with their
+//! verdicts, the machine-readable tables, and the figures beside them; and how the
+//! finished report is laid out in `report.md` and `report.json`.
+
+use std::path::{Path, PathBuf};
+
+use metapolicy_common::files::write_atomically;
+use serde::Serialize;
+use serde_json::{Value, json};
+
+use super::stats::RunResult;
+use crate::error::{Error, Result};
+use crate::plots::SeedCurve;
+
+/// A claim of the paper and what we measured.
+#[derive(Debug, Serialize)]
+pub struct Verdict {
+    pub claim: String,
+    /// `None` when the runs cannot decide it.
+    pub holds: Option<bool>,
+    pub measured: String,
+}
+
+/// The report being written.
+pub struct Report {
+    pub md: String,
+    pub verdicts: Vec<Verdict>,
+    pub tables: serde_json::Map<String, Value>,
+    out: PathBuf,
+}
+
+impl Report {
+    pub fn new(out: &Path) -> Report {
+        Report {
+            md: String::new(),
+            verdicts: Vec::new(),
+            tables: serde_json::Map::new(),
+            out: out.to_path_buf(),
+        }
+    }
+
+    /// Records a claim's verdict.
+    pub fn verdict(&mut self, claim: impl Into<String>, holds: Option<bool>, measured: String) {
+        self.verdicts.push(Verdict {
+            claim: claim.into(),
+            holds,
+            measured,
+        });
+    }
+
+    pub fn table(&mut self, name: impl Into<String>, value: Value) {
+        self.tables.insert(name.into(), value);
+    }
+
+    /// Writes a figure beside the report.
+    pub fn figure(&self, file: &str, svg: &str) -> Result<()> {
+        write_atomically(&self.out.join(file), svg.as_bytes())?;
+        Ok(())
+    }
+
+    /// Whether a file (e.g. a run's switching map) exists beside the report.
+    pub fn has_file(&self, file: &str) -> bool {
+        self.out.join(file).exists()
+    }
+
+    /// Appends the claims table, then writes `report.md` and `report.json`.
+    pub fn write(mut self, header: ReportHeader) -> Result<()> {
+        self.md
+            .push_str("## Claims\n\n| claim | verdict | measured |\n|---|---|---|\n");
+        for v in &self.verdicts {
+            let verdict = match v.holds {
+                Some(true) => "holds",
+                Some(false) => "**does not hold**",
+                None => "not measured",
+            };
+            self.md
+                .push_str(&format!("| {} | {verdict} | {} |\n", v.claim, v.measured));
+        }
+        write_atomically(&self.out.join("report.md"), self.md.as_bytes())?;
+        let json = json!({
+            "quick": header.quick,
+            "seeds": header.seeds,
+            "seconds": header.seconds,
+            "rollout_seconds": header.rollout_seconds,
+            "update_seconds": header.update_seconds,
+            "tables": self.tables,
+            "claims": self.verdicts,
+        });
+        let text = serde_json::to_string_pretty(&json)
+            .map_err(|e| Error::parse("encoding report.json", e))?;
+        write_atomically(&self.out.join("report.json"), text.as_bytes())?;
+        Ok(())
+    }
+}
+
+/// What the report's header says about the invocation.
+#[derive(Clone, Copy, Debug)]
+pub struct ReportHeader {
+    pub quick: bool,
+    pub seeds: u64,
+    pub seconds: f64,
+    pub rollout_seconds: f64,
+    pub update_seconds: f64,
+    pub jobs: usize,
+    pub made: usize,
+    pub reused: usize,
+}
+
+impl ReportHeader {
+    pub fn markdown(&self) -> String {
+        format!(
+            "# metapolicy: the paper's experiments, re-run\n\n{} mode, {} seed(s) per experiment; this invocation made {} run(s) and reused {} finished ones in {:.0} s wall clock, {} run(s) at once. Summed over all runs (reused ones included): {:.0} s of rollouts and {:.0} s of TRPO updates; the rest is basis training and evaluation.\n\n",
+            if self.quick { "Quick" } else { "Full" },
+            self.seeds,
+            self.made,
+            self.reused,
+            self.seconds,
+            self.jobs,
+            self.rollout_seconds,
+            self.update_seconds
+        )
+    }
+}
+
+/// The definitions every table uses.
+pub const DEFINITIONS: &str = "## Definitions (used for every method)\n\n\
+- **Return**: undiscounted return of an episode; a method's return is the mean over the 200 seeded evaluation episodes of its final policy (the same episodes for the meta-policy and the fixed baselines of a seed).\n\
+- **Iterations / env steps to reach R**: the first TRPO iteration whose training batch's average return is >= R, and the environment steps used up to and including it (the exploration it took).\n\
+- **Converged**: reached 90% of the way from the first iteration's batch return to the final level (mean batch return of the last 10 iterations).\n\
+- **±**: 95% confidence interval of the mean over seeds (Student's t); the bands in plots are the seeds' range.\n\n";
+
+/// Mean and range over seeds of the batch return per iteration.
+pub fn seed_curve(label: &str, runs: &[RunResult]) -> SeedCurve {
+    let len = runs.iter().map(|r| r.progress.len()).min().unwrap_or(0);
+    let points = (0..len)
+        .map(|k| {
+            let v: Vec<f64> = runs.iter().map(|r| r.progress[k].average_return).collect();
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            [k as f64 + 1.0, mean, lo, hi]
+        })
+        .collect();
+    SeedCurve {
+        label: label.into(),
+        points,
+    }
+}

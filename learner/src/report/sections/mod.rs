@@ -1,0 +1,85 @@
+//! The report's sections, one file per family, each driven by its entry in the suite
+//! file; an experiment that no section names gets a plain learning curve here.
+
+mod car_sd;
+mod noise;
+mod shaping;
+mod stitched;
+mod sweep;
+mod ucb;
+
+use std::fmt::Write as _;
+
+use super::render::{Report, seed_curve};
+use super::stats::{Estimate, RunResult};
+use super::suite::Suite;
+use crate::error::Result;
+use crate::plots::comparison_curves;
+
+/// Every finished run, by experiment, in the suite's order (experiments `--quick`
+/// skipped are absent).
+pub struct Results(pub Vec<(String, Vec<RunResult>)>);
+
+impl Results {
+    /// The runs of experiment `name`, if it ran.
+    pub fn get(&self, name: &str) -> Option<&[RunResult]> {
+        self.0
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, r)| r.as_slice())
+    }
+}
+
+/// Writes every section of `suite` that has runs, in the report's order.
+pub fn write_all(report: &mut Report, suite: &Suite, results: &Results) -> Result<()> {
+    if let Some(spec) = &suite.car_sd {
+        car_sd::write(report, spec, results)?;
+    }
+    for spec in &suite.sweep {
+        sweep::write(report, spec, results)?;
+    }
+    if let Some(spec) = &suite.noise {
+        noise::write(report, spec, results)?;
+    }
+    if let Some(spec) = &suite.shaping {
+        shaping::write(report, spec, results);
+    }
+    if let Some(spec) = &suite.ucb {
+        ucb::write(report, spec, results);
+    }
+    if let Some(spec) = &suite.stitched {
+        stitched::write(report, spec, results);
+    }
+    let named = suite.section_experiments();
+    for (name, runs) in results
+        .0
+        .iter()
+        .filter(|(n, _)| !named.contains(&n.as_str()))
+    {
+        generic(report, name, runs)?;
+    }
+    Ok(())
+}
+
+/// An experiment no section names: its learning curve and final return.
+fn generic(report: &mut Report, name: &str, runs: &[RunResult]) -> Result<()> {
+    let file = format!("{name}.svg");
+    report.figure(
+        &file,
+        &comparison_curves(
+            name,
+            "TRPO iteration",
+            "batch average return per episode",
+            &[seed_curve(name, runs)],
+            &[],
+        ),
+    )?;
+    let r: Vec<f64> = runs.iter().map(RunResult::final_return).collect();
+    let _ = writeln!(
+        report.md,
+        "## {name}\n\nFinal return {} over {} seeds.\n\n![{name}]({file})\n",
+        Estimate::of(&r).show(),
+        runs.len()
+    );
+    Ok(())
+}

@@ -1,0 +1,219 @@
+//! Sensing noise on Car-SD (paper Fig. 4): the meta-policy (GRU, MLP) against the
+//! new policy (GRU, MLP) at each noise magnitude, the basis policies each level had,
+//! and the paper's five statements about them.
+
+use std::fmt::Write as _;
+
+use metapolicy_common::evaluation::EvaluationSummary;
+use serde_json::json;
+
+use super::Results;
+use crate::error::Result;
+use crate::plots::comparison_curves;
+use crate::report::render::{Report, seed_curve};
+use crate::report::stats::{Estimate, RunResult};
+use crate::report::suite::{NoiseLevel, NoiseSection};
+
+pub fn write(report: &mut Report, spec: &NoiseSection, results: &Results) -> Result<()> {
+    // Levels: those that have all four methods, in the suite's order.
+    let levels: Vec<&NoiseLevel> = spec
+        .levels
+        .iter()
+        .filter(|l| l.methods().iter().all(|(_, _, e)| results.get(e).is_some()))
+        .collect();
+    if levels.is_empty() {
+        return Ok(());
+    }
+    let (at, new_iterations) = (spec.paper_meta_converged_at, spec.paper_new_iterations);
+    let window = (at.saturating_sub(9).max(1), at);
+    let _ = writeln!(
+        report.md,
+        "## Car-SD with sensing noise (paper Fig. 4)\n\n\
+With probability 0.5 a step's observation gets Gaussian noise whose standard deviation is the given share of each state dimension's half-range (x, y: 2 m; speed: 0.3 m/s; heading: pi rad); rewards and dynamics use the true state. \
+The basis policies are GRUs that TRPO trained on the noisy D1 and D2 maps (`basis.kind = \"trpo\"`). Batch 4,000 steps, step size 0.001, as in the paper. \
+The paper gives no numbers here, only that the meta-policy converges in ~{at} iterations while the new policy has not converged after {new_iterations}, that a memory-less (MLP) meta-policy converges faster than a GRU one, and that history-dependent policies gain as the noise grows. \
+Where our numbers differ, so does our setting: the paper does not say how its GRU basis policies were trained (ours: 100 TRPO iterations, step size 0.01, 30% exploring starts), how well two recurrent policies compose depends on their training seed (the basis table below), and a basis policy that is not acting follows the executed action. The new policies' Car-SD task is the SPEC's (9 actions, reward of SPEC 3.2), on which a TRPO MLP with 4,000-step batches can learn without the basis policies.\n\n\
+| noise | method | iterations | return (final policy) | success | converged at iteration | batch return, iterations {}-{} | batch return, last 10 iterations |\n|---|---|---|---|---|---|---|---|",
+        window.0, window.1
+    );
+    struct Row {
+        final_return: Estimate,
+        success: Estimate,
+        converged: Estimate,
+        at_50: Estimate,
+        last_10: Estimate,
+    }
+    let mut rows: Vec<Vec<Row>> = Vec::new();
+    let mut plots = Vec::new();
+    for level in &levels {
+        let pct = level.percent;
+        let mut curves = Vec::new();
+        let mut level_rows = Vec::new();
+        for (method, label, experiment) in level.methods() {
+            let runs = results.get(experiment).unwrap_or_default();
+            let e = |f: &dyn Fn(&RunResult) -> f64| {
+                Estimate::of(&runs.iter().map(f).collect::<Vec<_>>())
+            };
+            let row = Row {
+                final_return: e(&RunResult::final_return),
+                success: e(&RunResult::final_success),
+                converged: e(&|r| r.converged_at().unwrap_or(f64::NAN)),
+                at_50: e(&|r| r.batch_return_over(window.0, window.1)),
+                last_10: e(&RunResult::final_level),
+            };
+            let iterations = runs.iter().map(|r| r.progress.len()).max().unwrap_or(0);
+            let _ = writeln!(
+                report.md,
+                "| {pct}% | {label} | {iterations} | {} | {:.1}% | {} | {} | {} |",
+                row.final_return.show(),
+                100.0 * row.success.mean,
+                row.converged.show(),
+                row.at_50.show(),
+                row.last_10.show()
+            );
+            report.table(
+                format!("noise {pct}% {method}"),
+                json!({
+                    "final_return": row.final_return, "success": row.success,
+                    "converged_at": row.converged, "batch_return_41_50": row.at_50,
+                    "batch_return_last_10": row.last_10,
+                }),
+            );
+            curves.push(seed_curve(label, runs));
+            level_rows.push(row);
+        }
+        let file = format!("noise_{pct:02}.svg");
+        report.figure(
+            &file,
+            &comparison_curves(
+                &format!("Car-SD, sensing noise {pct}% of each half-range"),
+                "TRPO iteration (batch of 4,000 steps)",
+                "average return per episode (undiscounted)",
+                &curves,
+                &[],
+            ),
+        )?;
+        plots.push(format!("![noise {pct}%]({file})\n"));
+        rows.push(level_rows);
+    }
+    report.md.push('\n');
+    report.md.push_str(&plots.join("\n"));
+    // What the meta-policies had to work with: the GRU basis policies of each level.
+    report.md.push_str("\nThe basis policies of each level, over 200 seeded episodes (SPEC 3.2's conditions: each >= 90% on its own map, < 40% alone on the split task, >= 90% composed region by region):\n\n| noise | D1 policy: own map / split task | D2 policy: own map / split task | region-matched composition | conditions |\n|---|---|---|---|---|\n");
+    for level in &levels {
+        let pct = level.percent;
+        let Some(b) = results
+            .get(&level.meta_gru)
+            .and_then(|runs| runs.first())
+            .and_then(|r| r.basis.as_ref())
+        else {
+            continue;
+        };
+        let rate = |v: Option<&EvaluationSummary>| {
+            v.map_or("—".into(), |e| format!("{:.1}%", 100.0 * e.success_rate))
+        };
+        let policy = |k: usize| {
+            let p = b.policies.get(k);
+            format!(
+                "{} / {}",
+                rate(p.map(|p| &p.own_map)),
+                rate(p.and_then(|p| p.mixed_task.as_ref()))
+            )
+        };
+        let holds = b.all_hold();
+        let _ = writeln!(
+            report.md,
+            "| {pct}% | {} | {} | {} | {} |",
+            policy(0),
+            policy(1),
+            rate(b.region_matched_composition.as_ref()),
+            if holds { "hold" } else { "**do not all hold**" }
+        );
+    }
+    report.md.push('\n');
+    let (meta_gru, meta_mlp, new_gru, new_mlp) = (0, 1, 2, 3);
+    let show_levels = |f: &dyn Fn(&[Row]) -> String| {
+        levels
+            .iter()
+            .zip(&rows)
+            .map(|(level, r)| format!("{}%: {}", level.percent, f(r)))
+            .collect::<Vec<_>>()
+            .join("; ")
+    };
+
+    // 1. The meta-policy converges in about `at` iterations, to a policy that succeeds.
+    let fast = rows.iter().all(|r| {
+        [meta_gru, meta_mlp]
+            .iter()
+            .all(|&m| r[m].converged.mean <= spec.converged_by as f64 && r[m].success.mean >= 0.9)
+    });
+    report.verdict(
+        format!("Sensing noise: the meta-policy (GRU and MLP) converges in ~{at} iterations (converged at <= {}, final success >= 90%) at every magnitude", spec.converged_by),
+        Some(fast),
+        show_levels(&|r| {
+            format!(
+                "GRU at {:.0} ({:.0}%), MLP at {:.0} ({:.0}%)",
+                r[meta_gru].converged.mean,
+                100.0 * r[meta_gru].success.mean,
+                r[meta_mlp].converged.mean,
+                100.0 * r[meta_mlp].success.mean
+            )
+        }),
+    );
+    // 2. After many more iterations the new policy is still below the meta-policy at `at`.
+    let behind = rows.iter().all(|r| {
+        let meta_at_50 = r[meta_gru].at_50.mean.min(r[meta_mlp].at_50.mean);
+        r[new_gru].last_10.mean < meta_at_50 && r[new_mlp].last_10.mean < meta_at_50
+    });
+    report.verdict(
+        format!("Sensing noise: the new policy (GRU and MLP) after {new_iterations} iterations is still below the meta-policy after {at} (batch return of its last 10 iterations < the meta-policies' over iterations {}-{})", window.0, window.1),
+        Some(behind),
+        show_levels(&|r| {
+            format!(
+                "new {:.1} / {:.1} vs meta {:.1} / {:.1} (GRU / MLP)",
+                r[new_gru].last_10.mean,
+                r[new_mlp].last_10.mean,
+                r[meta_gru].at_50.mean,
+                r[meta_mlp].at_50.mean
+            )
+        }),
+    );
+    // 3. The paper's surprise: the memory-less meta-policy converges faster.
+    let mlp_faster = rows
+        .iter()
+        .all(|r| r[meta_mlp].converged.mean < r[meta_gru].converged.mean);
+    report.verdict(
+        "Sensing noise: a memory-less (MLP) meta-policy converges faster than a GRU one at every magnitude",
+        Some(mlp_faster),
+        show_levels(&|r| {
+            format!(
+                "MLP at {:.0} vs GRU at {:.0}",
+                r[meta_mlp].converged.mean, r[meta_gru].converged.mean
+            )
+        }),
+    );
+    // 4 and 5: what grows with the noise, from the smallest magnitude to the largest.
+    let (low, high) = (&rows[0], &rows[rows.len() - 1]);
+    let gru_gain = |r: &[Row]| r[new_gru].final_return.mean - r[new_mlp].final_return.mean;
+    report.verdict(
+        "Sensing noise: a history-dependent (GRU) new policy gains on a memory-less one as the noise grows (its return lead is larger, and positive, at the largest magnitude)",
+        (levels.len() > 1).then(|| gru_gain(high) > gru_gain(low) && gru_gain(high) > 0.0),
+        show_levels(&|r| format!("GRU - MLP return {:+.1}", gru_gain(r))),
+    );
+    let meta_lead = |r: &[Row]| {
+        r[meta_gru]
+            .final_return
+            .mean
+            .max(r[meta_mlp].final_return.mean)
+            - r[new_gru]
+                .final_return
+                .mean
+                .max(r[new_mlp].final_return.mean)
+    };
+    report.verdict(
+        "Sensing noise: the meta-policy's lead over the new policy grows with the noise (best meta minus best new return: larger at the largest magnitude than at the smallest, and positive there)",
+        (levels.len() > 1).then(|| meta_lead(high) > meta_lead(low) && meta_lead(high) > 0.0),
+        show_levels(&|r| format!("lead {:+.1}", meta_lead(r))),
+    );
+    Ok(())
+}

@@ -1,0 +1,47 @@
+//! UCB1 best-in-set with distractors (from a Car-Barrier meta-policy run's
+//! baselines): how many env steps before it settles on the viable policy.
+
+use std::fmt::Write as _;
+
+use super::Results;
+use crate::report::render::Report;
+use crate::report::stats::Estimate;
+use crate::report::suite::UcbSection;
+
+pub fn write(report: &mut Report, spec: &UcbSection, results: &Results) {
+    let Some(runs) = results.get(&spec.experiment) else {
+        return;
+    };
+    let settled: Vec<(f64, usize)> = runs
+        .iter()
+        .filter_map(|r| {
+            let u = &r.summary.baselines.as_ref()?.ucb;
+            Some((u.steps_to_settle? as f64, u.settled_on?))
+        })
+        .collect();
+    if settled.is_empty() {
+        return;
+    }
+    let steps = Estimate::of(&settled.iter().map(|s| s.0).collect::<Vec<_>>());
+    // The viable policy is the first basis policy; the distractors follow it.
+    let correct = settled.iter().filter(|s| s.1 == 0).count();
+    let d = spec.distractors;
+    let _ = writeln!(
+        report.md,
+        "## UCB1 best-in-set with {d} distractors (Car-Barrier)\n\nEach episode one policy acts throughout, chosen by UCB1; *settled* is the env steps before the first episode from which UCB1 plays the policy with the best mean return in >= 90% of the remaining episodes. It settled on the viable policy in {correct} of {} seeds, after {} env steps.\n",
+        settled.len(),
+        steps.show()
+    );
+    report.verdict(
+        format!(
+            "UCB1 best-in-set with {d} distractors applies the correct policy within ~{} steps (<= {})",
+            spec.paper_steps, spec.steps_bound
+        ),
+        Some(correct == settled.len() && steps.mean <= spec.steps_bound as f64),
+        format!(
+            "settled on the viable policy in {correct}/{} seeds after {:.0} steps on average",
+            settled.len(),
+            steps.mean
+        ),
+    );
+}

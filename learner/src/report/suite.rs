@@ -1,0 +1,252 @@
+//! The suite file (`configs/paper/all.toml`): which experiments to run over how many
+//! seeds, and what the report makes of them: each section names its experiments and
+//! carries the paper's numbers it is compared with. The section code knows no
+//! experiment by name; an experiment no section names gets a plain learning curve.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::error::{Error, Result};
+
+/// A suite of experiments and the report's sections over them.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Suite {
+    /// Seeds per experiment (0, 1, ...).
+    #[serde(default = "default_seeds")]
+    pub seeds: u64,
+    #[serde(default)]
+    pub quick: QuickMode,
+    pub experiment: Vec<SuiteExperiment>,
+    /// Car-SD: the meta-policy against the composition baselines and the new policy.
+    pub car_sd: Option<CarSdSection>,
+    /// Sweeps over the number of basis policies (distractors, controllers).
+    #[serde(default)]
+    pub sweep: Vec<SweepSection>,
+    pub noise: Option<NoiseSection>,
+    pub shaping: Option<ShapingSection>,
+    pub ucb: Option<UcbSection>,
+    pub stitched: Option<StitchedSection>,
+}
+
+fn default_seeds() -> u64 {
+    5
+}
+
+/// What `--quick` changes: fewer seeds and iterations (for CI).
+#[derive(Debug, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct QuickMode {
+    pub seeds: u64,
+    /// Each experiment's iterations are scaled by this (at least 5 remain).
+    pub iterations_scale: f64,
+}
+
+impl Default for QuickMode {
+    fn default() -> Self {
+        QuickMode {
+            seeds: 2,
+            iterations_scale: 0.3,
+        }
+    }
+}
+
+/// One experiment of the suite: a config file, relative to the suite file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SuiteExperiment {
+    pub name: String,
+    pub config: PathBuf,
+    /// Whether `--quick` runs it too (default true).
+    #[serde(default = "yes")]
+    pub quick: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// `[car_sd]`: paper Fig. 4.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CarSdSection {
+    /// The meta-policy experiment (with `[compare] baselines = true`).
+    pub meta: String,
+    /// The new policy trained from scratch.
+    pub new: Option<String>,
+    /// The claims' thresholds.
+    pub claims: CarSdClaims,
+    pub paper: CarSdPaper,
+}
+
+/// The paper's Car-SD returns (Fig. 4).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CarSdPaper {
+    pub best_basis: f64,
+    pub voting: f64,
+    pub transition_estimator: f64,
+    pub new: f64,
+    pub new_iterations: usize,
+    pub meta: f64,
+    pub meta_iterations: usize,
+}
+
+/// How the Car-SD claims are decided.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CarSdClaims {
+    /// The meta-policy's return over the next best composition's must be at least this.
+    pub min_ratio: f64,
+    /// The meta-policy must reach the new policy's final level with at least this
+    /// share less exploration (env steps).
+    pub exploration_saving: f64,
+}
+
+/// `[[sweep]]`: iterations to reach reward levels against the number of policies.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepSection {
+    pub title: String,
+    /// The figure's file name.
+    pub file: String,
+    /// What the sweep's x counts.
+    pub what: String,
+    /// Batch-return levels whose iterations-to-reach are compared.
+    pub levels: Vec<f64>,
+    pub converge_claim: String,
+    pub linear_claim: String,
+    pub points: Vec<SweepPoint>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepPoint {
+    pub x: u32,
+    pub experiment: String,
+}
+
+/// `[noise]`: sensing noise on Car-SD, four methods at each magnitude.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseSection {
+    /// The paper: the meta-policy converges in about this many iterations ...
+    pub paper_meta_converged_at: usize,
+    /// ... and the new policy has not after this many.
+    pub paper_new_iterations: usize,
+    /// "Converges in ~N iterations" holds when converged at or before this.
+    pub converged_by: usize,
+    pub levels: Vec<NoiseLevel>,
+}
+
+/// One noise magnitude's experiments.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseLevel {
+    /// Noise std as a percentage of each dimension's half-range.
+    pub percent: u32,
+    pub meta_gru: String,
+    pub meta_mlp: String,
+    pub new_gru: String,
+    pub new_mlp: String,
+}
+
+impl NoiseLevel {
+    /// The four methods, in the report's order, with their labels.
+    pub fn methods(&self) -> [(&'static str, &'static str, &str); 4] {
+        [
+            ("meta-gru", "meta-policy, GRU", &self.meta_gru),
+            ("meta-mlp", "meta-policy, MLP", &self.meta_mlp),
+            ("new-gru", "new policy, GRU", &self.new_gru),
+            ("new-mlp", "new policy, MLP", &self.new_mlp),
+        ]
+    }
+}
+
+/// `[shaping]`: meta vs new policy under each per-step cost.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShapingSection {
+    pub costs: Vec<ShapingCost>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShapingCost {
+    pub cost: String,
+    pub meta: String,
+    pub new: String,
+}
+
+/// `[ucb]`: UCB1 best-in-set, from a meta-policy experiment's baselines.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UcbSection {
+    pub experiment: String,
+    /// How many distractors that experiment has (for the title).
+    pub distractors: usize,
+    /// The paper: UCB1 applies the correct policy within about this many steps.
+    pub paper_steps: u64,
+    /// The claim holds when it settles within this many.
+    pub steps_bound: u64,
+}
+
+/// `[stitched]`: the switching maps of one run after several iterations.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StitchedSection {
+    pub experiment: String,
+    pub iterations: Vec<usize>,
+}
+
+impl Suite {
+    /// Reads and checks a suite: every experiment a section names is in the suite.
+    pub fn load(path: &Path) -> Result<Suite> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+        let suite: Suite = toml::from_str(&text)
+            .map_err(|e| Error::parse(format!("{} is not a suite", path.display()), e))?;
+        if suite.experiment.is_empty() {
+            return Err(Error::invalid(
+                path.display().to_string(),
+                "no [[experiment]]",
+            ));
+        }
+        for name in suite.section_experiments() {
+            if !suite.experiment.iter().any(|e| e.name == name) {
+                return Err(Error::invalid(
+                    path.display().to_string(),
+                    format!("a section names experiment `{name}`, which no [[experiment]] defines"),
+                ));
+            }
+        }
+        Ok(suite)
+    }
+
+    /// Every experiment some section names.
+    pub fn section_experiments(&self) -> Vec<&str> {
+        let mut names: Vec<&str> = Vec::new();
+        if let Some(c) = &self.car_sd {
+            names.push(&c.meta);
+            names.extend(c.new.as_deref());
+        }
+        for s in &self.sweep {
+            names.extend(s.points.iter().map(|p| p.experiment.as_str()));
+        }
+        if let Some(n) = &self.noise {
+            for l in &n.levels {
+                names.extend(l.methods().map(|(_, _, e)| e));
+            }
+        }
+        if let Some(s) = &self.shaping {
+            for c in &s.costs {
+                names.push(&c.meta);
+                names.push(&c.new);
+            }
+        }
+        names.extend(self.ucb.as_ref().map(|u| u.experiment.as_str()));
+        names.extend(self.stitched.as_ref().map(|s| s.experiment.as_str()));
+        names
+    }
+}

@@ -1,0 +1,66 @@
+//! The final evaluation of a run: the trained policy, acting as it was trained
+//! (sampling), over `FINAL_EVALUATION_EPISODES` fresh seeded episodes on every core,
+//! and the fixed composition baselines on the same episodes.
+
+use metapolicy_common::config::{ExperimentConfig, PolicyKind};
+use metapolicy_common::evaluation::{
+    EvaluationSummary, available_threads, evaluation_episode_seed, run_parallel,
+};
+use metapolicy_common::policies::EpisodeResult;
+use metapolicy_common::rollout::Trajectory;
+use metapolicy_common::seed::{self, stream};
+use metapolicy_common::simulation::Simulation;
+
+use crate::compare::{Baselines, evaluate_baselines};
+use crate::error::Result;
+
+/// Episodes of the final evaluation.
+pub const FINAL_EVALUATION_EPISODES: usize = 200;
+
+/// Rollouts drawn on a switching map.
+pub const MAP_ROLLOUTS: usize = 100;
+
+/// The policy `params` over the evaluation episodes; also returns the first
+/// `MAP_ROLLOUTS` trajectories, for the switching map (no second simulation).
+pub fn evaluate_policy(
+    cfg: &ExperimentConfig,
+    simulation: &Simulation,
+    params: &[f64],
+) -> Result<(EvaluationSummary, Vec<Trajectory>)> {
+    let base = seed::derive(cfg.seed, &[stream::EVALUATION]);
+    let trajectories = run_parallel(FINAL_EVALUATION_EPISODES, available_threads(), |i| {
+        simulation
+            .fork()
+            .episode(params, evaluation_episode_seed(base, i))
+    })?;
+    let results: Vec<EpisodeResult> = trajectories
+        .iter()
+        .map(|t| EpisodeResult {
+            undiscounted_return: t.undiscounted_return(),
+            steps: t.len(),
+            success: t.success,
+            terminated: t.terminated,
+        })
+        .collect();
+    let map = trajectories.into_iter().take(MAP_ROLLOUTS).collect();
+    Ok((EvaluationSummary::from_results(&results), map))
+}
+
+/// The composition baselines of a meta-policy run that asks for them (`[compare]`).
+pub fn baselines(
+    cfg: &ExperimentConfig,
+    simulation: &Simulation,
+    basis_names: &[String],
+) -> Result<Option<Baselines>> {
+    if !(cfg.compare.baselines && cfg.train.policy == PolicyKind::Meta) {
+        return Ok(None);
+    }
+    evaluate_baselines(
+        cfg,
+        simulation.domain(),
+        simulation.basis(),
+        basis_names,
+        FINAL_EVALUATION_EPISODES,
+    )
+    .map(Some)
+}

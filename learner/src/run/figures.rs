@@ -1,0 +1,91 @@
+//! A run's figures: `learning_curve.svg` from progress.csv, and switching maps (the
+//! active basis policy along rollouts of a meta-policy) at the end and at the
+//! iterations `train.map_at` names.
+
+use std::path::Path;
+
+use metapolicy_common::config::{ExperimentConfig, PolicyKind};
+use metapolicy_common::files::write_atomically;
+use metapolicy_common::rollout::Trajectory;
+
+use super::progress::ProgressFile;
+use crate::error::Result;
+use crate::plots::{CurvePoint, MapRollout, learning_curve, switching_map};
+
+/// Writes learning_curve.svg and, for a meta-policy, switching_map.svg.
+pub fn write_final(
+    cfg: &ExperimentConfig,
+    dir: &Path,
+    title: &str,
+    map: &[Trajectory],
+    basis_names: &[String],
+) -> Result<()> {
+    let points: Vec<CurvePoint> = ProgressFile::in_dir(dir)
+        .read()?
+        .iter()
+        .map(|r| CurvePoint {
+            iteration: r.iteration as f64,
+            average_return: r.average_return,
+            std_return: r.std_return,
+            success_rate: r.success_rate,
+        })
+        .collect();
+    write_atomically(
+        &dir.join("learning_curve.svg"),
+        learning_curve(&format!("{title}: learning curve"), &points).as_bytes(),
+    )?;
+    if cfg.train.policy == PolicyKind::Meta && !map.is_empty() {
+        let svg = switching_map_svg(
+            cfg,
+            &format!(
+                "{title}: active basis policy along {} rollouts of the final policy",
+                map.len()
+            ),
+            map,
+            basis_names,
+        );
+        write_atomically(&dir.join("switching_map.svg"), svg.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Writes `switching_map_it<iteration>.svg` (the paper's stitched figure).
+pub fn write_snapshot(
+    cfg: &ExperimentConfig,
+    dir: &Path,
+    title: &str,
+    iteration: usize,
+    map: &[Trajectory],
+    basis_names: &[String],
+) -> Result<()> {
+    let svg = switching_map_svg(
+        cfg,
+        &format!(
+            "{title}: active basis policy along {} rollouts after {iteration} iterations",
+            map.len()
+        ),
+        map,
+        basis_names,
+    );
+    write_atomically(
+        &dir.join(format!("switching_map_it{iteration}.svg")),
+        svg.as_bytes(),
+    )?;
+    Ok(())
+}
+
+fn switching_map_svg(
+    cfg: &ExperimentConfig,
+    title: &str,
+    map: &[Trajectory],
+    basis_names: &[String],
+) -> String {
+    let rollouts: Vec<MapRollout> = map
+        .iter()
+        .map(|t| MapRollout {
+            positions: t.positions.clone(),
+            choices: t.choices.clone(),
+        })
+        .collect();
+    switching_map(title, &cfg.domain.layout(), &rollouts, basis_names)
+}

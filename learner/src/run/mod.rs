@@ -1,0 +1,213 @@
+//! A run: one experiment trained to the end in one process (or several, resumed).
+//!
+//! 1. Write the resolved config into the run directory.
+//! 2. Build the simulation over the basis policies; start the rollout service (if
+//!    configured) and the local workers on the episode scheduler.
+//! 3. Train ([`training`]): per iteration a batch, GAE, a TRPO step, a progress row
+//!    ([`progress`]), a checkpoint every N iterations ([`checkpoint`]).
+//! 4. At the end: evaluate the final policy and the composition baselines
+//!    ([`evaluation`]), draw the figures ([`figures`]), write `policy.json` and
+//!    `summary.json` ([`summary`]).
+//!
+//! A resumed run continues from its checkpoint with the results of an uninterrupted
+//! one.
+
+pub mod checkpoint;
+pub mod evaluation;
+pub mod figures;
+pub mod progress;
+pub mod summary;
+pub mod training;
+mod workers;
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use metapolicy_common::config::PolicyKind;
+use metapolicy_common::files::write_atomically;
+use metapolicy_common::policies::file::{PolicyFile, PolicyParameters};
+use metapolicy_common::policies::network::NetworkParameters;
+use metapolicy_common::seed::{self, stream};
+use metapolicy_common::simulation::Simulation;
+use tracing::info;
+
+use self::checkpoint::{Checkpoint, CheckpointFile};
+use self::progress::ProgressFile;
+use self::summary::{RunSummary, SummaryFile};
+use self::training::LoopFiles;
+use self::workers::LocalWorkers;
+use crate::error::{Error, Result};
+use crate::experiment::Experiment;
+use crate::linear_baseline::LinearFeatureBaseline;
+use crate::scheduler::EpisodeScheduler;
+use crate::service::{self, Goodbye};
+use crate::stop::Stop;
+
+/// Whether a run starts afresh or continues from its checkpoint.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Resume {
+    /// Start from iteration 0 (overwriting progress.csv).
+    No,
+    /// Continue from the checkpoint; an error without one.
+    Yes,
+    /// Continue when there is a checkpoint, else start (for restarted containers).
+    IfPresent,
+}
+
+/// The basis policies a meta-policy run composes, in the order its choices index
+/// them (none for a new policy), and how they measured when this system made them.
+#[derive(Clone, Debug, Default)]
+pub struct BasisPolicies {
+    pub files: Vec<PolicyFile>,
+    /// Their `summary.json` (copied into the run directory).
+    pub summary: Option<PathBuf>,
+}
+
+impl BasisPolicies {
+    pub fn names(&self) -> Vec<String> {
+        self.files.iter().map(|f| f.name.clone()).collect()
+    }
+}
+
+/// How a run is carried out (what is not the experiment itself).
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub resume: Resume,
+    pub stop: Stop,
+}
+
+/// Runs (or continues) `experiment` over the basis policies `basis`.
+pub fn run(
+    experiment: &Experiment,
+    basis: &BasisPolicies,
+    options: &RunOptions,
+) -> Result<RunSummary> {
+    let cfg = &experiment.config;
+    let dir = cfg.run_dir();
+    std::fs::create_dir_all(dir.join("checkpoints"))
+        .map_err(|e| Error::io(format!("creating run directory {}", dir.display()), e))?;
+    write_atomically(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
+    // The run keeps how its basis policies measured (own map, split task,
+    // region-matched composition), for the report and for whoever reads it.
+    if let Some(summary) = basis.summary.as_ref().filter(|s| s.exists()) {
+        std::fs::copy(summary, dir.join("basis_summary.json"))
+            .map_err(|e| Error::io(format!("copying {}", summary.display()), e))?;
+    }
+    let simulation = Simulation::new(cfg, &basis.files)?;
+    let basis_names = basis.names();
+
+    let checkpoint = CheckpointFile::in_dir(dir);
+    let progress = ProgressFile::in_dir(dir);
+    let resume = match options.resume {
+        Resume::No => false,
+        Resume::Yes => true,
+        Resume::IfPresent => checkpoint.exists(),
+    };
+    let mut state = if resume {
+        let c = checkpoint.load(simulation.network().parameter_count())?;
+        progress.truncate(c.iteration)?;
+        info!(iteration = c.iteration, "resuming");
+        c
+    } else {
+        progress.create()?;
+        Checkpoint {
+            iteration: 0,
+            params: simulation.architecture().initial_parameters(
+                seed::derive(cfg.seed, &[stream::TRAINING]),
+                cfg.train.initial_log_std,
+            ),
+            baseline: LinearFeatureBaseline::default(),
+            env_steps: 0,
+            elapsed_seconds: 0.0,
+        }
+    };
+
+    let scheduler =
+        EpisodeScheduler::new(Duration::from_secs_f64(cfg.service.episode_timeout_seconds));
+    let server = service::start(cfg, &scheduler, &simulation, &basis.files, &options.stop)?;
+    let workers = LocalWorkers::start(cfg.train.local_workers, &scheduler, &simulation)?;
+    let title = format!("{} (seed {})", experiment.name, cfg.seed);
+    let snapshot = |iteration: usize, params: &[f64]| -> Result<()> {
+        if cfg.train.policy != PolicyKind::Meta {
+            return Ok(());
+        }
+        let (_, map) = evaluation::evaluate_policy(cfg, &simulation, params)?;
+        figures::write_snapshot(cfg, dir, &title, iteration, &map, &basis_names)
+    };
+    let files = LoopFiles {
+        progress: &progress,
+        checkpoint: &checkpoint,
+        snapshot: &snapshot,
+    };
+    let result = training::train(
+        cfg,
+        &scheduler,
+        simulation.network(),
+        &mut state,
+        &files,
+        &options.stop,
+    );
+    scheduler.close();
+    workers.join();
+    let finished = result.is_ok() && state.iteration == cfg.train.iterations;
+    if let Some(server) = server {
+        let reason = match &result {
+            Ok(_) if finished => "the run is finished",
+            Ok(_) => "the learner was stopped (a resumed run will pick up from its checkpoint)",
+            Err(_) => "the learner stopped on an error",
+        };
+        server.stop(Goodbye {
+            reason: reason.into(),
+            finished,
+        });
+    }
+    let totals = result?;
+
+    let mut summary = RunSummary {
+        iterations: cfg.train.iterations,
+        final_average_return: totals.final_average_return,
+        final_success_rate: totals.final_success_rate,
+        first_iteration_at_90_percent_success: totals.first_iteration_at_90_percent_success,
+        env_steps: state.env_steps,
+        seconds: totals.seconds,
+        rollout_seconds: totals.rollout_seconds,
+        update_seconds: totals.update_seconds,
+        evaluation: None,
+        baselines: None,
+    };
+    if finished {
+        let (e, map) = evaluation::evaluate_policy(cfg, &simulation, &state.params)?;
+        info!(
+            success_rate = e.success_rate,
+            average_return = e.average_return,
+            episodes = e.episodes,
+            "final policy evaluated"
+        );
+        summary.evaluation = Some(e);
+        summary.baselines = evaluation::baselines(cfg, &simulation, &basis_names)?;
+        figures::write_final(cfg, dir, &title, &map, &basis_names)?;
+    }
+
+    let architecture = simulation.architecture();
+    let final_file = PolicyFile {
+        metadata: serde_json::json!({
+            "experiment": experiment.name,
+            "config": dir.join("config.toml").display().to_string(),
+            "iterations": state.iteration,
+            "seed": cfg.seed,
+        }),
+        ..PolicyFile::new(
+            "final",
+            architecture.obs_dim(),
+            architecture.action_space(),
+            PolicyParameters::Trpo(NetworkParameters {
+                architecture: architecture.clone(),
+                parameters: state.params.clone(),
+            }),
+        )
+    };
+    final_file.save(&dir.join("policy.json"))?;
+    SummaryFile::in_dir(dir).write(&summary)?;
+    info!(dir = %dir.display(), "run finished");
+    Ok(summary)
+}

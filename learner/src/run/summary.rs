@@ -1,0 +1,70 @@
+//! `summary.json`: what a finished run reports, written by the run and read back,
+//! typed, by the report.
+
+use std::path::{Path, PathBuf};
+
+use metapolicy_common::evaluation::EvaluationSummary;
+use metapolicy_common::files::write_atomically;
+use serde::{Deserialize, Deserializer, Serialize};
+
+use crate::compare::Baselines;
+use crate::error::{Error, Result};
+
+/// What a finished run reports.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    pub iterations: usize,
+    /// The last batch's mean return (NaN, written `null`, when no iteration ran).
+    #[serde(deserialize_with = "nan_if_null")]
+    pub final_average_return: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub final_success_rate: f64,
+    /// First iteration whose batch reached the goal in >= 90% of episodes.
+    pub first_iteration_at_90_percent_success: Option<usize>,
+    pub env_steps: u64,
+    pub seconds: f64,
+    pub rollout_seconds: f64,
+    pub update_seconds: f64,
+    /// The final policy over `FINAL_EVALUATION_EPISODES` fresh seeded episodes.
+    pub evaluation: Option<EvaluationSummary>,
+    /// The fixed composition baselines on the same episodes (`[compare]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub baselines: Option<Baselines>,
+}
+
+/// JSON has no NaN: serde_json writes it as `null`, and this reads it back.
+fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// A run's `summary.json`.
+#[derive(Clone, Debug)]
+pub struct SummaryFile {
+    path: PathBuf,
+}
+
+impl SummaryFile {
+    pub fn in_dir(run_dir: &Path) -> SummaryFile {
+        SummaryFile {
+            path: run_dir.join("summary.json"),
+        }
+    }
+
+    pub fn exists(&self) -> bool {
+        self.path.exists()
+    }
+
+    pub fn read(&self) -> Result<RunSummary> {
+        let bytes = std::fs::read(&self.path)
+            .map_err(|e| Error::io(format!("reading {}", self.path.display()), e))?;
+        serde_json::from_slice(&bytes)
+            .map_err(|e| Error::parse(format!("{} is not a run summary", self.path.display()), e))
+    }
+
+    pub fn write(&self, summary: &RunSummary) -> Result<()> {
+        let text = serde_json::to_string_pretty(summary)
+            .map_err(|e| Error::parse(format!("encoding {}", self.path.display()), e))?;
+        write_atomically(&self.path, text.as_bytes())?;
+        Ok(())
+    }
+}

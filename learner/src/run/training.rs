@@ -1,0 +1,258 @@
+//! The TRPO training loop, as rllab's `BatchPolopt.train` runs it. Per iteration:
+//!
+//! 1. sample a batch: whole episodes, in index order, until `batch_size` steps, from
+//!    the workers with this iteration's weights (the scheduler);
+//! 2. `process_samples`: returns R_t and GAE advantages A_t with the linear baseline
+//!    fitted on earlier batches, then refit the baseline on this one;
+//! 3. centre and scale the advantages; take one TRPO step (`trpo::update`);
+//! 4. log a progress row; checkpoint every `checkpoint_every` iterations, at the end
+//!    and when asked to stop.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use metapolicy_common::config::ExperimentConfig;
+use metapolicy_common::networks::{EpisodeBatch, PolicyNetwork};
+use metapolicy_common::rollout::Trajectory;
+use tracing::info;
+
+use super::checkpoint::{Checkpoint, CheckpointFile};
+use super::progress::{ProgressFile, ProgressRow};
+use crate::advantages::{center_and_scale, discount_cumsum, explained_variance, gae};
+use crate::error::{Error, Result};
+use crate::linear_baseline::LinearFeatureBaseline;
+use crate::scheduler::EpisodeScheduler;
+use crate::stop::Stop;
+use crate::trpo;
+
+/// What the loop measured, for the run's summary.
+#[derive(Clone, Debug, Default)]
+pub struct TrainingTotals {
+    /// The last batch's mean return and success rate (NaN, 0 if no iteration ran).
+    pub final_average_return: f64,
+    pub final_success_rate: f64,
+    /// First iteration whose batch reached the goal in >= 90% of its episodes.
+    pub first_iteration_at_90_percent_success: Option<usize>,
+    pub seconds: f64,
+    pub rollout_seconds: f64,
+    pub update_seconds: f64,
+}
+
+/// Where the loop writes, and what it calls after an iteration.
+pub struct LoopFiles<'a> {
+    pub progress: &'a ProgressFile,
+    pub checkpoint: &'a CheckpointFile,
+    /// Called with (iterations done, parameters) after each iteration in
+    /// `train.map_at` (the stitched figure's switching maps).
+    pub snapshot: &'a dyn Fn(usize, &[f64]) -> Result<()>,
+}
+
+/// Runs iterations `state.iteration..train.iterations` (or until `stop`), updating
+/// `state` in place.
+pub fn train(
+    cfg: &ExperimentConfig,
+    scheduler: &EpisodeScheduler,
+    network: &dyn PolicyNetwork,
+    state: &mut Checkpoint,
+    files: &LoopFiles,
+    stop: &Stop,
+) -> Result<TrainingTotals> {
+    let t = &cfg.train;
+    let started = Instant::now() - Duration::from_secs_f64(state.elapsed_seconds);
+    let mut totals = TrainingTotals {
+        final_average_return: f64::NAN,
+        ..Default::default()
+    };
+    let bar = ProgressBar::new(t.iterations, state.iteration);
+    let mut progress = files.progress.appender()?;
+    while state.iteration < t.iterations {
+        if stop.requested() {
+            info!(
+                iteration = state.iteration,
+                "stopping on a signal; checkpoint written"
+            );
+            break;
+        }
+        let it = state.iteration;
+        let itr_start = Instant::now();
+
+        // 1. Sample a batch with this iteration's weights; the weights version is the
+        //    iteration, so results of another one are dropped.
+        scheduler.begin_iteration(
+            it as u64,
+            it as u64,
+            Arc::new(state.params.clone()),
+            t.batch_size,
+        );
+        let trajectories = scheduler.wait_for_batch().map_err(Error::Rollouts)?;
+        totals.rollout_seconds += itr_start.elapsed().as_secs_f64();
+
+        // 2.-3. Advantages, baseline refit, one TRPO step.
+        let update_start = Instant::now();
+        let samples = process_samples(cfg, &trajectories, &mut state.baseline);
+        let mut advantages = samples.advantages;
+        center_and_scale(&mut advantages);
+        let stats = trpo::update(
+            network,
+            &mut state.params,
+            &samples.batch,
+            &advantages,
+            &cfg.trpo,
+        );
+        totals.update_seconds += update_start.elapsed().as_secs_f64();
+
+        // 4. Log.
+        let returns: Vec<f64> = trajectories
+            .iter()
+            .map(Trajectory::undiscounted_return)
+            .collect();
+        let n = returns.len() as f64;
+        let mean = returns.iter().sum::<f64>() / n;
+        let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let success = trajectories.iter().filter(|t| t.success).count() as f64 / n;
+        let steps = samples.batch.steps() as u64;
+        state.env_steps += steps;
+        let itr_time = itr_start.elapsed().as_secs_f64();
+        progress.append(&ProgressRow {
+            iteration: it,
+            average_return: mean,
+            std_return: std,
+            max_return: returns.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            min_return: returns.iter().copied().fold(f64::INFINITY, f64::min),
+            num_trajs: trajectories.len(),
+            mean_kl: stats.mean_kl,
+            entropy: stats.entropy,
+            loss_before: stats.loss_before,
+            loss_after: stats.loss_after,
+            explained_variance: samples.explained_variance,
+            success_rate: success,
+            env_steps: state.env_steps,
+            time: started.elapsed().as_secs_f64(),
+            itr_time,
+            samples_per_second: steps as f64 / itr_time,
+        })?;
+        if totals.first_iteration_at_90_percent_success.is_none() && success >= 0.9 {
+            totals.first_iteration_at_90_percent_success = Some(it);
+        }
+        totals.final_average_return = mean;
+        totals.final_success_rate = success;
+        bar.iteration_done(it, mean, success, stats.mean_kl);
+
+        state.iteration += 1;
+        if t.map_at.contains(&state.iteration) {
+            (files.snapshot)(state.iteration, &state.params)?;
+        }
+        if state.iteration.is_multiple_of(t.checkpoint_every)
+            || state.iteration == t.iterations
+            || stop.requested()
+        {
+            // The rows a checkpoint covers are on disk before it is.
+            progress.flush()?;
+            state.elapsed_seconds = started.elapsed().as_secs_f64();
+            files.checkpoint.save(state)?;
+        }
+    }
+    progress.flush()?;
+    bar.finish();
+    totals.seconds = started.elapsed().as_secs_f64();
+    Ok(totals)
+}
+
+/// A batch ready for the update.
+struct Samples {
+    batch: EpisodeBatch,
+    /// A_t of every step, episode after episode.
+    advantages: Vec<f64>,
+    /// How well the baseline (before its refit) predicted the returns.
+    explained_variance: f64,
+}
+
+/// Returns, baselines and GAE advantages of a batch (rllab's `process_samples`):
+/// advantages use the baseline fitted on earlier batches, which is then refit on
+/// this one.
+fn process_samples(
+    cfg: &ExperimentConfig,
+    trajectories: &[Trajectory],
+    baseline: &mut LinearFeatureBaseline,
+) -> Samples {
+    let t = &cfg.train;
+    let obs_dim = trajectories[0].obs_dim;
+    let mut batch = EpisodeBatch {
+        obs_dim,
+        ..Default::default()
+    };
+    let mut advantages = Vec::new();
+    let mut all_returns = Vec::new();
+    let mut all_baselines = Vec::new();
+    let mut fit_data = Vec::new();
+    for traj in trajectories {
+        batch.episode_starts.push(batch.steps());
+        batch.observations.extend_from_slice(&traj.observations);
+        batch.discrete_actions.extend_from_slice(&traj.choices);
+        batch
+            .continuous_actions
+            .extend_from_slice(&traj.continuous_actions);
+        // b_t, then A_t = GAE(gamma, lambda) and R_t = discounted returns.
+        let values = baseline.predict(&traj.observations, obs_dim, traj.len());
+        advantages.extend(gae(&traj.rewards, &values, t.discount, t.gae_lambda));
+        let returns = discount_cumsum(&traj.rewards, t.discount);
+        all_returns.extend_from_slice(&returns);
+        all_baselines.extend(values);
+        fit_data.push(returns);
+    }
+    let pairs: Vec<(&[f64], &[f64])> = trajectories
+        .iter()
+        .zip(&fit_data)
+        .map(|(tr, r)| (tr.observations.as_slice(), r.as_slice()))
+        .collect();
+    baseline.fit(&pairs, obs_dim);
+    Samples {
+        batch,
+        advantages,
+        explained_variance: explained_variance(&all_baselines, &all_returns),
+    }
+}
+
+/// A progress bar on a terminal; tracing logs (RUST_LOG) otherwise.
+struct ProgressBar(Option<indicatif::ProgressBar>);
+
+impl ProgressBar {
+    fn new(iterations: usize, done: usize) -> ProgressBar {
+        ProgressBar(
+            std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
+                let bar = indicatif::ProgressBar::new(iterations as u64).with_position(done as u64);
+                if let Ok(style) = indicatif::ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:30}] {pos}/{len} iterations  {msg}",
+                ) {
+                    bar.set_style(style.progress_chars("=> "));
+                }
+                bar
+            }),
+        )
+    }
+
+    fn iteration_done(&self, iteration: usize, average_return: f64, success: f64, kl: f64) {
+        match &self.0 {
+            Some(bar) => {
+                bar.set_message(format!(
+                    "return {average_return:.2}  success {:.0}%",
+                    100.0 * success
+                ));
+                bar.inc(1);
+            }
+            None => info!(
+                iteration,
+                average_return,
+                success_rate = success,
+                mean_kl = kl,
+                "iteration"
+            ),
+        }
+    }
+
+    fn finish(self) {
+        if let Some(bar) = self.0 {
+            bar.finish();
+        }
+    }
+}

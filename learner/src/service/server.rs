@@ -1,0 +1,136 @@
+//! The rollout service's tonic server, on a tokio runtime of its own (the learner's
+//! training loop is synchronous): plaintext or TLS, TCP_NODELAY on every connection,
+//! and a shutdown that tells every worker why before it closes.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use metapolicy_proto::rollout_server::RolloutServer;
+use metapolicy_proto::wire::MAX_MESSAGE_BYTES;
+use tokio::sync::watch;
+use tracing::warn;
+
+use super::{Goodbye, RolloutService};
+use crate::error::{Error, Result};
+
+/// A running rollout server; `stop` shuts it down.
+pub struct RunningServer {
+    pub addr: SocketAddr,
+    stop: tokio::sync::oneshot::Sender<()>,
+    shutdown: Arc<watch::Sender<Option<Goodbye>>>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+/// How long a stopping server waits for workers to end their sessions.
+const SHUTDOWN_GRACE: Duration = Duration::from_secs(2);
+
+impl RunningServer {
+    /// Tells every worker why the learner stops, lets sessions end for a short grace
+    /// period, then closes.
+    pub fn stop(self, goodbye: Goodbye) {
+        let _ = self.shutdown.send(Some(goodbye));
+        let _ = self.stop.send(());
+        let _ = self.thread.join();
+    }
+}
+
+/// The server's TLS identity and optional client CA, read from PEM files (their
+/// paths are absolute: the config resolved them).
+pub fn tls_config(
+    tls: &metapolicy_common::config::TlsConfig,
+) -> Result<tonic::transport::ServerTlsConfig> {
+    let read = |path: &std::path::Path, what: &str| {
+        std::fs::read(path)
+            .map_err(|e| Error::io(format!("service.tls.{what}: reading {}", path.display()), e))
+    };
+    let identity =
+        tonic::transport::Identity::from_pem(read(&tls.cert, "cert")?, read(&tls.key, "key")?);
+    let mut config = tonic::transport::ServerTlsConfig::new().identity(identity);
+    if let Some(ca) = &tls.client_ca {
+        config = config.client_ca_root(tonic::transport::Certificate::from_pem(read(
+            ca,
+            "client_ca",
+        )?));
+    }
+    Ok(config)
+}
+
+/// Serves `service` on `addr` on a runtime of its own, over TLS when `tls` is given.
+pub fn spawn_server(
+    service: RolloutService,
+    addr: SocketAddr,
+    tls: Option<tonic::transport::ServerTlsConfig>,
+) -> Result<RunningServer> {
+    let serving = |e: std::io::Error| Error::Serve {
+        addr: addr.to_string(),
+        source: Box::new(e),
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(serving)?;
+    let listener = runtime
+        .block_on(tokio::net::TcpListener::bind(addr))
+        .map_err(serving)?;
+    let local = listener.local_addr().map_err(serving)?;
+    let mut builder = tonic::transport::Server::builder()
+        // Workers behind NAT or a dead peer: probe the connection too.
+        .http2_keepalive_interval(Some(Duration::from_secs(10)))
+        .http2_keepalive_timeout(Some(Duration::from_secs(20)));
+    if let Some(tls) = tls {
+        builder = builder
+            .tls_config(tls)
+            .map_err(|e| Error::parse("the service.tls certificate or key is not valid PEM", e))?;
+    }
+    let shutdown = service.shutdown_tx.clone();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let thread = std::thread::Builder::new()
+        .name("rollout-server".into())
+        .spawn(move || {
+            runtime.block_on(async move {
+                let server = RolloutServer::new(service)
+                    .max_decoding_message_size(MAX_MESSAGE_BYTES)
+                    .max_encoding_message_size(MAX_MESSAGE_BYTES);
+                // Small messages both ways: Nagle's algorithm would hold them back.
+                let incoming = tokio_stream::StreamExt::map(
+                    tokio_stream::wrappers::TcpListenerStream::new(listener),
+                    |stream| {
+                        let stream = stream?;
+                        stream.set_nodelay(true)?;
+                        Ok::<_, std::io::Error>(stream)
+                    },
+                );
+                let (graceful_tx, graceful_rx) = tokio::sync::oneshot::channel::<()>();
+                let serve =
+                    builder
+                        .add_service(server)
+                        .serve_with_incoming_shutdown(incoming, async {
+                            let _ = graceful_rx.await;
+                        });
+                tokio::pin!(serve);
+                tokio::select! {
+                    result = &mut serve => {
+                        if let Err(e) = result {
+                            warn!(error = %e, "rollout server stopped");
+                        }
+                        return;
+                    }
+                    _ = stop_rx => {}
+                }
+                let _ = graceful_tx.send(());
+                // Sessions end at once (workers get Shutdown); a stuck one does not
+                // hold the learner.
+                let _ = tokio::time::timeout(SHUTDOWN_GRACE, serve).await;
+            });
+            runtime.shutdown_background();
+        })
+        .map_err(serving)?;
+    Ok(RunningServer {
+        addr: local,
+        stop: stop_tx,
+        shutdown,
+        thread,
+    })
+}

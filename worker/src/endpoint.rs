@@ -1,0 +1,109 @@
+//! How a worker reaches its learner: the endpoint (plaintext or TLS, with the
+//! worker's CA, client identity and server name), and what its connection errors
+//! mean (which are final, and a hint for TLS on one side only).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result, anyhow};
+
+use crate::connect::ConnectOptions;
+
+/// TLS settings for reaching a learner at an https:// URL.
+#[derive(Clone, Debug, Default)]
+pub struct ClientTls {
+    /// Trust this CA (PEM) for the learner's certificate; default: public roots.
+    pub ca_cert: Option<PathBuf>,
+    /// A client certificate and key (PEM), for a learner that asks for one.
+    pub identity: Option<(PathBuf, PathBuf)>,
+    /// The name to check the learner's certificate against; default: the URL's host.
+    pub domain: Option<String>,
+}
+
+/// Errors that retrying cannot fix: the worker exits with them.
+pub fn fatal(e: &anyhow::Error, url: &str) -> Option<anyhow::Error> {
+    let status = e.downcast_ref::<tonic::Status>()?;
+    match status.code() {
+        tonic::Code::Unauthenticated => Some(anyhow!(
+            "the learner at {url} refused this worker: {}",
+            status.message()
+        )),
+        tonic::Code::FailedPrecondition => Some(anyhow!(
+            "the learner at {url} cannot work with this worker: {}",
+            status.message()
+        )),
+        _ => None,
+    }
+}
+
+/// A hint for connection errors that usually mean TLS on one side only.
+pub fn hint(e: &anyhow::Error, url: &str) -> &'static str {
+    let text = format!("{e:#}").to_lowercase();
+    let transport = e.downcast_ref::<tonic::Status>().is_none()
+        || text.contains("connection")
+        || text.contains("h2 protocol error")
+        || text.contains("transport");
+    if !transport {
+        ""
+    } else if url.starts_with("http://")
+        && (text.contains("connection reset")
+            || text.contains("connection closed")
+            || text.contains("broken pipe")
+            || text.contains("h2 protocol error")
+            || text.contains("frame"))
+    {
+        " (if the learner serves TLS, connect to https://... and pass --ca-cert)"
+    } else if url.starts_with("https://")
+        && (text.contains("corrupt message")
+            || text.contains("invalid content type")
+            || text.contains("tls")
+            || text.contains("certificate"))
+    {
+        " (a TLS problem: is the learner serving TLS, and does --ca-cert hold the CA that signed its certificate?)"
+    } else {
+        ""
+    }
+}
+
+/// The learner's endpoint, with TLS set up for an https:// URL.
+pub fn endpoint(options: &ConnectOptions) -> Result<tonic::transport::Endpoint> {
+    let url = &options.url;
+    if !(url.starts_with("http://") || url.starts_with("https://")) {
+        return Err(anyhow!(
+            "`{url}` is not a learner URL: write http://HOST:PORT or https://HOST:PORT"
+        ));
+    }
+    let mut endpoint = tonic::transport::Endpoint::from_shared(url.clone())
+        .with_context(|| format!("`{url}` is not a learner URL"))?
+        .connect_timeout(Duration::from_secs(5))
+        .http2_keep_alive_interval(Duration::from_secs(10))
+        .keep_alive_timeout(Duration::from_secs(20));
+    let tls = &options.tls;
+    let wants_tls = tls.ca_cert.is_some() || tls.identity.is_some() || tls.domain.is_some();
+    if url.starts_with("https://") {
+        let mut config = tonic::transport::ClientTlsConfig::new();
+        config = match &tls.ca_cert {
+            Some(path) => config.ca_certificate(tonic::transport::Certificate::from_pem(
+                std::fs::read(path).with_context(|| format!("--ca-cert {}", path.display()))?,
+            )),
+            None => config.with_webpki_roots(),
+        };
+        if let Some((cert, key)) = &tls.identity {
+            let cert =
+                std::fs::read(cert).with_context(|| format!("--tls-cert {}", cert.display()))?;
+            let key = std::fs::read(key).with_context(|| format!("--tls-key {}", key.display()))?;
+            config = config.identity(tonic::transport::Identity::from_pem(cert, key));
+        }
+        if let Some(domain) = &tls.domain {
+            config = config.domain_name(domain.clone());
+        }
+        endpoint = endpoint
+            .tls_config(config)
+            .context("setting up TLS (are --ca-cert, --tls-cert and --tls-key PEM files?)")?;
+    } else if wants_tls {
+        return Err(anyhow!(
+            "TLS options were given but `{url}` is plaintext: connect to https://..."
+        ));
+    }
+    Ok(endpoint)
+}

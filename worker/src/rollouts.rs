@@ -1,0 +1,111 @@
+//! The worker's rollout threads: the experiment the learner sent, built into the
+//! same `Simulation` the learner's local workers run, and threads that simulate the
+//! assigned episodes and hand back their trajectory messages (or a failure).
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::{Result, anyhow};
+use metapolicy_common::config::ExperimentConfig;
+use metapolicy_common::policies::file::PolicyFile;
+use metapolicy_common::simulation::Simulation;
+use metapolicy_proto::TrajectoryBatch;
+use metapolicy_proto::wire::{EpisodeId, trajectory_to_message};
+use metapolicy_proto::worker_message::Body as Out;
+use tokio::sync::mpsc;
+use tracing::warn;
+
+/// One episode to simulate.
+pub struct Job {
+    pub iteration: u64,
+    pub version: u64,
+    pub episode: u64,
+    pub params: Arc<Vec<f64>>,
+}
+
+/// What a worker builds from the learner's `Experiment` message: the same
+/// [`Simulation`] the learner's local workers run.
+pub struct Received {
+    pub simulation: Simulation,
+    /// How often both sides send heartbeats.
+    pub heartbeat: Duration,
+}
+
+impl Received {
+    pub fn from_experiment(e: &metapolicy_proto::Experiment) -> Result<Self> {
+        let cfg = ExperimentConfig::from_toml(
+            &e.config_toml,
+            std::path::Path::new("<experiment from the learner>"),
+        )?;
+        let files: Vec<PolicyFile> = e
+            .basis_policies
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                let path = format!("<basis policy {i} from the learner>");
+                PolicyFile::from_bytes(b, std::path::Path::new(&path))
+            })
+            .collect::<metapolicy_common::Result<_>>()?;
+        if cfg.seed != e.run_seed {
+            return Err(anyhow!(
+                "the learner's experiment names run seed {} but its config says {}",
+                e.run_seed,
+                cfg.seed
+            ));
+        }
+        Ok(Received {
+            simulation: Simulation::new(&cfg, &files)?,
+            heartbeat: Duration::from_secs_f64(cfg.service.heartbeat_seconds),
+        })
+    }
+
+    /// Starts `threads` rollout threads that take jobs and send trajectories (or a
+    /// failure) to `out`.
+    pub fn spawn_threads(
+        &self,
+        threads: usize,
+        jobs: std::sync::mpsc::Receiver<Job>,
+        out: &mpsc::Sender<Out>,
+    ) -> Vec<std::thread::JoinHandle<()>> {
+        let jobs = Arc::new(Mutex::new(jobs));
+        (0..threads)
+            .map(|_| {
+                let (jobs, out) = (jobs.clone(), out.clone());
+                let mut simulation = self.simulation.fork();
+                std::thread::spawn(move || {
+                    loop {
+                        let Ok(job) = jobs.lock().expect("job lock").recv() else {
+                            return;
+                        };
+                        let id = EpisodeId {
+                            iteration: job.iteration,
+                            episode: job.episode,
+                            version: job.version,
+                        };
+                        let body = match simulation.training_episode(
+                            &job.params,
+                            job.iteration,
+                            job.episode,
+                        ) {
+                            Ok(t) => Out::Trajectories(TrajectoryBatch {
+                                trajectories: vec![trajectory_to_message(t, id)],
+                            }),
+                            Err(e) => {
+                                warn!(episode = job.episode, error = %e, "episode failed");
+                                Out::Failure(metapolicy_proto::Failure {
+                                    iteration: job.iteration,
+                                    episode: job.episode,
+                                    message: e.to_string(),
+                                })
+                            }
+                        };
+                        let failed = matches!(body, Out::Failure(_));
+                        if out.blocking_send(body).is_err() || failed {
+                            return;
+                        }
+                    }
+                })
+            })
+            .collect()
+    }
+}

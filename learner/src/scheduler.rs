@@ -42,6 +42,12 @@ pub enum Submission {
     Duplicate,
 }
 
+/// The batch will never come: an episode could not be simulated (the message says
+/// which, by whom, and why).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct BatchFailed(pub String);
+
 /// An episode out with a worker.
 struct InFlight {
     worker: WorkerId,
@@ -245,11 +251,11 @@ impl EpisodeScheduler {
     }
 
     /// Waits for the current iteration's batch and returns it in episode order.
-    pub fn wait_for_batch(&self) -> Result<Vec<Trajectory>, String> {
+    pub fn wait_for_batch(&self) -> Result<Vec<Trajectory>, BatchFailed> {
         let mut s = self.state.lock().expect("scheduler lock");
         while !s.current.as_ref().is_some_and(|it| it.complete) {
             if let Some(f) = &s.failure {
-                return Err(f.clone());
+                return Err(BatchFailed(f.clone()));
             }
             s = self.changed.wait(s).expect("scheduler lock");
         }
@@ -418,6 +424,9 @@ mod tests {
         let s = EpisodeScheduler::new(Duration::from_secs(60));
         s.begin_iteration(0, 0, Arc::new(vec![]), 10);
         s.fail("episode 3: boom".into());
-        assert_eq!(s.wait_for_batch().unwrap_err(), "episode 3: boom");
+        assert_eq!(
+            s.wait_for_batch().unwrap_err().to_string(),
+            "episode 3: boom"
+        );
     }
 }

@@ -84,7 +84,9 @@ pub fn train(
             Arc::new(state.params.clone()),
             t.batch_size,
         );
-        let trajectories = scheduler.wait_for_batch().map_err(Error::Rollouts)?;
+        let trajectories = scheduler
+            .wait_for_batch()
+            .map_err(|e| Error::Rollouts(e.0))?;
         totals.rollout_seconds += itr_start.elapsed().as_secs_f64();
 
         // 2.-3. Advantages, baseline refit, one TRPO step.

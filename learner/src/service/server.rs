@@ -14,10 +14,11 @@ use tracing::warn;
 use super::{Goodbye, RolloutService};
 use crate::error::{Error, Result};
 
-/// A running rollout server; `stop` shuts it down.
+/// A running rollout server; `stop` shuts it down. One signal does it all: the
+/// service's goodbye channel, which every session watches (to tell its worker why)
+/// and so does the server (to stop accepting and close).
 pub struct RunningServer {
     pub addr: SocketAddr,
-    stop: tokio::sync::oneshot::Sender<()>,
     shutdown: Arc<watch::Sender<Option<Goodbye>>>,
     thread: std::thread::JoinHandle<()>,
 }
@@ -30,7 +31,6 @@ impl RunningServer {
     /// period, then closes.
     pub fn stop(self, goodbye: Goodbye) {
         let _ = self.shutdown.send(Some(goodbye));
-        let _ = self.stop.send(());
         let _ = self.thread.join();
     }
 }
@@ -85,7 +85,7 @@ pub fn spawn_server(
             .map_err(|e| Error::parse("the service.tls certificate or key is not valid PEM", e))?;
     }
     let shutdown = service.shutdown_tx.clone();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let (mut stopping, mut stopped) = (service.shutdown.clone(), service.shutdown.clone());
     let thread = std::thread::Builder::new()
         .name("rollout-server".into())
         .spawn(move || {
@@ -102,13 +102,12 @@ pub fn spawn_server(
                         Ok::<_, std::io::Error>(stream)
                     },
                 );
-                let (graceful_tx, graceful_rx) = tokio::sync::oneshot::channel::<()>();
-                let serve =
-                    builder
-                        .add_service(server)
-                        .serve_with_incoming_shutdown(incoming, async {
-                            let _ = graceful_rx.await;
-                        });
+                let serve = builder.add_service(server).serve_with_incoming_shutdown(
+                    incoming,
+                    async move {
+                        let _ = stopping.wait_for(Option::is_some).await;
+                    },
+                );
                 tokio::pin!(serve);
                 tokio::select! {
                     result = &mut serve => {
@@ -117,9 +116,8 @@ pub fn spawn_server(
                         }
                         return;
                     }
-                    _ = stop_rx => {}
+                    _ = stopped.wait_for(Option::is_some) => {}
                 }
-                let _ = graceful_tx.send(());
                 // Sessions end at once (workers get Shutdown); a stuck one does not
                 // hold the learner.
                 let _ = tokio::time::timeout(SHUTDOWN_GRACE, serve).await;
@@ -129,7 +127,6 @@ pub fn spawn_server(
         .map_err(serving)?;
     Ok(RunningServer {
         addr: local,
-        stop: stop_tx,
         shutdown,
         thread,
     })

@@ -1,0 +1,78 @@
+//! Configs are resolved once, at load: every path in them is absolute afterwards,
+//! relative ones taken against the config file's directory (the run directory and
+//! basis cache against the current one), so nothing downstream sees a relative path.
+
+use std::path::Path;
+
+use metapolicy_common::config::ExperimentConfig;
+
+const CONFIG: &str = r#"
+seed = 3
+
+[domain]
+kind = "car-sd"
+
+[basis]
+files = ["policies/d1.policy.json", "/elsewhere/d2.policy.json"]
+from = "../other.toml"
+
+[service]
+listen = "127.0.0.1:0"
+
+[service.tls]
+cert = "certs/server.pem"
+key = "certs/server.key"
+client_ca = "ca.pem"
+"#;
+
+fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn every_path_is_absolute_after_load_and_relative_ones_sit_beside_the_config() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("experiments");
+    let cfg = ExperimentConfig::load(&write(&dir, "split.toml", CONFIG)).unwrap();
+    let tls = cfg.service.tls.as_ref().unwrap();
+    assert_eq!(tls.cert, dir.join("certs/server.pem"));
+    assert_eq!(tls.key, dir.join("certs/server.key"));
+    assert_eq!(tls.client_ca.as_deref(), Some(dir.join("ca.pem").as_path()));
+    assert_eq!(cfg.basis.files[0], dir.join("policies/d1.policy.json"));
+    assert_eq!(cfg.basis.files[1], Path::new("/elsewhere/d2.policy.json"));
+    assert_eq!(
+        cfg.basis.from.as_deref(),
+        Some(dir.join("../other.toml").as_path())
+    );
+    // The defaults: runs/<stem>-seed<seed> and runs/basis-cache, from the current
+    // directory.
+    let cwd = std::env::current_dir().unwrap();
+    assert_eq!(cfg.run_dir(), cwd.join("runs/split-seed3"));
+    assert_eq!(cfg.basis_cache(), cwd.join("runs/basis-cache"));
+    // Resolving again (a derived experiment, a run's own config.toml) changes nothing.
+    let mut again = cfg.clone();
+    again
+        .resolve_paths(Path::new("/somewhere/else.toml"))
+        .unwrap();
+    assert_eq!(again, cfg);
+    // The run's resolved config reads back as the same config.
+    let written = write(tmp.path(), "config.toml", &cfg.to_toml());
+    let mut back = ExperimentConfig::load(&written).unwrap();
+    back.service.token = cfg.service.token.clone();
+    assert_eq!(back, cfg);
+}
+
+#[test]
+fn an_empty_run_directory_is_refused_by_name() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = "[domain]\nkind = \"car-sd\"\n\n[run]\ndir = \"\"\n";
+    let e = ExperimentConfig::load(&write(tmp.path(), "empty.toml", text)).unwrap_err();
+    let message = e.to_string();
+    assert!(
+        message.contains("run.dir") && message.contains("empty.toml"),
+        "{message}"
+    );
+}

@@ -12,8 +12,8 @@ pub trait Actor {
     /// such as the switching map or region-matched composition, the true state).
     fn act(&mut self, domain: &dyn Domain) -> Action;
 
-    /// Called after each step with what it returned.
-    fn stepped(&mut self, _outcome: &StepOutcome) {}
+    /// Called after each step with what it returned; `domain` shows the new state.
+    fn stepped(&mut self, _outcome: &StepOutcome, _domain: &dyn Domain) {}
 }
 
 /// Any closure over the domain is an actor that keeps no per-step record.
@@ -42,7 +42,7 @@ pub fn run(domain: &mut dyn Domain, seed: u64, actor: &mut dyn Actor) -> Result<
         let action = actor.act(domain);
         let out = domain.step(&action)?;
         total += out.reward;
-        actor.stepped(&out);
+        actor.stepped(&out, domain);
         if out.done() {
             return Ok(EpisodeResult {
                 undiscounted_return: total,

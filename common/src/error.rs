@@ -14,12 +14,14 @@ pub enum Error {
     /// A policy file that is unreadable, truncated, of another format or inconsistent.
     #[error("policy file {path}: {message}")]
     PolicyFile { path: PathBuf, message: String },
-    /// A policy that does not fit the domain it is used with.
-    #[error("policy `{policy}` does not fit domain `{domain}`: {message}")]
+    /// A basis policy that does not fit the domain it is used with; `misfit` says how.
+    #[error("basis policy `{policy}` ({kind} policy) does not fit domain `{domain}`")]
     PolicyMismatch {
         policy: String,
+        kind: &'static str,
         domain: String,
-        message: String,
+        #[source]
+        misfit: crate::policies::Misfit,
     },
     /// An action outside the domain's action space, or a call out of order.
     #[error("domain `{domain}`: {message}")]
@@ -27,9 +29,11 @@ pub enum Error {
         domain: &'static str,
         message: String,
     },
-    #[error("{context}: {source}")]
+    /// A file operation; its cause is the `source` (printed by the caller's chain).
+    #[error("{context}")]
     Io {
         context: String,
+        #[source]
         source: std::io::Error,
     },
 }

@@ -149,7 +149,7 @@ impl Actor for Recorder<'_> {
         action
     }
 
-    fn stepped(&mut self, outcome: &StepOutcome) {
+    fn stepped(&mut self, outcome: &StepOutcome, _domain: &dyn Domain) {
         self.traj.rewards.push(outcome.reward);
     }
 }

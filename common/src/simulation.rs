@@ -36,10 +36,11 @@ impl Simulation {
             .map(|f| {
                 let p = f.build()?;
                 p.fits(domain.as_ref())
-                    .map_err(|message| Error::PolicyMismatch {
-                        policy: format!("{} ({} policy)", f.name, f.policy.kind()),
+                    .map_err(|misfit| Error::PolicyMismatch {
+                        policy: f.name.clone(),
+                        kind: f.policy.kind(),
                         domain: domain.name().to_string(),
-                        message: message.to_string(),
+                        misfit,
                     })?;
                 Ok(p)
             })
@@ -92,14 +93,6 @@ impl Simulation {
             &controller,
             seed,
         )
-    }
-
-    /// What the network's choices mean in this experiment.
-    pub fn controller(&self) -> Controller<'_> {
-        match self.policy {
-            PolicyKind::Meta => Controller::Meta { basis: &self.basis },
-            PolicyKind::New => Controller::Direct,
-        }
     }
 
     pub fn domain(&self) -> &dyn Domain {

@@ -50,8 +50,8 @@ fn every_path_is_absolute_after_load_and_relative_ones_sit_beside_the_config() {
     // The defaults: runs/<stem>-seed<seed> and runs/basis-cache, from the current
     // directory.
     let cwd = std::env::current_dir().unwrap();
-    assert_eq!(cfg.run_dir(), cwd.join("runs/split-seed3"));
-    assert_eq!(cfg.basis_cache(), cwd.join("runs/basis-cache"));
+    assert_eq!(cfg.run.dir, Some(cwd.join("runs/split-seed3")));
+    assert_eq!(cfg.run.basis_cache, Some(cwd.join("runs/basis-cache")));
     // Resolving again (a derived experiment, a run's own config.toml) changes nothing.
     let mut again = cfg.clone();
     again

@@ -32,8 +32,13 @@ pub enum Error {
     #[error("{what}: {message}")]
     Invalid { what: String, message: String },
     /// The rollouts cannot produce a batch (e.g. no worker can simulate an episode).
-    #[error("rollouts failed: {0}")]
-    Rollouts(String),
+    #[error("rollouts failed")]
+    Rollouts(#[from] crate::scheduler::BatchFailed),
+    /// `train-basis` on a domain that has no basis-policy recipe.
+    #[error(
+        "train-basis has no basis-policy recipe for `{kind}` (it is RLPy's room for cross-checks); use car-sd, car-barrier or hybrid"
+    )]
+    NoBasisRecipe { kind: &'static str },
     /// The rollout service could not start.
     #[error("serving workers on {addr}")]
     Serve {
@@ -44,9 +49,9 @@ pub enum Error {
     /// A signal arrived before enough workers connected: nothing ran, nothing to save.
     #[error("stopped by a signal while waiting for workers")]
     StoppedWhileWaiting,
-    /// A stop was requested before the work was done (a report's remaining runs).
-    #[error("{0}")]
-    Stopped(String),
+    /// A stop was requested before `what` was done (a report's remaining runs).
+    #[error("stopped by a signal before {what}")]
+    Stopped { what: String },
     /// What was being done when `source` failed.
     #[error("{context}")]
     Context {

@@ -134,7 +134,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
             };
             let experiment = Experiment::load(&config)?.listening_on(cli.listen)?;
             // Basis policies first (made and cached on a miss), then the run.
-            let basis = basis::obtain(&experiment.config)?;
+            let basis = basis::obtain(&experiment)?;
             run::run(&experiment, &basis, &RunOptions { resume, stop }).map(|_| ())
         }
         (None, None) => Err(Error::invalid(

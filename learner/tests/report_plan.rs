@@ -52,7 +52,7 @@ fn a_section_naming_an_unknown_experiment_is_refused() {
     let suite_path = tmp.path().join("suite.toml");
     write(
         &suite_path,
-        "[[experiment]]\nname = \"a\"\nconfig = \"a.toml\"\n\n[ucb]\nexperiment = \"b\"\ndistractors = 3\npaper_steps = 4000\nsteps_bound = 5000\n",
+        "[[experiment]]\nname = \"a\"\nconfig = \"a.toml\"\n\n[ucb]\nexperiment = \"b\"\npaper_steps = 4000\nsteps_bound = 5000\n",
     );
     let e = Suite::load(&suite_path).unwrap_err().to_string();
     assert!(e.contains("experiment `b`"), "{e}");

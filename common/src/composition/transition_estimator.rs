@@ -12,8 +12,8 @@
 
 use super::{CompositionRule, draw_proportional};
 use crate::Result;
-use crate::domains::{Action, Domain};
-use crate::episode::observe_others;
+use crate::domains::{Action, Domain, StepOutcome};
+use crate::episode::{self, Actor, observe_others};
 use crate::math;
 use crate::policies::{Memory, Policy};
 use crate::seed::{self, SimRng, stream};
@@ -105,33 +105,17 @@ impl TransitionEstimator {
             let (mut points, mut actions) = (Vec::new(), Vec::new());
             for r in 0..rollouts {
                 let s = seed::derive(base_seed, &[stream::EVALUATION, i as u64, r as u64]);
-                let mut rng = seed::rng(seed::derive(s, &[stream::POLICY]));
-                let mut memory = policy.initial_memory();
-                domain.reset(s);
-                loop {
-                    let before = domain.observation().to_vec();
-                    let action = policy.act(&before, &mut memory, &mut rng);
-                    let out = domain.step(&action)?;
-                    let mut row = before;
-                    match &action {
-                        Action::Discrete(a) => actions.push(*a),
-                        Action::Continuous(u) => {
-                            action_dim = u.len();
-                            row.extend_from_slice(u);
-                        }
-                    }
-                    let delta: Vec<f64> = domain
-                        .observation()
-                        .iter()
-                        .zip(&row[..obs_dim])
-                        .map(|(after, before)| after - before)
-                        .collect();
-                    row.extend_from_slice(&delta);
-                    points.push(row);
-                    if out.done() {
-                        break;
-                    }
-                }
+                let mut recorder = TransitionRecorder {
+                    policy: *policy,
+                    rng: seed::rng(seed::derive(s, &[stream::POLICY])),
+                    memory: policy.initial_memory(),
+                    obs_dim,
+                    row: Vec::new(),
+                    points: &mut points,
+                    actions: &mut actions,
+                    action_dim: &mut action_dim,
+                };
+                episode::run(domain.as_mut(), s, &mut recorder)?;
             }
             let stride = points.len().div_ceil(MAX_TUPLES).max(1);
             let points: Vec<Vec<f64>> = points.into_iter().step_by(stride).collect();
@@ -201,6 +185,48 @@ impl CompositionRule for TransitionEstimator {
             Action::Continuous(u) => state[1 + self.obs_dim..].copy_from_slice(u),
         }
         action
+    }
+}
+
+/// A basis policy acting in its training dynamics, recording each transition as
+/// (observation, [continuous action,] observation change), discrete actions apart.
+struct TransitionRecorder<'a> {
+    policy: &'a dyn Policy,
+    rng: SimRng,
+    memory: Memory,
+    obs_dim: usize,
+    /// This step's row, until the step's outcome completes it.
+    row: Vec<f64>,
+    points: &'a mut Vec<Vec<f64>>,
+    actions: &'a mut Vec<usize>,
+    action_dim: &'a mut usize,
+}
+
+impl Actor for TransitionRecorder<'_> {
+    fn act(&mut self, domain: &dyn Domain) -> Action {
+        let before = domain.observation().to_vec();
+        let action = self.policy.act(&before, &mut self.memory, &mut self.rng);
+        self.row = before;
+        match &action {
+            Action::Discrete(a) => self.actions.push(*a),
+            Action::Continuous(u) => {
+                *self.action_dim = u.len();
+                self.row.extend_from_slice(u);
+            }
+        }
+        action
+    }
+
+    fn stepped(&mut self, _outcome: &StepOutcome, domain: &dyn Domain) {
+        let mut row = std::mem::take(&mut self.row);
+        let delta: Vec<f64> = domain
+            .observation()
+            .iter()
+            .zip(&row[..self.obs_dim])
+            .map(|(after, before)| after - before)
+            .collect();
+        row.extend_from_slice(&delta);
+        self.points.push(row);
     }
 }
 

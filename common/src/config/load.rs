@@ -84,19 +84,6 @@ impl ExperimentConfig {
         Ok(())
     }
 
-    /// The run directory (set by [`Self::load`]).
-    pub fn run_dir(&self) -> &Path {
-        self.run.dir.as_deref().unwrap_or(Path::new("runs/run"))
-    }
-
-    /// Where basis policies are cached (set by [`Self::load`]).
-    pub fn basis_cache(&self) -> &Path {
-        self.run
-            .basis_cache
-            .as_deref()
-            .unwrap_or(Path::new("runs/basis-cache"))
-    }
-
     /// The config as TOML, with every default written out (the run's resolved config).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("configs serialise to TOML")

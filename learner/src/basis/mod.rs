@@ -12,25 +12,26 @@ pub mod cache;
 pub mod train;
 mod trainers;
 
-use metapolicy_common::config::{ExperimentConfig, PolicyKind};
+use metapolicy_common::config::PolicyKind;
 use metapolicy_common::policies::file::{PolicyFile, PolicyParameters};
 use metapolicy_common::policies::random::RandomParameters;
 
-use crate::error::{Context, Result};
+use crate::error::Result;
+use crate::experiment::Experiment;
 use crate::run::BasisPolicies;
 
-/// The basis policies of `cfg` (none for a new-policy experiment), made and cached on
-/// a miss.
-pub fn obtain(cfg: &ExperimentConfig) -> Result<BasisPolicies> {
+/// The basis policies of `experiment` (none for a new-policy experiment), made and
+/// cached on a miss. (Their type, [`BasisPolicies`], lives with the run that takes
+/// them, so that `run` need not import this module, which trains through `run`.)
+pub fn obtain(experiment: &Experiment) -> Result<BasisPolicies> {
+    let cfg = &experiment.config;
     if cfg.train.policy != PolicyKind::Meta {
         return Ok(BasisPolicies::default());
     }
-    let mut set = if let Some(other) = &cfg.basis.from {
-        let source = ExperimentConfig::load(other)
-            .context(|| format!("basis.from = {}", other.display()))?;
-        cache::load_or_train(&source, cfg.basis_cache())?
+    let mut set = if let Some(source) = &experiment.basis_from {
+        cache::load_or_train(source, &experiment.basis_cache)?
     } else if cfg.basis.files.is_empty() {
-        cache::load_or_train(cfg, cfg.basis_cache())?
+        cache::load_or_train(cfg, &experiment.basis_cache)?
     } else {
         let files = cfg
             .basis

@@ -128,14 +128,8 @@ pub(super) struct Made {
 
 fn train(cfg: &ExperimentConfig, out: &Path) -> Result<(Vec<PolicyFile>, BasisSummary)> {
     let started = Instant::now();
-    let recipe = cfg.domain.basis_recipe().ok_or_else(|| {
-        Error::invalid(
-            "train-basis",
-            format!(
-                "no basis-policy recipe for `{}` (it is RLPy's room for cross-checks); use car-sd, car-barrier or hybrid",
-                cfg.domain.kind()
-            ),
-        )
+    let recipe = cfg.domain.basis_recipe().ok_or(Error::NoBasisRecipe {
+        kind: cfg.domain.kind(),
     })?;
     // The policies are made at once, one per core.
     let made = make_all(cfg, &recipe.policies, out)?;
@@ -222,7 +216,10 @@ fn make_all(cfg: &ExperimentConfig, targets: &[BasisMap], out: &Path) -> Result<
                 .into_iter()
                 .map(|h| {
                     h.join().unwrap_or_else(|_| {
-                        Err(Error::Rollouts("a training thread panicked".into()))
+                        Err(Error::invalid(
+                            "basis training",
+                            "a training thread panicked",
+                        ))
                     })
                 })
                 .collect()

@@ -8,6 +8,8 @@
 //!
 //! Training depends on the basis seeds alone, never on the run seed: the basis
 //! policies are the "previously trained" ones that every meta-policy seed shares.
+//! Their measurements (own map, mixed task) draw episodes from the run seed of the
+//! experiment that made them, which the cache entry's `summary.json` records.
 
 use std::path::Path;
 use std::time::Instant;

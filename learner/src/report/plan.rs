@@ -32,7 +32,7 @@ pub struct PlannedRun {
 
 impl PlannedRun {
     pub fn dir(&self) -> &Path {
-        self.run.config.run_dir()
+        &self.run.run_dir
     }
 }
 
@@ -100,7 +100,7 @@ pub fn execute(
     for r in &pending {
         if prepared.insert(r.experiment) {
             info!(experiment = %r.name, "basis policies");
-            let set = crate::basis::obtain(&r.run.config)
+            let set = crate::basis::obtain(&r.run)
                 .context(|| format!("basis policies of experiment {}", r.name))?;
             basis.insert(r.experiment, set);
         }
@@ -137,10 +137,9 @@ pub fn execute(
         return Err(e);
     }
     if stop.requested() {
-        return Err(Error::Stopped(
-            "stopped by a signal before every run finished; run the report again to continue"
-                .into(),
-        ));
+        return Err(Error::Stopped {
+            what: "every run finished; run the report again to continue".into(),
+        });
     }
     Ok(pending.len())
 }
@@ -160,9 +159,8 @@ fn run_one(
     let summary = crate::run::run(&experiment, basis, &options).context(what)?;
     match summary.evaluation {
         Some(_) => Ok(()),
-        None => Err(Error::Stopped(format!(
-            "stopped before {} finished",
-            what()
-        ))),
+        None => Err(Error::Stopped {
+            what: format!("{} finished", what()),
+        }),
     }
 }

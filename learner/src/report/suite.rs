@@ -184,8 +184,6 @@ pub struct ShapingCost {
 #[serde(deny_unknown_fields)]
 pub struct UcbSection {
     pub experiment: String,
-    /// How many distractors that experiment has (for the title).
-    pub distractors: usize,
     /// The paper: UCB1 applies the correct policy within about this many steps.
     pub paper_steps: u64,
     /// The claim holds when it settles within this many.

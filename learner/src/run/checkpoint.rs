@@ -48,13 +48,14 @@ impl CheckpointFile {
             )
         })?;
         if c.params.len() != parameter_count {
-            return Err(Error::File {
-                path: self.path.clone(),
-                message: format!(
-                    "holds {} parameters, the config's network has {parameter_count}",
+            return Err(Error::invalid(
+                "--resume",
+                format!(
+                    "{} holds {} parameters, the config's network has {parameter_count}",
+                    self.path.display(),
                     c.params.len()
                 ),
-            });
+            ));
         }
         Ok(c)
     }

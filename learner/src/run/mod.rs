@@ -83,7 +83,7 @@ pub fn run(
     options: &RunOptions,
 ) -> Result<RunSummary> {
     let cfg = &experiment.config;
-    let dir = cfg.run_dir();
+    let dir = experiment.run_dir.as_path();
     std::fs::create_dir_all(dir.join("checkpoints"))
         .map_err(|e| Error::io(format!("creating run directory {}", dir.display()), e))?;
     write_atomically(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
@@ -125,7 +125,19 @@ pub fn run(
     let scheduler =
         EpisodeScheduler::new(Duration::from_secs_f64(cfg.service.episode_timeout_seconds));
     let server = service::start(cfg, &scheduler, &simulation, &basis.files, &options.stop)?;
-    let workers = LocalWorkers::start(cfg.train.local_workers, &scheduler, &simulation)?;
+    let workers = match LocalWorkers::start(cfg.train.local_workers, &scheduler, &simulation) {
+        Ok(w) => w,
+        Err(e) => {
+            scheduler.close();
+            if let Some(server) = server {
+                server.stop(Goodbye {
+                    reason: "the learner stopped on an error".into(),
+                    finished: false,
+                });
+            }
+            return Err(e);
+        }
+    };
     let title = format!("{} (seed {})", experiment.name, cfg.seed);
     let snapshot = |iteration: usize, params: &[f64]| -> Result<()> {
         if cfg.train.policy != PolicyKind::Meta {
@@ -191,8 +203,12 @@ pub fn run(
     let architecture = simulation.architecture();
     let final_file = PolicyFile {
         metadata: serde_json::json!({
-            "experiment": experiment.name,
-            "config": dir.join("config.toml").display().to_string(),
+            "config": experiment
+                .source
+                .as_ref()
+                .map_or_else(|| dir.join("config.toml"), Clone::clone)
+                .display()
+                .to_string(),
             "iterations": state.iteration,
             "seed": cfg.seed,
         }),

@@ -146,10 +146,6 @@ impl ProgressFile {
         }
     }
 
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
     /// Starts the file afresh: the header only.
     pub fn create(&self) -> Result<()> {
         write_atomically(&self.path, (ProgressRow::header() + "\n").as_bytes())?;

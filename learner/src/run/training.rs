@@ -19,7 +19,7 @@ use tracing::info;
 use super::checkpoint::{Checkpoint, CheckpointFile};
 use super::progress::{ProgressFile, ProgressRow};
 use crate::advantages::{center_and_scale, discount_cumsum, explained_variance, gae};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::linear_baseline::LinearFeatureBaseline;
 use crate::scheduler::EpisodeScheduler;
 use crate::stop::Stop;
@@ -84,9 +84,7 @@ pub fn train(
             Arc::new(state.params.clone()),
             t.batch_size,
         );
-        let trajectories = scheduler
-            .wait_for_batch()
-            .map_err(|e| Error::Rollouts(e.0))?;
+        let trajectories = scheduler.wait_for_batch()?;
         totals.rollout_seconds += itr_start.elapsed().as_secs_f64();
 
         // 2.-3. Advantages, baseline refit, one TRPO step.

@@ -15,12 +15,13 @@ use crate::report::stats::{Estimate, RunResult};
 use crate::report::suite::{NoiseLevel, NoiseSection};
 
 pub fn write(report: &mut Report, spec: &NoiseSection, results: &Results) -> Result<()> {
-    // Levels: those that have all four methods, in the suite's order.
-    let levels: Vec<&NoiseLevel> = spec
+    // Levels: those that have all four methods, smallest first.
+    let mut levels: Vec<&NoiseLevel> = spec
         .levels
         .iter()
         .filter(|l| l.methods().iter().all(|(_, _, e)| results.get(e).is_some()))
         .collect();
+    levels.sort_by_key(|l| l.percent);
     if levels.is_empty() {
         return Ok(());
     }
@@ -40,7 +41,7 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
         final_return: Estimate,
         success: Estimate,
         converged: Estimate,
-        at_50: Estimate,
+        by_paper_convergence: Estimate,
         last_10: Estimate,
     }
     let mut rows: Vec<Vec<Row>> = Vec::new();
@@ -58,7 +59,7 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
                 final_return: e(&RunResult::final_return),
                 success: e(&RunResult::final_success),
                 converged: e(&|r| r.converged_at().unwrap_or(f64::NAN)),
-                at_50: e(&|r| r.batch_return_over(window.0, window.1)),
+                by_paper_convergence: e(&|r| r.batch_return_over(window.0, window.1)),
                 last_10: e(&RunResult::final_level),
             };
             let iterations = runs.iter().map(|r| r.progress.len()).max().unwrap_or(0);
@@ -68,14 +69,15 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
                 row.final_return.show(),
                 100.0 * row.success.mean,
                 row.converged.show(),
-                row.at_50.show(),
+                row.by_paper_convergence.show(),
                 row.last_10.show()
             );
             report.table(
                 format!("noise {pct}% {method}"),
                 json!({
                     "final_return": row.final_return, "success": row.success,
-                    "converged_at": row.converged, "batch_return_41_50": row.at_50,
+                    "converged_at": row.converged,
+                    format!("batch_return_{}_{}", window.0, window.1): row.by_paper_convergence,
                     "batch_return_last_10": row.last_10,
                 }),
             );
@@ -162,8 +164,12 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
     );
     // 2. After many more iterations the new policy is still below the meta-policy at `at`.
     let behind = rows.iter().all(|r| {
-        let meta_at_50 = r[meta_gru].at_50.mean.min(r[meta_mlp].at_50.mean);
-        r[new_gru].last_10.mean < meta_at_50 && r[new_mlp].last_10.mean < meta_at_50
+        let meta_by_paper_convergence = r[meta_gru]
+            .by_paper_convergence
+            .mean
+            .min(r[meta_mlp].by_paper_convergence.mean);
+        r[new_gru].last_10.mean < meta_by_paper_convergence
+            && r[new_mlp].last_10.mean < meta_by_paper_convergence
     });
     report.verdict(
         format!("Sensing noise: the new policy (GRU and MLP) after {new_iterations} iterations is still below the meta-policy after {at} (batch return of its last 10 iterations < the meta-policies' over iterations {}-{})", window.0, window.1),
@@ -173,8 +179,8 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
                 "new {:.1} / {:.1} vs meta {:.1} / {:.1} (GRU / MLP)",
                 r[new_gru].last_10.mean,
                 r[new_mlp].last_10.mean,
-                r[meta_gru].at_50.mean,
-                r[meta_mlp].at_50.mean
+                r[meta_gru].by_paper_convergence.mean,
+                r[meta_mlp].by_paper_convergence.mean
             )
         }),
     );

@@ -25,7 +25,12 @@ pub fn write(report: &mut Report, spec: &UcbSection, results: &Results) {
     let steps = Estimate::of(&settled.iter().map(|s| s.0).collect::<Vec<_>>());
     // The viable policy is the first basis policy; the distractors follow it.
     let correct = settled.iter().filter(|s| s.1 == 0).count();
-    let d = spec.distractors;
+    let d = runs
+        .iter()
+        .filter_map(|r| r.summary.baselines.as_ref())
+        .map(|b| b.basis_alone.len().saturating_sub(1))
+        .max()
+        .unwrap_or(0);
     let _ = writeln!(
         report.md,
         "## UCB1 best-in-set with {d} distractors (Car-Barrier)\n\nEach episode one policy acts throughout, chosen by UCB1; *settled* is the env steps before the first episode from which UCB1 plays the policy with the best mean return in >= 90% of the remaining episodes. It settled on the viable policy in {correct} of {} seeds, after {} env steps.\n",

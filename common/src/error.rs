@@ -23,6 +23,9 @@ pub enum Error {
         #[source]
         misfit: crate::policies::Misfit,
     },
+    /// Network parameters of the wrong length for the experiment's network.
+    #[error("{got} network parameters, the experiment's network has {expected}")]
+    ParameterCount { got: usize, expected: usize },
     /// An action outside the domain's action space, or a call out of order.
     #[error("domain `{domain}`: {message}")]
     Domain {

@@ -28,3 +28,76 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     }
     Ok(())
 }
+
+/// Most bytes any file the system reads back may hold: configs, policy files,
+/// checkpoints, progress and summaries are far smaller; a larger one is a mistake
+/// (or `/dev/zero`), not something to read into memory.
+pub const MAX_FILE_BYTES: u64 = 256 << 20;
+
+/// Reads a regular file of at most `MAX_FILE_BYTES`: a FIFO, a device or a directory
+/// is refused at once instead of blocking or growing without bound. Errors say
+/// "reading `what` PATH".
+pub fn read_bounded(path: &Path, what: &str) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let fail = |e| Error::io(format!("reading {what} {}", path.display()), e);
+    let refuse = |kind, message: String| fail(std::io::Error::new(kind, message));
+    // Refuse what is not a regular file before opening it: opening a FIFO blocks.
+    let meta = std::fs::metadata(path).map_err(fail)?;
+    if !meta.is_file() {
+        return Err(refuse(
+            std::io::ErrorKind::InvalidInput,
+            "not a regular file (a FIFO, device or directory)".into(),
+        ));
+    }
+    let file = std::fs::File::open(path).map_err(fail)?;
+    let mut bytes = Vec::new();
+    file.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(fail)?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(refuse(
+            std::io::ErrorKind::FileTooLarge,
+            format!("larger than {} MiB", MAX_FILE_BYTES >> 20),
+        ));
+    }
+    Ok(bytes)
+}
+
+/// [`read_bounded`] as UTF-8 text.
+pub fn read_bounded_text(path: &Path, what: &str) -> Result<String> {
+    String::from_utf8(read_bounded(path, what)?).map_err(|_| {
+        Error::io(
+            format!("reading {what} {}", path.display()),
+            std::io::Error::new(std::io::ErrorKind::InvalidData, "not UTF-8 text"),
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn devices_fifos_and_directories_are_refused_at_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let fifo = dir.path().join("fifo");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        let mut refused = vec![
+            Path::new("/dev/zero").to_path_buf(),
+            dir.path().to_path_buf(),
+        ];
+        if made.is_ok_and(|s| s.success()) {
+            refused.push(fifo);
+        }
+        for path in &refused {
+            let e = read_bounded(path, "config").unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("reading config {}", path.display())),
+                "{e}"
+            );
+        }
+        let file = dir.path().join("small.txt");
+        std::fs::write(&file, "fine").unwrap();
+        assert_eq!(read_bounded_text(&file, "config").unwrap(), "fine");
+    }
+}

@@ -81,6 +81,15 @@ pub fn tanh_fast(x: f64) -> f64 {
 #[inline]
 pub fn wrap_angle(mut theta: f64) -> f64 {
     let period = 2.0 * PI;
+    // Far out of range (or not a number), the loops below would take forever: take
+    // the remainder first (exact in IEEE arithmetic). Headings in range never get here,
+    // so their bits are unchanged.
+    if !theta.is_finite() {
+        return f64::NAN;
+    }
+    if theta.abs() > 64.0 * PI {
+        theta %= period;
+    }
     while theta > PI {
         theta -= period;
     }
@@ -106,6 +115,12 @@ mod tests {
         assert!((wrap_angle(PI + 0.5) - (-PI + 0.5)).abs() < 1e-15);
         assert!((wrap_angle(-PI - 0.5) - (PI - 0.5)).abs() < 1e-15);
         assert!((wrap_angle(7.0 * PI) - PI).abs() < 1e-12);
+        // Huge and non-finite angles end at once (a huge `dt` once looped forever).
+        for theta in [1e12, -1e308, f64::MAX] {
+            let w = wrap_angle(theta);
+            assert!((-PI..=PI).contains(&w), "{theta} -> {w}");
+        }
+        assert!(wrap_angle(f64::INFINITY).is_nan() && wrap_angle(f64::NAN).is_nan());
     }
 
     #[test]

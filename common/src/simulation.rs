@@ -82,6 +82,13 @@ impl Simulation {
 
     /// One episode from `seed` with the weights `params`.
     pub fn episode(&mut self, params: &[f64], seed: u64) -> Result<Trajectory> {
+        let expected = self.network.parameter_count();
+        if params.len() != expected {
+            return Err(Error::ParameterCount {
+                got: params.len(),
+                expected,
+            });
+        }
         let controller = match self.policy {
             PolicyKind::Meta => Controller::Meta { basis: &self.basis },
             PolicyKind::New => Controller::Direct,

@@ -235,3 +235,61 @@ fn a_policy_that_does_not_fit_the_domain_says_why() {
     let e = rbf.fits(&hybrid).unwrap_err().to_string();
     assert!(e.contains("observes 4"), "{e}");
 }
+
+/// Values that once hung a learner or its workers, or grew memory without bound
+/// (issue 12, case 3): each is refused at load, naming its key.
+#[test]
+fn values_that_would_make_the_work_endless_or_unbounded_are_refused() {
+    let car = "[domain]\nkind = \"car-sd\"\n";
+    let map_at: Vec<String> = (1..=100).map(|i| i.to_string()).collect();
+    let cases = [
+        (
+            "[domain]\nkind = \"car-sd\"\ndt = 1e12\n".to_string(),
+            "domain.dt",
+        ),
+        (
+            "[domain]\nkind = \"car-sd\"\ndt = 1e308\n".to_string(),
+            "domain.dt",
+        ),
+        (
+            "[domain]\nkind = \"car-sd\"\n[domain.car]\nlength = 1e-300\n".to_string(),
+            "domain.car.length",
+        ),
+        (
+            "[domain]\nkind = \"car-barrier\"\ngoal = [100.0, 100.0]\n".to_string(),
+            "domain.goal",
+        ),
+        (
+            format!("{car}[train]\nhidden_sizes = [3000000000]\n"),
+            "train.hidden_sizes",
+        ),
+        (
+            format!("{car}[train]\ngru_hidden = 1000000000\n"),
+            "train.gru_hidden",
+        ),
+        (
+            format!("{car}[train]\nbatch_size = 4611686018427387904\n"),
+            "train.batch_size",
+        ),
+        (
+            format!("{car}[train]\nmap_at = [{}]\n", map_at.join(", ")),
+            "train.map_at",
+        ),
+        (
+            format!("{car}[basis]\ndistractors = 100000000\n"),
+            "basis.distractors",
+        ),
+        (
+            format!("{car}[service]\nmin_workers = 300\nmax_workers = 256\n"),
+            "service.min_workers",
+        ),
+        (
+            "[domain]\nkind = \"hybrid\"\nmap_size = 1e300\n".to_string(),
+            "domain.map_size",
+        ),
+    ];
+    for (text, key) in cases {
+        let e = config_error(&text);
+        assert!(e.contains(key) && e.contains("exp.toml"), "{text}: {e}");
+    }
+}

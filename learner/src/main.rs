@@ -135,6 +135,14 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
             let experiment = Experiment::load(&config)?.listening_on(cli.listen)?;
             // Basis policies first (made and cached on a miss), then the run.
             let basis = basis::obtain(&experiment)?;
+            if stop.requested() {
+                // A signal while the basis policies were made: nothing of the run
+                // exists yet, and nothing is written for it.
+                eprintln!(
+                    "stopped by a signal before the run started (the basis policies are cached)"
+                );
+                return Ok(());
+            }
             run::run(&experiment, &basis, &RunOptions { resume, stop }).map(|_| ())
         }
         (None, None) => Err(Error::invalid(

@@ -14,6 +14,15 @@ fn summary(run_dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(run_dir.join("summary.json")).unwrap()).unwrap()
 }
 
+/// summary.json without its timings.
+fn summary_without_time(run_dir: &std::path::Path) -> serde_json::Value {
+    let mut s = summary(run_dir);
+    for timing in ["seconds", "rollout_seconds", "update_seconds"] {
+        s.as_object_mut().unwrap().remove(timing);
+    }
+    s
+}
+
 #[test]
 fn meta_policy_reaches_the_goal_in_90_percent_of_episodes_by_iteration_100_on_three_seeds() {
     let dir = tempfile::tempdir().unwrap();
@@ -117,6 +126,8 @@ fn a_run_killed_and_resumed_matches_the_uninterrupted_run() {
         progress_without_time(&whole)
     );
     assert_eq!(final_parameters(&broken), final_parameters(&whole));
+    // The summary counts every iteration, not only the resumed process's.
+    assert_eq!(summary_without_time(&broken), summary_without_time(&whole));
 }
 
 #[test]
@@ -148,6 +159,7 @@ fn sigterm_checkpoints_and_exits_zero_and_the_run_resumes() {
         progress_without_time(&whole)
     );
     assert_eq!(final_parameters(&stopped), final_parameters(&whole));
+    assert_eq!(summary_without_time(&stopped), summary_without_time(&whole));
 }
 
 #[test]
@@ -229,4 +241,65 @@ fn bad_configs_name_the_key_or_the_file() {
     let out = run("learner", &["--config", cfg.to_str().unwrap()]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("nowhere.policy.json"), "{err}");
+}
+
+/// A checkpoint that disagrees with progress.csv or holds impossible values is an
+/// error naming the checkpoint, never a silent divergence or a panic (issue 12,
+/// case 4).
+#[test]
+fn a_checkpoint_that_disagrees_with_progress_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let train = "iterations = 10\nlocal_workers = 2\ncheckpoint_every = 5";
+    let cfg = car_sd_meta_config(dir.path(), "tampered", 1, train, &run_dir);
+    run_ok("learner", &["--config", cfg.to_str().unwrap()]);
+    let checkpoint = run_dir.join("checkpoints/latest.json");
+    let progress = run_dir.join("progress.csv");
+    let (good_checkpoint, good_progress) = (
+        std::fs::read_to_string(&checkpoint).unwrap(),
+        std::fs::read_to_string(&progress).unwrap(),
+    );
+    let json = |f: &dyn Fn(&mut serde_json::Value)| {
+        let mut v: serde_json::Value = serde_json::from_str(&good_checkpoint).unwrap();
+        f(&mut v);
+        v.to_string()
+    };
+    let short: String = good_progress
+        .lines()
+        .take(4)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let cases: [(String, String, &str); 4] = [
+        (
+            good_checkpoint.clone(),
+            short,
+            "progress.csv holds only 3 rows",
+        ),
+        (
+            json(&|v| v["elapsed_seconds"] = (-5.0).into()),
+            good_progress.clone(),
+            "negative or non-finite seconds",
+        ),
+        (
+            json(&|v| v["env_steps"] = u64::MAX.into()),
+            good_progress.clone(),
+            "env steps",
+        ),
+        (
+            json(&|v| v["iteration"] = 11.into()),
+            good_progress.clone(),
+            "past the config's 10",
+        ),
+    ];
+    for (c, p, expected) in cases {
+        std::fs::write(&checkpoint, c).unwrap();
+        std::fs::write(&progress, p).unwrap();
+        let out = run("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{expected}: {err}");
+        assert!(
+            err.contains(expected) && err.contains("latest.json") && !err.contains("panicked"),
+            "{expected}: {err}"
+        );
+    }
 }

@@ -223,6 +223,15 @@ async fn session(
         };
         match msg.body {
             Some(In::Weights(w)) => {
+                let expected = received.simulation.network().parameter_count();
+                if w.parameters.len() != expected || w.parameters.iter().any(|p| !p.is_finite()) {
+                    break Err(anyhow!(
+                        "the learner sent weights version {} with {} parameters (finite: {}), the experiment's network has {expected}",
+                        w.version,
+                        w.parameters.len(),
+                        w.parameters.iter().all(|p| p.is_finite())
+                    ));
+                }
                 // Keep only the newest versions.
                 weights.retain(|&v, _| v + 1 >= w.version);
                 weights.insert(w.version, Arc::new(w.parameters));

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result, anyhow};
+use metapolicy_common::files::read_bounded;
 
 use crate::connect::ConnectOptions;
 
@@ -84,14 +85,13 @@ pub fn endpoint(options: &ConnectOptions) -> Result<tonic::transport::Endpoint> 
         let mut config = tonic::transport::ClientTlsConfig::new();
         config = match &tls.ca_cert {
             Some(path) => config.ca_certificate(tonic::transport::Certificate::from_pem(
-                std::fs::read(path).with_context(|| format!("--ca-cert {}", path.display()))?,
+                read_bounded(path, "--ca-cert")?,
             )),
             None => config.with_webpki_roots(),
         };
         if let Some((cert, key)) = &tls.identity {
-            let cert =
-                std::fs::read(cert).with_context(|| format!("--tls-cert {}", cert.display()))?;
-            let key = std::fs::read(key).with_context(|| format!("--tls-key {}", key.display()))?;
+            let cert = read_bounded(cert, "--tls-cert")?;
+            let key = read_bounded(key, "--tls-key")?;
             config = config.identity(tonic::transport::Identity::from_pem(cert, key));
         }
         if let Some(domain) = &tls.domain {

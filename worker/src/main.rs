@@ -27,7 +27,8 @@ struct Cli {
     /// Episodes simulated at once.
     #[arg(long, default_value_t = 1)]
     threads: usize,
-    /// The learner's shared token (default: the METAPOLICY_TOKEN environment variable).
+    /// The learner's shared token. Prefer the METAPOLICY_TOKEN environment variable
+    /// (the default): a command-line argument is visible to every user in `ps`.
     #[arg(long)]
     token: Option<String>,
     /// A name for the learner's logs (default: the host name).

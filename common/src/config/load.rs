@@ -26,8 +26,7 @@ impl ExperimentConfig {
     /// directory, their defaults (`runs/<file stem>-seed<seed>`, `runs/basis-cache`)
     /// filled in. Nothing downstream sees a relative path.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| Error::io(format!("reading config {}", path.display()), e))?;
+        let text = crate::files::read_bounded_text(path, "config")?;
         let mut cfg = Self::from_toml(&text, path)?;
         cfg.resolve_paths(path).map_err(|e| Error::Config {
             path: path.to_path_buf(),

@@ -5,16 +5,32 @@ use crate::domains::{DomainConfig, check};
 use crate::networks::NetworkKind;
 use crate::{Error, Result};
 
+/// `1 <= v <= max`, naming `key`: every count has a ceiling that keeps the work (and
+/// the memory it takes) finite.
+fn count(key: &str, v: usize, max: usize) -> Result<()> {
+    if (1..=max).contains(&v) {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            key,
+            format!("must be between 1 and {max}, got {v}"),
+        ))
+    }
+}
+
+/// Most steps in a batch, iterations in a run, units in a layer.
+const MAX_BATCH: usize = 100_000_000;
+const MAX_ITERATIONS: usize = 10_000_000;
+const MAX_UNITS: usize = 4096;
+
 impl TrpoBasisConfig {
     fn validate(&self, key: &str) -> Result<()> {
-        for (name, v) in [
-            ("iterations", self.iterations),
-            ("batch_size", self.batch_size),
-        ] {
-            if v == 0 {
-                return Err(Error::invalid(format!("{key}.{name}"), "must be positive"));
-            }
-        }
+        count(
+            &format!("{key}.iterations"),
+            self.iterations,
+            MAX_ITERATIONS,
+        )?;
+        count(&format!("{key}.batch_size"), self.batch_size, MAX_BATCH)?;
         check::positive(key, "step_size", self.step_size)?;
         check::probability(key, "exploring_starts", self.exploring_starts)
     }
@@ -31,29 +47,53 @@ impl ExperimentConfig {
                 "\"trpo\" is for the car domains; Hybrid Control's basis policies are the LQR gains of its models",
             ));
         }
-        if self.basis.evaluation_episodes == 0 {
+        count(
+            "basis.evaluation_episodes",
+            self.basis.evaluation_episodes,
+            1_000_000,
+        )?;
+        if self.basis.distractors > 1000 {
             return Err(Error::invalid(
-                "basis.evaluation_episodes",
-                "must be positive",
+                "basis.distractors",
+                format!("at most 1000, got {}", self.basis.distractors),
             ));
         }
+        count(
+            "compare.estimator_rollouts",
+            self.compare.estimator_rollouts,
+            100_000,
+        )?;
+        count("compare.ucb_episodes", self.compare.ucb_episodes, 1_000_000)?;
         self.validate_training()
     }
 
     fn validate_training(&self) -> Result<()> {
         let t = &self.train;
         let counts = [
-            ("train.iterations", t.iterations),
-            ("train.batch_size", t.batch_size),
-            ("train.gru_hidden", t.gru_hidden),
-            ("train.checkpoint_every", t.checkpoint_every),
-            ("trpo.cg_iterations", self.trpo.cg_iterations),
-            ("trpo.max_backtracks", self.trpo.max_backtracks),
+            ("train.iterations", t.iterations, MAX_ITERATIONS),
+            ("train.batch_size", t.batch_size, MAX_BATCH),
+            ("train.gru_hidden", t.gru_hidden, MAX_UNITS),
+            ("train.checkpoint_every", t.checkpoint_every, MAX_ITERATIONS),
+            ("trpo.cg_iterations", self.trpo.cg_iterations, 10_000),
+            ("trpo.max_backtracks", self.trpo.max_backtracks, 1000),
         ];
-        for (key, v) in counts {
-            if v == 0 {
-                return Err(Error::invalid(key, "must be positive"));
-            }
+        for (key, v, max) in counts {
+            count(key, v, max)?;
+        }
+        if t.map_at.len() > 64 || t.map_at.iter().any(|&i| i > MAX_ITERATIONS) {
+            return Err(Error::invalid(
+                "train.map_at",
+                format!("at most 64 iterations, each at most {MAX_ITERATIONS}"),
+            ));
+        }
+        if t.hidden_sizes.len() > 16 || t.hidden_sizes.iter().any(|&h| h > MAX_UNITS) {
+            return Err(Error::invalid(
+                "train.hidden_sizes",
+                format!(
+                    "at most 16 layers of at most {MAX_UNITS} units, got {:?}",
+                    t.hidden_sizes
+                ),
+            ));
         }
         if t.hidden_sizes.is_empty() || t.hidden_sizes.contains(&0) {
             return Err(Error::invalid(
@@ -102,6 +142,15 @@ impl ExperimentConfig {
             return Err(Error::invalid(
                 "service.episode_timeout_seconds",
                 "must be positive",
+            ));
+        }
+        if self.service.min_workers > self.service.max_workers {
+            return Err(Error::invalid(
+                "service.min_workers",
+                format!(
+                    "{} is more than service.max_workers ({}): the run would wait forever",
+                    self.service.min_workers, self.service.max_workers
+                ),
             ));
         }
         if self.service.max_workers == 0 || self.service.max_workers > 10_000 {

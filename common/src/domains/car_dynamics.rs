@@ -42,7 +42,7 @@ impl Default for CarConstants {
 impl CarConstants {
     pub fn validate(&self, key: &str) -> Result<()> {
         let key = format!("{key}.car");
-        check::positive(&key, "length", self.length)?;
+        check::within(&key, "length", self.length, 1e-3, 1e3)?;
         check::positive(&key, "accel", self.accel)?;
         check::finite(&key, "turn_deg", &[self.turn_deg])?;
         if !(self.vmin.is_finite() && self.vmax.is_finite() && self.vmin < self.vmax) {

@@ -100,12 +100,27 @@ pub(crate) fn validate_layout(
     horizon: i64,
 ) -> Result<()> {
     room.validate(&format!("{key}.room"))?;
-    check::positive(key, "dt", dt)?;
+    // A step of at most 10 s: the car moves a bounded distance per step.
+    if !(dt.is_finite() && dt > 0.0 && dt <= 10.0) {
+        return Err(crate::Error::invalid(
+            format!("{key}.dt"),
+            format!("must be in (0, 10] seconds, got {dt}"),
+        ));
+    }
     check::finite(key, "start", start)?;
     for (i, j) in jitter.iter().enumerate() {
         check::non_negative(key, &format!("jitter[{i}]"), *j)?;
     }
     check::finite(key, "goal", goal)?;
+    if !(room.xmin..=room.xmax).contains(&goal[0]) || !(room.ymin..=room.ymax).contains(&goal[1]) {
+        return Err(crate::Error::invalid(
+            format!("{key}.goal"),
+            format!(
+                "{goal:?} lies outside the room {:?}",
+                <[f64; 4]>::from(*room)
+            ),
+        ));
+    }
     check::positive(key, "goal_radius", goal_radius)?;
     check::horizon(key, horizon)
 }

@@ -79,7 +79,7 @@ impl Default for HybridConfig {
 
 impl HybridConfig {
     pub fn validate(&self, key: &str) -> Result<()> {
-        check::positive(key, "map_size", self.map_size)?;
+        check::within(key, "map_size", self.map_size, 1e-6, 1e6)?;
         for (name, p) in [("start", self.start), ("goal", self.goal)] {
             if !p
                 .iter()

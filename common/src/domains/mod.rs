@@ -267,6 +267,18 @@ pub(crate) mod check {
         }
     }
 
+    /// `lo <= x <= hi` (and finite): a range that keeps the work finite.
+    pub fn within(key: &str, name: &str, x: f64, lo: f64, hi: f64) -> Result<()> {
+        if x.is_finite() && (lo..=hi).contains(&x) {
+            Ok(())
+        } else {
+            Err(Error::invalid(
+                format!("{key}.{name}"),
+                format!("must be between {lo} and {hi}, got {x}"),
+            ))
+        }
+    }
+
     pub fn horizon(key: &str, h: i64) -> Result<()> {
         if (1..=10_000_000).contains(&h) {
             Ok(())

@@ -114,8 +114,7 @@ impl PolicyFile {
     }
 
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path)
-            .map_err(|e| Error::io(format!("reading policy file {}", path.display()), e))?;
+        let bytes = crate::files::read_bounded(path, "policy file")?;
         Self::from_bytes(&bytes, path)
     }
 

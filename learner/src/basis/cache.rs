@@ -53,7 +53,7 @@ pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<BasisPolici
         Err(std::fs::TryLockError::Error(e)) => return Err(locking(e)),
     }
     let summary = Some(dir.join("summary.json"));
-    if let Ok(names) = std::fs::read_to_string(&index) {
+    if let Ok(names) = metapolicy_common::files::read_bounded_text(&index, "basis cache index") {
         let files: metapolicy_common::Result<Vec<_>> = names
             .lines()
             .map(|n| PolicyFile::load(&dir.join(n)))

@@ -56,8 +56,7 @@ pub struct BasisSummary {
 
 impl BasisSummary {
     pub fn read(path: &Path) -> Result<BasisSummary> {
-        let bytes =
-            std::fs::read(path).map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+        let bytes = metapolicy_common::files::read_bounded(path, "basis summary")?;
         serde_json::from_slice(&bytes)
             .map_err(|e| Error::parse(format!("{} is not a basis summary", path.display()), e))
     }

@@ -201,8 +201,7 @@ pub struct StitchedSection {
 impl Suite {
     /// Reads and checks a suite: every experiment a section names is in the suite.
     pub fn load(path: &Path) -> Result<Suite> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+        let text = metapolicy_common::files::read_bounded_text(path, "suite")?;
         let suite: Suite = toml::from_str(&text)
             .map_err(|e| Error::parse(format!("{} is not a suite", path.display()), e))?;
         if suite.experiment.is_empty() {

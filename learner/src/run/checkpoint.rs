@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use metapolicy_common::files::write_atomically;
 use serde::{Deserialize, Serialize};
 
+use super::progress::ProgressRow;
 use crate::error::{Error, Result};
 use crate::linear_baseline::LinearFeatureBaseline;
 
@@ -18,6 +19,12 @@ pub struct Checkpoint {
     pub baseline: LinearFeatureBaseline,
     pub env_steps: u64,
     pub elapsed_seconds: f64,
+    /// Seconds spent waiting for batches and in updates so far (summed over the
+    /// processes of a resumed run; absent in checkpoints of older releases).
+    #[serde(default)]
+    pub rollout_seconds: f64,
+    #[serde(default)]
+    pub update_seconds: f64,
 }
 
 /// Where a run keeps its checkpoint.
@@ -37,10 +44,16 @@ impl CheckpointFile {
         self.path.exists()
     }
 
-    /// The checkpoint of a run whose network has `parameter_count` parameters.
-    pub fn load(&self, parameter_count: usize) -> Result<Checkpoint> {
-        let bytes = std::fs::read(&self.path)
-            .map_err(|e| Error::io(format!("--resume: reading {}", self.path.display()), e))?;
+    /// The checkpoint of a run whose network has `parameter_count` parameters and
+    /// that runs `iterations` iterations, checked against `progress` (the rows it
+    /// covers must be there, in order, ending at its env steps).
+    pub fn load(
+        &self,
+        parameter_count: usize,
+        iterations: usize,
+        progress: &[ProgressRow],
+    ) -> Result<Checkpoint> {
+        let bytes = metapolicy_common::files::read_bounded(&self.path, "--resume: checkpoint")?;
         let c: Checkpoint = serde_json::from_slice(&bytes).map_err(|e| {
             Error::parse(
                 format!("--resume: {} is not a checkpoint", self.path.display()),
@@ -55,6 +68,54 @@ impl CheckpointFile {
                     self.path.display(),
                     c.params.len()
                 ),
+            ));
+        }
+        let bad = |message: String| {
+            Err(Error::File {
+                path: self.path.clone(),
+                message,
+            })
+        };
+        if c.iteration > iterations {
+            return bad(format!(
+                "is at iteration {}, past the config's {iterations}",
+                c.iteration
+            ));
+        }
+        let seconds = [c.elapsed_seconds, c.rollout_seconds, c.update_seconds];
+        if seconds.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
+            return bad(format!("holds negative or non-finite seconds {seconds:?}"));
+        }
+        if c.params.iter().any(|p| !p.is_finite()) {
+            return bad("holds non-finite parameters".into());
+        }
+        if progress.len() < c.iteration {
+            return bad(format!(
+                "covers {} iterations but progress.csv holds only {} rows",
+                c.iteration,
+                progress.len()
+            ));
+        }
+        if let Some((i, r)) = progress
+            .iter()
+            .take(c.iteration)
+            .enumerate()
+            .find(|(i, r)| r.iteration != *i)
+        {
+            return bad(format!(
+                "progress.csv row {} is iteration {}, not {i}",
+                i + 1,
+                r.iteration
+            ));
+        }
+        let steps = c
+            .iteration
+            .checked_sub(1)
+            .map_or(0, |i| progress[i].env_steps);
+        if steps != c.env_steps {
+            return bad(format!(
+                "says {} env steps, progress.csv {steps} after iteration {}",
+                c.env_steps, c.iteration
             ));
         }
         Ok(c)

@@ -104,7 +104,12 @@ pub fn run(
         Resume::IfPresent => checkpoint.exists(),
     };
     let mut state = if resume {
-        let c = checkpoint.load(simulation.network().parameter_count())?;
+        let rows = progress.read()?;
+        let c = checkpoint.load(
+            simulation.network().parameter_count(),
+            cfg.train.iterations,
+            &rows,
+        )?;
         progress.truncate(c.iteration)?;
         info!(iteration = c.iteration, "resuming");
         c
@@ -119,6 +124,8 @@ pub fn run(
             baseline: LinearFeatureBaseline::default(),
             env_steps: 0,
             elapsed_seconds: 0.0,
+            rollout_seconds: 0.0,
+            update_seconds: 0.0,
         }
     };
 
@@ -175,11 +182,18 @@ pub fn run(
     }
     let totals = result?;
 
+    // From the whole progress.csv: a resumed run reports the same as an
+    // uninterrupted one.
+    let rows = progress.read()?;
+    let last = rows.last();
     let mut summary = RunSummary {
         iterations: cfg.train.iterations,
-        final_average_return: totals.final_average_return,
-        final_success_rate: totals.final_success_rate,
-        first_iteration_at_90_percent_success: totals.first_iteration_at_90_percent_success,
+        final_average_return: last.map_or(f64::NAN, |r| r.average_return),
+        final_success_rate: last.map_or(0.0, |r| r.success_rate),
+        first_iteration_at_90_percent_success: rows
+            .iter()
+            .find(|r| r.success_rate >= 0.9)
+            .map(|r| r.iteration),
         env_steps: state.env_steps,
         seconds: totals.seconds,
         rollout_seconds: totals.rollout_seconds,

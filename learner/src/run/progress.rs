@@ -5,7 +5,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use metapolicy_common::files::write_atomically;
+use metapolicy_common::files::{read_bounded_text, write_atomically};
 
 use crate::error::{Error, Result};
 
@@ -154,8 +154,7 @@ impl ProgressFile {
 
     /// Every row, read by column name.
     pub fn read(&self) -> Result<Vec<ProgressRow>> {
-        let text = std::fs::read_to_string(&self.path)
-            .map_err(|e| Error::io(format!("reading {}", self.path.display()), e))?;
+        let text = read_bounded_text(&self.path, "progress")?;
         let mut lines = text.lines();
         let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
         lines
@@ -172,8 +171,7 @@ impl ProgressFile {
     /// Keeps the header and the first `iterations` rows (a resumed run redoes the
     /// iterations after its checkpoint).
     pub fn truncate(&self, iterations: usize) -> Result<()> {
-        let text = std::fs::read_to_string(&self.path)
-            .map_err(|e| Error::io(format!("--resume: reading {}", self.path.display()), e))?;
+        let text = read_bounded_text(&self.path, "--resume: progress")?;
         let kept: Vec<&str> = text.lines().take(iterations + 1).collect();
         write_atomically(&self.path, (kept.join("\n") + "\n").as_bytes())?;
         Ok(())

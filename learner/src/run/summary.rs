@@ -55,8 +55,7 @@ impl SummaryFile {
     }
 
     pub fn read(&self) -> Result<RunSummary> {
-        let bytes = std::fs::read(&self.path)
-            .map_err(|e| Error::io(format!("reading {}", self.path.display()), e))?;
+        let bytes = metapolicy_common::files::read_bounded(&self.path, "run summary")?;
         serde_json::from_slice(&bytes)
             .map_err(|e| Error::parse(format!("{} is not a run summary", self.path.display()), e))
     }

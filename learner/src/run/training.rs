@@ -25,14 +25,10 @@ use crate::scheduler::EpisodeScheduler;
 use crate::stop::Stop;
 use crate::trpo;
 
-/// What the loop measured, for the run's summary.
+/// How long the run took, over all its processes (the rest of its summary comes
+/// from progress.csv).
 #[derive(Clone, Debug, Default)]
 pub struct TrainingTotals {
-    /// The last batch's mean return and success rate (NaN, 0 if no iteration ran).
-    pub final_average_return: f64,
-    pub final_success_rate: f64,
-    /// First iteration whose batch reached the goal in >= 90% of its episodes.
-    pub first_iteration_at_90_percent_success: Option<usize>,
     pub seconds: f64,
     pub rollout_seconds: f64,
     pub update_seconds: f64,
@@ -60,13 +56,18 @@ pub fn train(
     let t = &cfg.train;
     let started = Instant::now() - Duration::from_secs_f64(state.elapsed_seconds);
     let mut totals = TrainingTotals {
-        final_average_return: f64::NAN,
-        ..Default::default()
+        seconds: 0.0,
+        rollout_seconds: state.rollout_seconds,
+        update_seconds: state.update_seconds,
     };
     let bar = ProgressBar::new(t.iterations, state.iteration);
     let mut progress = files.progress.appender()?;
     while state.iteration < t.iterations {
         if stop.requested() {
+            // Also before the first iteration (a signal during setup), so that
+            // `--resume` finds this run's state, not an older run's.
+            progress.flush()?;
+            files.checkpoint.save(state)?;
             info!(
                 iteration = state.iteration,
                 "stopping on a signal; checkpoint written"
@@ -131,11 +132,6 @@ pub fn train(
             itr_time,
             samples_per_second: steps as f64 / itr_time,
         })?;
-        if totals.first_iteration_at_90_percent_success.is_none() && success >= 0.9 {
-            totals.first_iteration_at_90_percent_success = Some(it);
-        }
-        totals.final_average_return = mean;
-        totals.final_success_rate = success;
         bar.iteration_done(it, mean, success, stats.mean_kl);
 
         state.iteration += 1;
@@ -149,6 +145,8 @@ pub fn train(
             // The rows a checkpoint covers are on disk before it is.
             progress.flush()?;
             state.elapsed_seconds = started.elapsed().as_secs_f64();
+            state.rollout_seconds = totals.rollout_seconds;
+            state.update_seconds = totals.update_seconds;
             files.checkpoint.save(state)?;
         }
     }

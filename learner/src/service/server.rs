@@ -41,8 +41,7 @@ pub fn tls_config(
     tls: &metapolicy_common::config::TlsConfig,
 ) -> Result<tonic::transport::ServerTlsConfig> {
     let read = |path: &std::path::Path, what: &str| {
-        std::fs::read(path)
-            .map_err(|e| Error::io(format!("service.tls.{what}: reading {}", path.display()), e))
+        metapolicy_common::files::read_bounded(path, &format!("service.tls.{what}"))
     };
     let identity =
         tonic::transport::Identity::from_pem(read(&tls.cert, "cert")?, read(&tls.key, "key")?);

@@ -1,0 +1,114 @@
+//! A worker against a learner that sends it bad data (issue 12, case 8): a fake
+//! learner on 127.0.0.1 sends a real experiment, then weights of the wrong length and
+//! an assignment for them. The worker must end that session with an error naming the
+//! problem, never panic a rollout thread.
+
+use std::time::{Duration, Instant};
+
+use metapolicy_proto::learner_message::Body as Out;
+use metapolicy_proto::rollout_server::{Rollout, RolloutServer};
+use metapolicy_proto::wire::MAX_MESSAGE_BYTES;
+use metapolicy_proto::{EpisodeAssignment, Experiment, LearnerMessage, Weights, WorkerMessage};
+use metapolicy_tests::{Reaped, car_sd_basis, free_port, workspace};
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status, Streaming};
+
+/// Sends `messages` to every worker that connects, then keeps the stream open.
+struct FakeLearner {
+    messages: Vec<LearnerMessage>,
+}
+
+#[tonic::async_trait]
+impl Rollout for FakeLearner {
+    type SessionStream = ReceiverStream<Result<LearnerMessage, Status>>;
+
+    async fn session(
+        &self,
+        request: Request<Streaming<WorkerMessage>>,
+    ) -> Result<Response<Self::SessionStream>, Status> {
+        let mut inbound = request.into_inner();
+        let (tx, rx) = tokio::sync::mpsc::channel(16);
+        let messages = self.messages.clone();
+        tokio::spawn(async move {
+            for m in messages {
+                if tx.send(Ok(m)).await.is_err() {
+                    return;
+                }
+            }
+            // Read (and drop) what the worker sends until it leaves.
+            while let Ok(Some(_)) = inbound.message().await {}
+        });
+        Ok(Response::new(ReceiverStream::new(rx)))
+    }
+}
+
+#[test]
+fn weights_of_the_wrong_length_end_the_session_with_a_reason_and_no_panic() {
+    let basis = car_sd_basis();
+    let config = std::fs::read_to_string(workspace().join("configs/car_sd_meta.toml")).unwrap();
+    let basis_policies = ["car-sd-d1", "car-sd-d2"]
+        .iter()
+        .map(|n| std::fs::read(basis.join(format!("{n}.policy.json"))).unwrap())
+        .collect();
+    let body = |b| LearnerMessage { body: Some(b) };
+    let fake = FakeLearner {
+        messages: vec![
+            body(Out::Experiment(Experiment {
+                config_toml: config,
+                basis_policies,
+                run_seed: 0,
+                worker_id: 7,
+                max_in_flight: 4,
+            })),
+            // The meta-policy MLP has 1,282 parameters; these are 5.
+            body(Out::Weights(Weights {
+                version: 0,
+                parameters: vec![0.1; 5],
+            })),
+            body(Out::Assignment(EpisodeAssignment {
+                version: 0,
+                iteration: 0,
+                episodes: vec![0, 1],
+            })),
+        ],
+    };
+    let port = free_port();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let addr = format!("127.0.0.1:{port}").parse().unwrap();
+    runtime.spawn(
+        tonic::transport::Server::builder()
+            .add_service(
+                RolloutServer::new(fake)
+                    .max_decoding_message_size(MAX_MESSAGE_BYTES)
+                    .max_encoding_message_size(MAX_MESSAGE_BYTES),
+            )
+            .serve(addr),
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("http://127.0.0.1:{port}");
+    let mut worker = Reaped::spawn(
+        "worker",
+        &["--connect", &url, "--threads", "1"],
+        &[],
+        &dir.path().join("worker.log"),
+    );
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let expected = "the learner sent weights version 0 with 5 parameters";
+    while !worker.log_text().contains(expected) {
+        assert!(
+            Instant::now() < deadline && worker.running(),
+            "the worker never refused the weights:\n{}",
+            worker.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let log = worker.log_text();
+    assert!(log.contains("the experiment's network has 1282"), "{log}");
+    assert!(!log.contains("panicked"), "{log}");
+    // It keeps trying (the learner may be fixed), it does not die.
+    assert!(worker.running(), "{log}");
+}

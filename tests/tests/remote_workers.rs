@@ -390,6 +390,43 @@ fn a_run_over_tls_works_and_a_plaintext_worker_is_told_why_it_cannot_connect() {
             &run.log(name),
         )
     };
+    // A CA that did not sign the learner's certificate, and a key passed as a CA:
+    // both are final errors that say so, not endless retries.
+    let stranger = tempfile::tempdir().unwrap();
+    let other_ca = certificates(stranger.path()).ca;
+    let mut untrusting = Reaped::spawn(
+        "worker",
+        &["--connect", &https, "--ca-cert", other_ca.to_str().unwrap()],
+        &[],
+        &run.log("untrusting"),
+    );
+    let status = untrusting.wait(Duration::from_secs(30));
+    assert_eq!(status.code(), Some(1), "{}", untrusting.log_text());
+    assert!(
+        untrusting.log_text().contains("does not trust"),
+        "{}",
+        untrusting.log_text()
+    );
+    let mut confused = Reaped::spawn(
+        "worker",
+        &[
+            "--connect",
+            &https,
+            "--ca-cert",
+            certs.server_key.to_str().unwrap(),
+        ],
+        &[],
+        &run.log("confused"),
+    );
+    let status = confused.wait(Duration::from_secs(30));
+    assert_eq!(status.code(), Some(1), "{}", confused.log_text());
+    assert!(
+        confused
+            .log_text()
+            .contains("holds a private key, not a certificate"),
+        "{}",
+        confused.log_text()
+    );
     let _workers = [tls_worker("tls0"), tls_worker("tls1")];
     run.assert_matches_reference(&mut learner);
     let err = plaintext.log_text();

@@ -109,3 +109,89 @@ fn a_report_with_remote_workers_gives_the_report_without_them() {
     }
     assert!(served.join("report.md").exists());
 }
+
+/// A suite experiment's `[service] token` guards the report's `--listen` too (it was
+/// dropped when the report re-serialised each config): a worker without it is
+/// refused, and the token never reaches the run directory.
+#[test]
+fn a_report_serves_only_workers_with_the_experiments_token() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = car_sd_meta_config(
+        dir.path(),
+        "guarded",
+        0,
+        // Long enough (~10 s of serving) that a worker backing off up to 5 s between
+        // attempts reaches it.
+        "iterations = 300\nlocal_workers = 1",
+        &dir.path().join("unused-run"),
+    );
+    metapolicy_tests::append(&cfg, "[service]\ntoken = \"s3cret\"");
+    let suite = dir.path().join("suite.toml");
+    std::fs::write(
+        &suite,
+        "seeds = 1\n[[experiment]]\nname = \"guarded\"\nconfig = \"guarded.toml\"\n",
+    )
+    .unwrap();
+    let address = format!("127.0.0.1:{}", free_port());
+    let out = dir.path().join("out");
+    let mut learner = report(
+        dir.path(),
+        &suite,
+        &out,
+        &["--jobs", "1", "--listen", &address],
+    );
+    let url = format!("http://{address}");
+    let mut intruder = Reaped::spawn(
+        "worker",
+        &["--connect", &url, "--name", "NO-TOKEN-WORKER"],
+        &[],
+        &dir.path().join("intruder.log"),
+    );
+    let status = intruder.wait(Duration::from_secs(60));
+    assert_eq!(status.code(), Some(1), "{}", intruder.log_text());
+    assert!(
+        intruder.log_text().contains("refused this worker"),
+        "{}",
+        intruder.log_text()
+    );
+    let status = learner.wait(Duration::from_secs(300));
+    assert!(status.success(), "{}", learner.log_text());
+    assert!(!learner.log_text().contains("NO-TOKEN-WORKER connected"));
+    let config = std::fs::read_to_string(out.join("runs/guarded/seed-0/config.toml")).unwrap();
+    assert!(!config.contains("s3cret"), "{config}");
+}
+
+/// Serving beyond loopback without a token is refused unless asked for
+/// (`service.insecure = true`), naming the way out.
+#[test]
+fn a_learner_will_not_serve_the_network_without_a_token() {
+    let dir = tempfile::tempdir().unwrap();
+    let listen = format!("0.0.0.0:{}", free_port());
+    let open = car_sd_meta_config(
+        dir.path(),
+        "open",
+        0,
+        "iterations = 2\nlocal_workers = 1",
+        &dir.path().join("open-run"),
+    );
+    metapolicy_tests::append(&open, &format!("[service]\nlisten = {listen:?}"));
+    let out = metapolicy_tests::run("learner", &["--config", open.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("without a token") && err.contains("service.insecure"),
+        "{err}"
+    );
+    let insecure = car_sd_meta_config(
+        dir.path(),
+        "insecure",
+        0,
+        "iterations = 2\nlocal_workers = 1",
+        &dir.path().join("insecure-run"),
+    );
+    metapolicy_tests::append(
+        &insecure,
+        &format!("[service]\nlisten = {listen:?}\ninsecure = true"),
+    );
+    metapolicy_tests::run_ok("learner", &["--config", insecure.to_str().unwrap()]);
+}

@@ -28,6 +28,8 @@ use crate::rollouts::{Job, Received};
 
 /// Longest wait between reconnection attempts.
 const MAX_BACKOFF: Duration = Duration::from_secs(5);
+/// A session at least this long resets the reconnection backoff.
+const SESSION_THAT_COUNTS: Duration = Duration::from_secs(10);
 /// How long a stopping worker waits for the learner to take its last results.
 const DRAIN_GRACE: Duration = Duration::from_secs(10);
 
@@ -70,6 +72,7 @@ pub fn run(options: &ConnectOptions) -> Result<()> {
         });
         let mut backoff = Duration::from_millis(200);
         loop {
+            let started = std::time::Instant::now();
             match session(&endpoint, options, stop.clone()).await {
                 Ok(SessionEnd::Stopped) => return Ok(()),
                 Ok(SessionEnd::Closed { finished }) => {
@@ -77,14 +80,18 @@ pub fn run(options: &ConnectOptions) -> Result<()> {
                     if finished && options.once {
                         return Ok(());
                     }
-                    backoff = Duration::from_millis(200);
+                    // Only a session that lasted resets the backoff: a learner that
+                    // closes every session at once is not hammered.
+                    if started.elapsed() >= SESSION_THAT_COUNTS {
+                        backoff = Duration::from_millis(200);
+                    }
                 }
                 Err(e) => {
                     if let Some(fatal) = fatal(&e, &options.url) {
                         return Err(fatal);
                     }
                     let hint = hint(&e, &options.url);
-                    warn!(error = %format!("{e:#}{hint}"), retry_in = ?backoff, "session failed");
+                    warn!(error = %shorten(&format!("{e:#}{hint}")), retry_in = ?backoff, "session failed");
                 }
             }
             if *stop.borrow() {
@@ -98,6 +105,15 @@ pub fn run(options: &ConnectOptions) -> Result<()> {
             backoff = (backoff * 2).min(MAX_BACKOFF);
         }
     })
+}
+
+/// An error as it goes into the log at every retry: at most 2,000 characters (a
+/// learner's config error may quote a 15 MB line).
+fn shorten(text: &str) -> String {
+    match text.char_indices().nth(2000) {
+        Some((cut, _)) => format!("{}… ({} bytes in all)", &text[..cut], text.len()),
+        None => text.to_string(),
+    }
 }
 
 /// Spreads reconnections of many workers over time (up to +25%).

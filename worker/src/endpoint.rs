@@ -23,7 +23,9 @@ pub struct ClientTls {
 
 /// Errors that retrying cannot fix: the worker exits with them.
 pub fn fatal(e: &anyhow::Error, url: &str) -> Option<anyhow::Error> {
-    let status = e.downcast_ref::<tonic::Status>()?;
+    let Some(status) = e.downcast_ref::<tonic::Status>() else {
+        return untrusted_certificate(e, url);
+    };
     match status.code() {
         tonic::Code::Unauthenticated => Some(anyhow!(
             "the learner at {url} refused this worker: {}",
@@ -33,8 +35,25 @@ pub fn fatal(e: &anyhow::Error, url: &str) -> Option<anyhow::Error> {
             "the learner at {url} cannot work with this worker: {}",
             status.message()
         )),
-        _ => None,
+        _ => untrusted_certificate(e, url),
     }
+}
+
+/// A learner whose certificate this worker does not trust: retrying cannot fix it.
+fn untrusted_certificate(e: &anyhow::Error, url: &str) -> Option<anyhow::Error> {
+    let text = format!("{e:#}");
+    let lower = text.to_lowercase();
+    (url.starts_with("https://")
+        && (lower.contains("invalid peer certificate")
+            || lower.contains("unknownissuer")
+            || lower.contains("notvalidforname")
+            || lower.contains("certificate not valid for name")))
+    .then(|| {
+        anyhow!(
+            "the learner at {url} presented a certificate this worker does not trust ({}); pass the CA that signed it with --ca-cert, or its name with --tls-domain",
+            text.chars().take(500).collect::<String>()
+        )
+    })
 }
 
 /// A hint for connection errors that usually mean TLS on one side only.
@@ -85,12 +104,12 @@ pub fn endpoint(options: &ConnectOptions) -> Result<tonic::transport::Endpoint> 
         let mut config = tonic::transport::ClientTlsConfig::new();
         config = match &tls.ca_cert {
             Some(path) => config.ca_certificate(tonic::transport::Certificate::from_pem(
-                read_bounded(path, "--ca-cert")?,
+                pem_certificate(path, "--ca-cert")?,
             )),
             None => config.with_webpki_roots(),
         };
         if let Some((cert, key)) = &tls.identity {
-            let cert = read_bounded(cert, "--tls-cert")?;
+            let cert = pem_certificate(cert, "--tls-cert")?;
             let key = read_bounded(key, "--tls-key")?;
             config = config.identity(tonic::transport::Identity::from_pem(cert, key));
         }
@@ -106,4 +125,24 @@ pub fn endpoint(options: &ConnectOptions) -> Result<tonic::transport::Endpoint> 
         ));
     }
     Ok(endpoint)
+}
+
+/// A PEM file that holds at least one certificate (a private key passed by mistake
+/// is named as such).
+fn pem_certificate(path: &std::path::Path, option: &str) -> Result<Vec<u8>> {
+    let bytes = read_bounded(path, option)?;
+    let text = String::from_utf8_lossy(&bytes);
+    if text.contains("-----BEGIN CERTIFICATE-----") {
+        Ok(bytes)
+    } else if text.contains("PRIVATE KEY-----") {
+        Err(anyhow!(
+            "{option} {} holds a private key, not a certificate",
+            path.display()
+        ))
+    } else {
+        Err(anyhow!(
+            "{option} {} is not a PEM certificate (no BEGIN CERTIFICATE line)",
+            path.display()
+        ))
+    }
 }

@@ -202,6 +202,10 @@ pub struct ServiceConfig {
     pub heartbeat_seconds: f64,
     /// Serve over TLS with this certificate; without it the service is plaintext.
     pub tls: Option<TlsConfig>,
+    /// Serve beyond the loopback interface without a token. Off by default: such a
+    /// learner refuses to start (as Redis's protected mode does), since anyone who
+    /// reaches the port could then feed it trajectories.
+    pub insecure: bool,
 }
 
 /// How many heartbeat periods of silence end a session, on either side.
@@ -217,6 +221,7 @@ impl Default for ServiceConfig {
             max_workers: 256,
             heartbeat_seconds: 2.0,
             tls: None,
+            insecure: false,
         }
     }
 }

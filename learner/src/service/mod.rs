@@ -135,6 +135,17 @@ impl RolloutService {
     }
 }
 
+/// A peer-supplied string as it may enter a log line: at most `max` characters,
+/// control characters (newlines, ANSI escapes) escaped, so a worker cannot forge log
+/// lines or flood the log.
+fn printable(s: &str, max: usize) -> String {
+    let mut out: String = s.chars().take(max).flat_map(char::escape_default).collect();
+    if s.chars().nth(max).is_some() {
+        out.push('…');
+    }
+    out
+}
+
 /// Compares without an early exit, so timing does not reveal the token.
 fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
@@ -180,7 +191,8 @@ impl Rollout for RolloutService {
         }
         let threads = register.threads.clamp(1, MAX_THREADS_PER_WORKER);
         let id = self.next_worker.fetch_add(1, Ordering::SeqCst);
-        info!(worker = id, name = %register.name, threads, "worker connected");
+        let name = printable(&register.name, 64);
+        info!(worker = id, name = %name, threads, "worker connected");
         let guard = SessionGuard {
             id,
             scheduler: self.scheduler.clone(),
@@ -275,6 +287,14 @@ pub fn start(
         .ok()
         .filter(|t| !t.is_empty())
         .or_else(|| cfg.service.token.clone());
+    if token.is_none() && !addr.ip().is_loopback() && !cfg.service.insecure {
+        return Err(Error::invalid(
+            "service.listen",
+            format!(
+                "serving {addr} without a token would let anyone who reaches it feed the run: set [service] token (or METAPOLICY_TOKEN), listen on 127.0.0.1, or set service.insecure = true"
+            ),
+        ));
+    }
     let limits = ServiceLimits {
         token,
         max_workers: cfg.service.max_workers,
@@ -312,4 +332,20 @@ pub fn start(
         }
     }
     Ok(Some(server))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::printable;
+
+    #[test]
+    fn peer_strings_cannot_forge_log_lines() {
+        assert_eq!(printable("worker-3", 64), "worker-3");
+        let forged = "w\n2026-12-15T00:00:00Z INFO run finished\x1b[2J";
+        let shown = printable(forged, 64);
+        assert!(!shown.contains('\n') && !shown.contains('\x1b'), "{shown}");
+        assert!(shown.starts_with("w\\n2026"), "{shown}");
+        let long = "x".repeat(15 << 20);
+        assert_eq!(printable(&long, 64).chars().count(), 65);
+    }
 }

@@ -173,6 +173,34 @@ impl Reaped {
         }
     }
 
+    /// Spawns `name` under `wrapper` (e.g. `["prlimit", "--nofile=1024:1024"]`), the
+    /// same way as [`Reaped::spawn`].
+    pub fn spawn_wrapped(
+        wrapper: &[&str],
+        name: &str,
+        args: &[&str],
+        env: &[(&str, &str)],
+        log: &Path,
+    ) -> Reaped {
+        let file = std::fs::File::create(log).expect("creating a log file");
+        let mut command = Command::new(wrapper[0]);
+        command
+            .args(&wrapper[1..])
+            .arg(binary(name))
+            .args(args)
+            .env("RUST_LOG", "info")
+            .env_remove("METAPOLICY_TOKEN")
+            .stdout(std::process::Stdio::null())
+            .stderr(file);
+        for (k, v) in env {
+            command.env(k, v);
+        }
+        Reaped {
+            child: command.spawn().expect("spawning a wrapped binary"),
+            log: log.to_path_buf(),
+        }
+    }
+
     pub fn pid(&self) -> u32 {
         self.child.id()
     }

@@ -14,8 +14,10 @@
 //!
 //! - [`session`]: one worker's session after it registered (its dispatcher, its
 //!   messages, its goodbye);
-//! - [`server`]: the tonic server on a runtime of its own, plaintext or TLS.
+//! - [`server`]: the tonic server on a runtime of its own, plaintext or TLS;
+//! - [`admission`]: which TCP connections it takes before any authenticates.
 
+mod admission;
 mod server;
 mod session;
 
@@ -313,7 +315,8 @@ pub fn start(
         limits,
     );
     let connected = service.connected();
-    let server = server::spawn_server(service, addr, tls)?;
+    let limit = admission::connection_limit(cfg.service.max_workers);
+    let server = server::spawn_server(service, addr, tls, limit)?;
     info!(addr = %server.addr, "serving rollout workers ({scheme}://)");
     if cfg.train.local_workers == 0 {
         info!(

@@ -1,5 +1,6 @@
 //! The rollout service's tonic server, on a tokio runtime of its own (the learner's
-//! training loop is synchronous): plaintext or TLS, TCP_NODELAY on every connection,
+//! training loop is synchronous): plaintext or TLS, connections admitted by
+//! `admission` (capped, timed out before their first byte, TCP_NODELAY),
 //! and a shutdown that tells every worker why before it closes.
 
 use std::net::SocketAddr;
@@ -55,11 +56,13 @@ pub fn tls_config(
     Ok(config)
 }
 
-/// Serves `service` on `addr` on a runtime of its own, over TLS when `tls` is given.
+/// Serves `service` on `addr` on a runtime of its own, over TLS when `tls` is given,
+/// with at most `connection_limit` connections open at once (see `admission`).
 pub fn spawn_server(
     service: RolloutService,
     addr: SocketAddr,
     tls: Option<tonic::transport::ServerTlsConfig>,
+    connection_limit: usize,
 ) -> Result<RunningServer> {
     let serving = |e: std::io::Error| Error::Serve {
         addr: addr.to_string(),
@@ -92,15 +95,7 @@ pub fn spawn_server(
                 let server = RolloutServer::new(service)
                     .max_decoding_message_size(MAX_MESSAGE_BYTES)
                     .max_encoding_message_size(MAX_MESSAGE_BYTES);
-                // Small messages both ways: Nagle's algorithm would hold them back.
-                let incoming = tokio_stream::StreamExt::map(
-                    tokio_stream::wrappers::TcpListenerStream::new(listener),
-                    |stream| {
-                        let stream = stream?;
-                        stream.set_nodelay(true)?;
-                        Ok::<_, std::io::Error>(stream)
-                    },
-                );
+                let incoming = super::admission::admitted(listener, connection_limit);
                 let serve = builder.add_service(server).serve_with_incoming_shutdown(
                     incoming,
                     async move {

@@ -1,0 +1,205 @@
+//! A soak on loopback, bounded in time and count (issue 12, case 2): while two real
+//! workers with the token run a 30-iteration experiment, the test holds 1,100 idle
+//! TCP connections against a learner limited to 1,024 open files (more than it could
+//! hold before admission was capped: it then failed to write its checkpoint), churns
+//! thousands of connections, and floods it with sessions that present a wrong token. The run
+//! must finish with the local run's results, the learner's memory and log must stay
+//! under their bounds, and the idle connections must be closed by the learner.
+
+use std::io::Read;
+use std::time::{Duration, Instant};
+
+use metapolicy_tests::{
+    Reaped, append, car_sd_meta_config, final_parameters, free_port, progress_without_time, run_ok,
+};
+
+const TRAIN: &str = "iterations = 30\ncheckpoint_every = 5";
+const SEED: u64 = 21;
+const IDLE: usize = 1100;
+/// Peak resident memory the learner may reach (it runs in ~50 MiB).
+const RSS_BOUND_KIB: u64 = 256 * 1024;
+/// Its log may not grow past this, whatever the flood.
+const LOG_BOUND_BYTES: u64 = 1 << 20;
+
+#[test]
+fn idle_connections_churn_and_a_wrong_token_flood_do_not_harm_a_run() {
+    if !std::path::Path::new("/usr/bin/prlimit").exists() {
+        eprintln!("SKIPPED the soak: no prlimit to limit the learner's open files");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // The local run every bit of the remote one must match.
+    let local = dir.path().join("local");
+    let cfg = car_sd_meta_config(
+        dir.path(),
+        "local",
+        SEED,
+        &format!("{TRAIN}\nlocal_workers = 2"),
+        &local,
+    );
+    run_ok("learner", &["--config", cfg.to_str().unwrap()]);
+
+    let remote = dir.path().join("remote");
+    let cfg = car_sd_meta_config(
+        dir.path(),
+        "remote",
+        SEED,
+        &format!("{TRAIN}\nlocal_workers = 0"),
+        &remote,
+    );
+    let port = free_port();
+    append(
+        &cfg,
+        &format!(
+            "[service]\nlisten = \"127.0.0.1:{port}\"\nmin_workers = 2\ntoken = \"s3cret\"\nheartbeat_seconds = 0.5"
+        ),
+    );
+    let log = dir.path().join("learner.log");
+    let mut learner = Reaped::spawn_wrapped(
+        &["prlimit", "--nofile=1024:1024"],
+        "learner",
+        &["--config", cfg.to_str().unwrap()],
+        &[],
+        &log,
+    );
+    let address = format!("127.0.0.1:{port}");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while std::net::TcpStream::connect(&address).is_err() {
+        assert!(
+            Instant::now() < deadline && learner.running(),
+            "{}",
+            learner.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+
+    // 1,000 connections that never send a byte.
+    let idle: Vec<std::net::TcpStream> = (0..IDLE)
+        .filter_map(|_| std::net::TcpStream::connect(&address).ok())
+        .collect();
+    assert!(
+        idle.len() >= IDLE / 2,
+        "only {} idle connections",
+        idle.len()
+    );
+
+    // Churn and a wrong-token flood, each bounded in count and time.
+    let churn = {
+        let address = address.clone();
+        std::thread::spawn(move || {
+            let until = Instant::now() + Duration::from_secs(15);
+            let mut made = 0;
+            while made < 3000 && Instant::now() < until {
+                if std::net::TcpStream::connect(&address).is_ok() {
+                    made += 1;
+                }
+            }
+            made
+        })
+    };
+    let flood = {
+        let url = format!("http://{address}");
+        std::thread::spawn(move || wrong_token_flood(url, 300, Duration::from_secs(25)))
+    };
+
+    // The two honest workers.
+    let url = format!("http://{address}");
+    let env = [("METAPOLICY_TOKEN", "s3cret")];
+    let _workers: Vec<Reaped> = (0..2)
+        .map(|i| {
+            Reaped::spawn(
+                "worker",
+                &["--connect", &url, "--name", &format!("honest-{i}")],
+                &env,
+                &dir.path().join(format!("worker-{i}.log")),
+            )
+        })
+        .collect();
+
+    let mut peak = 0;
+    let deadline = Instant::now() + Duration::from_secs(180);
+    while learner.running() {
+        peak = peak.max(learner.peak_rss_kib().unwrap_or(0));
+        assert!(
+            Instant::now() < deadline,
+            "the run did not finish:\n{}",
+            learner.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let status = learner.wait(Duration::from_secs(1));
+    assert!(status.success(), "{}", learner.log_text());
+    let churned = churn.join().unwrap();
+    let refused = flood.join().unwrap();
+    let log_bytes = std::fs::metadata(&log).unwrap().len();
+    println!(
+        "soak: {} idle connections held, {churned} churned, {refused} wrong-token sessions refused; learner peak RSS {} KiB, log {log_bytes} bytes",
+        idle.len(),
+        peak
+    );
+    assert_eq!(
+        progress_without_time(&remote),
+        progress_without_time(&local)
+    );
+    assert_eq!(final_parameters(&remote), final_parameters(&local));
+    assert!(peak > 0 && peak < RSS_BOUND_KIB, "peak RSS {peak} KiB");
+    assert!(log_bytes < LOG_BOUND_BYTES, "log of {log_bytes} bytes");
+    assert!(refused > 0, "the wrong-token flood was never refused");
+    // The learner closed the idle connections (at their deadline, or on exit): past
+    // the server's greeting, reading them ends (end-of-file or a reset), it does not
+    // hang.
+    for mut c in idle.into_iter().take(20) {
+        c.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let mut buf = [0u8; 4096];
+        loop {
+            match c.read(&mut buf) {
+                Ok(0) => break,
+                Ok(_) => continue,
+                Err(e) => {
+                    assert!(
+                        !matches!(
+                            e.kind(),
+                            std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                        ),
+                        "an idle connection is still open"
+                    );
+                    break;
+                }
+            }
+        }
+    }
+}
+
+/// Opens sessions with a wrong token until the learner has refused `count` of them,
+/// for at most `limit` and 5,000 attempts (while idle connections fill the
+/// admission limit, attempts are closed before they reach the service); returns how
+/// many the learner refused as unauthenticated.
+fn wrong_token_flood(url: String, count: usize, limit: Duration) -> usize {
+    use metapolicy_proto::rollout_client::RolloutClient;
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async move {
+        let until = Instant::now() + limit;
+        let mut refused = 0;
+        for _ in 0..5000 {
+            if refused >= count || Instant::now() > until {
+                break;
+            }
+            let Ok(mut client) = RolloutClient::connect(url.clone()).await else {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+                continue;
+            };
+            let mut request = tonic::Request::new(tokio_stream::empty());
+            request
+                .metadata_mut()
+                .insert("authorization", "Bearer wrong".parse().unwrap());
+            match client.session(request).await {
+                Err(status) if status.code() == tonic::Code::Unauthenticated => refused += 1,
+                _ => tokio::time::sleep(Duration::from_millis(20)).await,
+            }
+        }
+        refused
+    })
+}

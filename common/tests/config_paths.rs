@@ -76,3 +76,20 @@ fn an_empty_run_directory_is_refused_by_name() {
         "{message}"
     );
 }
+
+/// A malformed `token` line is not echoed in the error (issue 12, case 9).
+#[test]
+fn a_malformed_token_line_is_not_echoed() {
+    for line in [
+        "token = s3cret-value",
+        "token = \"s3cret-value",
+        "token s3cret-value",
+    ] {
+        let text = format!("[domain]\nkind = \"car-sd\"\n\n[service]\n{line}\n");
+        let e = ExperimentConfig::from_toml(&text, Path::new("exp.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(!e.contains("s3cret"), "{line}: {e}");
+        assert!(e.contains("exp.toml"), "{e}");
+    }
+}

@@ -6,12 +6,32 @@ use std::path::{Path, PathBuf};
 use super::ExperimentConfig;
 use crate::{Error, Result};
 
+/// A TOML error quotes the offending line; when that is a `token = ...` line (a
+/// secret, malformed), its value is cut out of the message.
+fn redact_secrets(text: &str, message: &str) -> String {
+    let mut message = message.to_string();
+    for line in text.lines() {
+        let trimmed = line.trim_start();
+        if trimmed.starts_with("token") {
+            if let Some((key, value)) = line.split_once('=')
+                && !value.trim().is_empty()
+            {
+                message = message.replace(value.trim(), "<redacted>");
+                message = message.replace(line, &format!("{key}= <redacted>"));
+            } else if !trimmed.trim_end().eq("token") {
+                message = message.replace(trimmed, "token<redacted>");
+            }
+        }
+    }
+    message
+}
+
 impl ExperimentConfig {
     /// Parses TOML text; `path` names the source in errors.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
         let cfg: ExperimentConfig = toml::from_str(text).map_err(|e| Error::Config {
             path: path.to_path_buf(),
-            message: e.to_string(),
+            message: redact_secrets(text, &e.to_string()),
         })?;
         cfg.validate().map_err(|e| Error::Config {
             path: path.to_path_buf(),

@@ -1,0 +1,106 @@
+//! Fuzzing the checkpoint reader (issue 12): mutated checkpoints, checked against a
+//! run's progress rows, load or fail with an error, never panic, and what loads is
+//! consistent with those rows. For a longer campaign:
+//!
+//! ```sh
+//! PROPTEST_CASES=100000 cargo test --release -p metapolicy-learner --test fuzz_checkpoint
+//! ```
+
+use metapolicy_learner::linear_baseline::LinearFeatureBaseline;
+use metapolicy_learner::run::checkpoint::{Checkpoint, CheckpointFile};
+use metapolicy_learner::run::progress::ProgressRow;
+use proptest::prelude::*;
+
+const PARAMETERS: usize = 6;
+const ITERATIONS: usize = 10;
+
+fn row(i: usize) -> ProgressRow {
+    ProgressRow {
+        iteration: i,
+        average_return: i as f64,
+        std_return: 1.0,
+        max_return: 2.0,
+        min_return: 0.0,
+        num_trajs: 3,
+        mean_kl: 0.001,
+        entropy: 0.6,
+        loss_before: 0.1,
+        loss_after: 0.05,
+        explained_variance: 0.5,
+        success_rate: 0.5,
+        env_steps: 1000 * (i as u64 + 1),
+        time: i as f64,
+        itr_time: 1.0,
+        samples_per_second: 1000.0,
+    }
+}
+
+fn valid() -> Checkpoint {
+    Checkpoint {
+        iteration: 4,
+        params: vec![0.25; PARAMETERS],
+        baseline: LinearFeatureBaseline {
+            coefficients: Some(vec![0.5; 12]),
+        },
+        env_steps: 4000,
+        elapsed_seconds: 3.5,
+        rollout_seconds: 1.0,
+        update_seconds: 2.0,
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: ProptestConfig::default().cases.max(256),
+        ..ProptestConfig::default()
+    })]
+
+    #[test]
+    fn mutated_checkpoints_load_consistently_or_fail(
+        edits in prop::collection::vec(
+            (any::<usize>(), prop::sample::select(b"0123456789.-e,:[]{}\"n".to_vec()), 0u8..3),
+            1..6,
+        ),
+        rows in 0usize..8,
+    ) {
+        let dir = tempfile::tempdir().unwrap();
+        let file = CheckpointFile::in_dir(dir.path());
+        std::fs::create_dir_all(dir.path().join("checkpoints")).unwrap();
+        file.save(&valid()).unwrap();
+        let path = dir.path().join("checkpoints/latest.json");
+        let mut bytes = std::fs::read(&path).unwrap();
+        for (at, byte, kind) in edits {
+            if bytes.is_empty() {
+                break;
+            }
+            let at = at % bytes.len();
+            match kind {
+                0 => {
+                    bytes.remove(at);
+                }
+                1 => bytes.insert(at, byte),
+                _ => bytes[at] = byte,
+            }
+        }
+        std::fs::write(&path, &bytes).unwrap();
+        let progress: Vec<ProgressRow> = (0..rows).map(row).collect();
+        if let Ok(c) = file.load(PARAMETERS, ITERATIONS, &progress) {
+            prop_assert_eq!(c.params.len(), PARAMETERS);
+            prop_assert!(c.iteration <= ITERATIONS && c.iteration <= progress.len());
+            prop_assert!(c.params.iter().all(|p| p.is_finite()));
+            prop_assert!(c.elapsed_seconds >= 0.0 && c.elapsed_seconds.is_finite());
+            let steps = c.iteration.checked_sub(1).map_or(0, |i| progress[i].env_steps);
+            prop_assert_eq!(c.env_steps, steps);
+        }
+    }
+}
+
+#[test]
+fn the_valid_checkpoint_loads_against_its_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(dir.path().join("checkpoints")).unwrap();
+    let file = CheckpointFile::in_dir(dir.path());
+    file.save(&valid()).unwrap();
+    let rows: Vec<ProgressRow> = (0..6).map(row).collect();
+    assert_eq!(file.load(PARAMETERS, ITERATIONS, &rows).unwrap(), valid());
+}

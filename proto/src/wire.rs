@@ -11,6 +11,11 @@ pub const PROTOCOL_VERSION: u32 = 1;
 /// Largest message accepted or sent (a 500-step trajectory is ~30 KiB).
 pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 
+/// Largest magnitude of any number in a trajectory: far beyond every domain's scale
+/// (rewards of at most a few hundred per step, observations within the room or map),
+/// and small enough that no batch's sums and variances can overflow to infinity.
+pub const MAX_ABS_VALUE: f64 = 1e9;
+
 /// A heartbeat stamped with the sender's wall clock (for logs; never for ordering).
 pub fn heartbeat_now() -> crate::Heartbeat {
     crate::Heartbeat {
@@ -75,6 +80,10 @@ pub enum InvalidTrajectory {
     },
     #[error("episode {episode}: non-finite numbers")]
     NonFinite { episode: u64 },
+    #[error(
+        "episode {episode}: the value {value:e} is beyond any domain's scale (|x| <= {MAX_ABS_VALUE:e})"
+    )]
+    OutOfScale { episode: u64, value: f64 },
     #[error("episode {episode}: {actions} actions for {steps} steps")]
     ActionCount {
         episode: u64,
@@ -125,6 +134,15 @@ pub fn trajectory_from_message(
         .any(|x| !x.is_finite())
     {
         return Err(InvalidTrajectory::NonFinite { episode });
+    }
+    if let Some(&x) = t
+        .observations
+        .iter()
+        .chain(&t.rewards)
+        .chain(&t.continuous_actions)
+        .find(|x| x.abs() > MAX_ABS_VALUE)
+    {
+        return Err(InvalidTrajectory::OutOfScale { episode, value: x });
     }
     match shape.actions {
         ActionSpace::Discrete { n } => {
@@ -217,6 +235,12 @@ mod tests {
         assert!(matches!(
             trajectory_from_message(m, &shape()),
             Err(InvalidTrajectory::NonFinite { episode: 4 })
+        ));
+        let mut m = trajectory_to_message(trajectory(), ID);
+        m.rewards[1] = 1e308;
+        assert!(matches!(
+            trajectory_from_message(m, &shape()),
+            Err(InvalidTrajectory::OutOfScale { episode: 4, .. })
         ));
         let mut m = trajectory_to_message(trajectory(), ID);
         m.observations.pop();

@@ -497,6 +497,7 @@ mod bad_client {
     #[derive(Clone, Copy, Debug)]
     pub enum Misbehaviour {
         NanReward,
+        HugeReward,
         WrongLength,
         ActionOutOfRange,
         UnassignedEpisode,
@@ -573,6 +574,7 @@ mod bad_client {
         };
         match how {
             Misbehaviour::NanReward => t.rewards[2] = f64::NAN,
+            Misbehaviour::HugeReward => t.rewards[2] = 1e308,
             Misbehaviour::WrongLength => {
                 t.observations.pop();
             }
@@ -615,6 +617,11 @@ fn clients_that_break_the_protocol_are_refused_and_the_run_is_unharmed() {
         .unwrap();
     for (how, code, expected) in [
         (NanReward, tonic::Code::InvalidArgument, "non-finite"),
+        (
+            HugeReward,
+            tonic::Code::InvalidArgument,
+            "beyond any domain's scale",
+        ),
         (
             WrongLength,
             tonic::Code::InvalidArgument,

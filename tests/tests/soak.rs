@@ -145,6 +145,13 @@ fn idle_connections_churn_and_a_wrong_token_flood_do_not_harm_a_run() {
     assert!(peak > 0 && peak < RSS_BOUND_KIB, "peak RSS {peak} KiB");
     assert!(log_bytes < LOG_BOUND_BYTES, "log of {log_bytes} bytes");
     assert!(refused > 0, "the wrong-token flood was never refused");
+    // One log line per address per 10 s, however many wrong tokens.
+    let wrong_lines = learner
+        .log_text()
+        .lines()
+        .filter(|l| l.contains("without the right token"))
+        .count();
+    assert!(wrong_lines <= 4, "{wrong_lines} wrong-token log lines");
     // The learner closed the idle connections (at their deadline, or on exit): past
     // the server's greeting, reading them ends (end-of-file or a reset), it does not
     // hang.
@@ -173,7 +180,7 @@ fn idle_connections_churn_and_a_wrong_token_flood_do_not_harm_a_run() {
 /// Opens sessions with a wrong token until the learner has refused `count` of them,
 /// for at most `limit` and 5,000 attempts (while idle connections fill the
 /// admission limit, attempts are closed before they reach the service); returns how
-/// many the learner refused as unauthenticated.
+/// many the learner refused (as unauthenticated, or throttled).
 fn wrong_token_flood(url: String, count: usize, limit: Duration) -> usize {
     use metapolicy_proto::rollout_client::RolloutClient;
     let runtime = tokio::runtime::Builder::new_current_thread()
@@ -196,7 +203,14 @@ fn wrong_token_flood(url: String, count: usize, limit: Duration) -> usize {
                 .metadata_mut()
                 .insert("authorization", "Bearer wrong".parse().unwrap());
             match client.session(request).await {
-                Err(status) if status.code() == tonic::Code::Unauthenticated => refused += 1,
+                Err(status)
+                    if matches!(
+                        status.code(),
+                        tonic::Code::Unauthenticated | tonic::Code::ResourceExhausted
+                    ) =>
+                {
+                    refused += 1
+                }
                 _ => tokio::time::sleep(Duration::from_millis(20)).await,
             }
         }

@@ -20,6 +20,7 @@
 mod admission;
 mod server;
 mod session;
+mod wrong_tokens;
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -88,6 +89,8 @@ pub struct RolloutService {
     shutdown_tx: Arc<watch::Sender<Option<Goodbye>>>,
     /// Episodes a worker reported it could not simulate, and by whom.
     failures: Arc<Mutex<HashMap<(u64, u64), WorkerId>>>,
+    /// Wrong-token attempts by address.
+    wrong_tokens: wrong_tokens::WrongTokens,
 }
 
 impl RolloutService {
@@ -109,6 +112,7 @@ impl RolloutService {
             shutdown,
             shutdown_tx: Arc::new(shutdown_tx),
             failures: Arc::default(),
+            wrong_tokens: wrong_tokens::WrongTokens::default(),
         }
     }
 
@@ -117,7 +121,11 @@ impl RolloutService {
         self.connected.clone()
     }
 
-    fn check_token<T>(&self, request: &Request<T>) -> Result<(), Status> {
+    /// Checks the worker's token. A wrong one from an address that sent too many
+    /// lately is refused after `THROTTLE_DELAY` and not logged, so a flood costs
+    /// the flooder time and the learner neither log nor CPU; the right token is
+    /// always let in at once (honest workers may share an address with a flood).
+    async fn check_token<T>(&self, request: &Request<T>) -> Result<(), Status> {
         let Some(token) = &self.limits.token else {
             return Ok(());
         };
@@ -127,15 +135,35 @@ impl RolloutService {
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.strip_prefix("Bearer "));
         if presented.is_some_and(|p| constant_time_eq(p.as_bytes(), token.as_bytes())) {
-            Ok(())
-        } else {
-            warn!(peer = ?request.remote_addr(), "refused a worker without the right token");
-            Err(Status::unauthenticated(
-                "missing or wrong token (worker --token or METAPOLICY_TOKEN)",
-            ))
+            return Ok(());
         }
+        let ip = request
+            .remote_addr()
+            .map_or(std::net::IpAddr::from([0, 0, 0, 0]), |a| a.ip());
+        if self.wrong_tokens.verdict(ip) == wrong_tokens::Verdict::Throttle {
+            tokio::time::sleep(THROTTLE_DELAY).await;
+            return Err(Status::resource_exhausted(
+                "too many wrong tokens from this address: wait and try again",
+            ));
+        }
+        let (log, attempts) = self.wrong_tokens.record(ip);
+        if log {
+            warn!(
+                peer = %ip,
+                "refused a worker without the right token (further ones from this address are not logged for {:?}; after {} they are slowed down)",
+                wrong_tokens::WINDOW,
+                wrong_tokens::ALLOWED
+            );
+        }
+        tracing::debug!(peer = %ip, attempts, "wrong token");
+        Err(Status::unauthenticated(
+            "missing or wrong token (worker --token or METAPOLICY_TOKEN)",
+        ))
     }
 }
+
+/// How long a throttled address waits for each refusal.
+const THROTTLE_DELAY: Duration = Duration::from_secs(1);
 
 /// A peer-supplied string as it may enter a log line: at most `max` characters,
 /// control characters (newlines, ANSI escapes) escaped, so a worker cannot forge log
@@ -161,7 +189,7 @@ impl Rollout for RolloutService {
         &self,
         request: Request<Streaming<WorkerMessage>>,
     ) -> Result<Response<Self::SessionStream>, Status> {
-        self.check_token(&request)?;
+        self.check_token(&request).await?;
         // Reserve a slot first, so a burst of connections cannot overshoot the limit.
         let slot = Slot(self.connected.clone());
         if self.connected.fetch_add(1, Ordering::SeqCst) as usize >= self.limits.max_workers {

@@ -29,6 +29,22 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// FNV-1a, 64 bits, continuing from `hash` (start from [`FNV_START`]): a stable,
+/// streaming hash for cache keys and file checksums (std's hasher is not stable).
+pub fn fnv1a_continue(hash: u64, bytes: &[u8]) -> u64 {
+    bytes.iter().fold(hash, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// FNV-1a's offset basis.
+pub const FNV_START: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// FNV-1a, 64 bits, of `bytes`.
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    fnv1a_continue(FNV_START, bytes)
+}
+
 /// Most bytes any file the system reads back may hold: configs, policy files,
 /// checkpoints, progress and summaries are far smaller; a larger one is a mistake
 /// (or `/dev/zero`), not something to read into memory.

@@ -46,6 +46,8 @@ fn valid() -> Checkpoint {
         elapsed_seconds: 3.5,
         rollout_seconds: 1.0,
         update_seconds: 2.0,
+        progress_hash: None,
+        checksum: None,
     }
 }
 
@@ -102,5 +104,22 @@ fn the_valid_checkpoint_loads_against_its_rows() {
     let file = CheckpointFile::in_dir(dir.path());
     file.save(&valid()).unwrap();
     let rows: Vec<ProgressRow> = (0..6).map(row).collect();
-    assert_eq!(file.load(PARAMETERS, ITERATIONS, &rows).unwrap(), valid());
+    let loaded = file.load(PARAMETERS, ITERATIONS, &rows).unwrap();
+    assert!(loaded.checksum.is_some(), "save signs the checkpoint");
+    assert_eq!(
+        Checkpoint {
+            checksum: None,
+            ..loaded
+        },
+        valid()
+    );
+    // One changed digit in a weight is refused by the checksum.
+    let path = dir.path().join("checkpoints/latest.json");
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, text.replacen("0.25", "0.26", 1)).unwrap();
+    let e = file
+        .load(PARAMETERS, ITERATIONS, &rows)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("checksum"), "{e}");
 }

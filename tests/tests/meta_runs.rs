@@ -259,8 +259,11 @@ fn a_checkpoint_that_disagrees_with_progress_is_refused_by_name() {
         std::fs::read_to_string(&checkpoint).unwrap(),
         std::fs::read_to_string(&progress).unwrap(),
     );
+    // Edited without re-signing: each case must also fail its checksum, so the
+    // checksum is removed to reach the check that names the inconsistency.
     let json = |f: &dyn Fn(&mut serde_json::Value)| {
         let mut v: serde_json::Value = serde_json::from_str(&good_checkpoint).unwrap();
+        v.as_object_mut().unwrap().remove("checksum");
         f(&mut v);
         v.to_string()
     };
@@ -302,4 +305,40 @@ fn a_checkpoint_that_disagrees_with_progress_is_refused_by_name() {
             "{expected}: {err}"
         );
     }
+    // A changed digit in a weight (checksum), and in a row the checkpoint covers.
+    let mut v: serde_json::Value = serde_json::from_str(&good_checkpoint).unwrap();
+    let weight = v["params"][3].as_f64().unwrap();
+    v["params"][3] = (weight * 1.000001).into();
+    let mut row_changed: Vec<String> = good_progress.lines().map(String::from).collect();
+    // One more digit on the row's last number (SamplesPerSecond): still a number.
+    row_changed[2].push('1');
+    let cases = [
+        (
+            v.to_string(),
+            good_progress.clone(),
+            "checksum",
+            "latest.json",
+        ),
+        (
+            good_checkpoint.clone(),
+            row_changed.join("\n") + "\n",
+            "are not those the checkpoint recorded",
+            "progress.csv",
+        ),
+    ];
+    for (c, p, expected, file) in cases {
+        std::fs::write(&checkpoint, c).unwrap();
+        std::fs::write(&progress, p).unwrap();
+        let out = run("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{expected}: {err}");
+        assert!(
+            err.contains(expected) && err.contains(file),
+            "{expected}: {err}"
+        );
+    }
+    // Untouched, it resumes (at the end: nothing left to do).
+    std::fs::write(&checkpoint, &good_checkpoint).unwrap();
+    std::fs::write(&progress, &good_progress).unwrap();
+    run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
 }

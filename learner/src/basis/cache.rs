@@ -36,7 +36,10 @@ pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<BasisPolici
         basis: &basis,
     })
     .map_err(|e| Error::parse("encoding the basis cache key", e))?;
-    let dir = cache.join(format!("{:016x}", fnv1a(text.as_bytes())));
+    let dir = cache.join(format!(
+        "{:016x}",
+        metapolicy_common::files::fnv1a(text.as_bytes())
+    ));
     let index = dir.join("policies.txt");
     std::fs::create_dir_all(&dir)
         .map_err(|e| Error::io(format!("creating basis cache {}", dir.display()), e))?;
@@ -73,11 +76,4 @@ pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<BasisPolici
         .collect();
     write_atomically(&index, names.join("\n").as_bytes())?;
     Ok(BasisPolicies { files, summary })
-}
-
-/// FNV-1a, 64 bits: a stable hash for cache keys (std's hasher is not stable).
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
-    })
 }

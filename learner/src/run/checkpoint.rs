@@ -25,6 +25,27 @@ pub struct Checkpoint {
     pub rollout_seconds: f64,
     #[serde(default)]
     pub update_seconds: f64,
+    /// FNV-1a of progress.csv's header and the rows this checkpoint covers, so a
+    /// changed row is noticed on resume (absent in checkpoints of older releases).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub progress_hash: Option<u64>,
+    /// FNV-1a of this checkpoint's JSON without this field: a changed digit anywhere
+    /// (a weight, a count) is an error, not a silently different run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checksum: Option<u64>,
+}
+
+impl Checkpoint {
+    /// The checksum of the checkpoint's content.
+    fn content_hash(&self) -> Result<u64> {
+        let unsigned = Checkpoint {
+            checksum: None,
+            ..self.clone()
+        };
+        let bytes =
+            serde_json::to_vec(&unsigned).map_err(|e| Error::parse("encoding a checkpoint", e))?;
+        Ok(metapolicy_common::files::fnv1a(&bytes))
+    }
 }
 
 /// Where a run keeps its checkpoint.
@@ -69,6 +90,16 @@ impl CheckpointFile {
                     c.params.len()
                 ),
             ));
+        }
+        if let Some(sum) = c.checksum
+            && sum != c.content_hash()?
+        {
+            return Err(Error::File {
+                path: self.path.clone(),
+                message:
+                    "its checksum does not match its content (the file was changed or damaged)"
+                        .into(),
+            });
         }
         let bad = |message: String| {
             Err(Error::File {
@@ -122,7 +153,11 @@ impl CheckpointFile {
     }
 
     pub fn save(&self, checkpoint: &Checkpoint) -> Result<()> {
-        let bytes = serde_json::to_vec(checkpoint)
+        let signed = Checkpoint {
+            checksum: Some(checkpoint.content_hash()?),
+            ..checkpoint.clone()
+        };
+        let bytes = serde_json::to_vec(&signed)
             .map_err(|e| Error::parse(format!("encoding {}", self.path.display()), e))?;
         write_atomically(&self.path, &bytes)?;
         Ok(())

@@ -110,6 +110,17 @@ pub fn run(
             cfg.train.iterations,
             &rows,
         )?;
+        if let Some(hash) = c.progress_hash
+            && progress.prefix_hash(c.iteration)? != hash
+        {
+            return Err(Error::File {
+                path: dir.join("progress.csv"),
+                message: format!(
+                    "its first {} rows are not those the checkpoint recorded (changed or damaged)",
+                    c.iteration
+                ),
+            });
+        }
         progress.truncate(c.iteration)?;
         info!(iteration = c.iteration, "resuming");
         c
@@ -126,6 +137,8 @@ pub fn run(
             elapsed_seconds: 0.0,
             rollout_seconds: 0.0,
             update_seconds: 0.0,
+            progress_hash: None,
+            checksum: None,
         }
     };
 

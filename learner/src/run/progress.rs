@@ -5,7 +5,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use metapolicy_common::files::{read_bounded_text, write_atomically};
+use metapolicy_common::files::{FNV_START, fnv1a_continue, read_bounded_text, write_atomically};
 
 use crate::error::{Error, Result};
 
@@ -177,8 +177,20 @@ impl ProgressFile {
         Ok(())
     }
 
-    /// Opens the file for appending rows.
+    /// FNV-1a of the header and the first `rows` rows, as written (what a checkpoint
+    /// after `rows` iterations records).
+    pub fn prefix_hash(&self, rows: usize) -> Result<u64> {
+        let text = read_bounded_text(&self.path, "progress")?;
+        Ok(text
+            .lines()
+            .take(rows + 1)
+            .fold(FNV_START, |h, line| line_hash(h, line)))
+    }
+
+    /// Opens the file for appending rows; the appender's hash starts from what the
+    /// file holds.
     pub fn appender(&self) -> Result<ProgressAppender> {
+        let hash = self.prefix_hash(usize::MAX - 1)?;
         let file = std::fs::OpenOptions::new()
             .append(true)
             .open(&self.path)
@@ -186,6 +198,7 @@ impl ProgressFile {
         Ok(ProgressAppender {
             path: self.path.clone(),
             out: std::io::BufWriter::new(file),
+            hash,
         })
     }
 }
@@ -194,12 +207,26 @@ impl ProgressFile {
 pub struct ProgressAppender {
     path: PathBuf,
     out: std::io::BufWriter<std::fs::File>,
+    /// FNV-1a of every line in the file so far.
+    hash: u64,
+}
+
+/// The running hash after one more line.
+fn line_hash(hash: u64, line: &str) -> u64 {
+    fnv1a_continue(fnv1a_continue(hash, line.as_bytes()), b"\n")
 }
 
 impl ProgressAppender {
     pub fn append(&mut self, row: &ProgressRow) -> Result<()> {
-        writeln!(self.out, "{}", row.to_line())
+        let line = row.to_line();
+        self.hash = line_hash(self.hash, &line);
+        writeln!(self.out, "{line}")
             .map_err(|e| Error::io(format!("writing {}", self.path.display()), e))
+    }
+
+    /// The hash of every line written so far (header included).
+    pub fn hash(&self) -> u64 {
+        self.hash
     }
 
     pub fn flush(&mut self) -> Result<()> {

@@ -67,6 +67,7 @@ pub fn train(
             // Also before the first iteration (a signal during setup), so that
             // `--resume` finds this run's state, not an older run's.
             progress.flush()?;
+            state.progress_hash = Some(progress.hash());
             files.checkpoint.save(state)?;
             info!(
                 iteration = state.iteration,
@@ -147,6 +148,7 @@ pub fn train(
             state.elapsed_seconds = started.elapsed().as_secs_f64();
             state.rollout_seconds = totals.rollout_seconds;
             state.update_seconds = totals.update_seconds;
+            state.progress_hash = Some(progress.hash());
             files.checkpoint.save(state)?;
         }
     }

@@ -181,10 +181,7 @@ impl ProgressFile {
     /// after `rows` iterations records).
     pub fn prefix_hash(&self, rows: usize) -> Result<u64> {
         let text = read_bounded_text(&self.path, "progress")?;
-        Ok(text
-            .lines()
-            .take(rows + 1)
-            .fold(FNV_START, |h, line| line_hash(h, line)))
+        Ok(text.lines().take(rows + 1).fold(FNV_START, line_hash))
     }
 
     /// Opens the file for appending rows; the appender's hash starts from what the

@@ -100,8 +100,7 @@ impl LqrPolicy {
                 row.len()
             ));
         }
-        if p.gain.iter().flatten().any(|x| !x.is_finite())
-            || !(p.u_max.is_finite() && p.u_max > 0.0)
+        if !super::within_scale(p.gain.iter().flatten()) || !(p.u_max.is_finite() && p.u_max > 0.0)
         {
             return Err("lqr gain and u_max must be finite (u_max > 0)".into());
         }

@@ -88,6 +88,18 @@ pub enum Misfit {
     },
 }
 
+/// Largest magnitude of any parameter in a policy file: far beyond what training
+/// produces (Q-values of hundreds, gains and weights of order one), so a number
+/// like 1e308 in a file is damage, not a policy.
+pub const MAX_PARAMETER: f64 = 1e9;
+
+/// Whether every value is finite and within `MAX_PARAMETER`.
+pub(crate) fn within_scale<'a>(values: impl IntoIterator<Item = &'a f64>) -> bool {
+    values
+        .into_iter()
+        .all(|x| x.is_finite() && x.abs() <= MAX_PARAMETER)
+}
+
 /// Policy parameters that are inconsistent (a policy file's, checked on load).
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error("{0}")]

@@ -156,8 +156,11 @@ impl NetworkPolicy {
                 network.parameter_count()
             ));
         }
-        if p.parameters.iter().any(|x| !x.is_finite()) {
-            return Err("trpo network parameters must be finite".into());
+        if !super::within_scale(&p.parameters) {
+            return Err(format!(
+                "trpo network parameters must be finite and at most {:e} in magnitude",
+                super::MAX_PARAMETER
+            ));
         }
         let action_space = match network.distribution() {
             Distribution::Categorical { n } => ActionSpace::Discrete { n },

@@ -74,14 +74,11 @@ impl RbfQParameters {
         if self.widths.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
             return Err("rbf-q widths must be positive and finite".into());
         }
-        if self
-            .centres
-            .iter()
-            .flatten()
-            .chain(&self.weights)
-            .any(|x| !x.is_finite())
-        {
-            return Err("rbf-q centres and weights must be finite".into());
+        if !super::within_scale(self.centres.iter().flatten().chain(&self.weights)) {
+            return Err(format!(
+                "rbf-q centres and weights must be finite and at most {:e} in magnitude",
+                super::MAX_PARAMETER
+            ));
         }
         Ok(())
     }

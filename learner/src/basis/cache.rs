@@ -11,10 +11,50 @@ use metapolicy_common::domains::DomainConfig;
 use metapolicy_common::files::write_atomically;
 use metapolicy_common::policies::file::PolicyFile;
 use serde::Serialize;
-use tracing::info;
+use tracing::{info, warn};
 
 use crate::error::{Error, Result};
 use crate::run::BasisPolicies;
+
+/// The policies of a cache entry, checked against what `cfg`'s recipe makes: the
+/// same names in the same order, each a valid policy that fits the domain.
+fn load_entry(cfg: &ExperimentConfig, dir: &Path, index: &Path) -> Result<Vec<PolicyFile>> {
+    let names = metapolicy_common::files::read_bounded_text(index, "basis cache index")?;
+    let names: Vec<&str> = names.lines().collect();
+    let expected: Vec<String> = cfg
+        .domain
+        .basis_recipe()
+        .map(|r| {
+            r.policies
+                .into_iter()
+                .map(|p| format!("{}.policy.json", p.name))
+                .collect()
+        })
+        .unwrap_or_default();
+    if names != expected {
+        return Err(Error::File {
+            path: index.to_path_buf(),
+            message: format!("lists {names:?}, the recipe makes {expected:?}"),
+        });
+    }
+    let domain = cfg.domain.build()?;
+    names
+        .iter()
+        .map(|n| {
+            let file = PolicyFile::load(&dir.join(n))?;
+            let policy = file.build()?;
+            policy.fits(domain.as_ref()).map_err(|misfit| {
+                metapolicy_common::Error::PolicyMismatch {
+                    policy: file.name.clone(),
+                    kind: file.policy.kind(),
+                    domain: domain.name().to_string(),
+                    misfit,
+                }
+            })?;
+            Ok(file)
+        })
+        .collect()
+}
 
 /// The basis policies of `cfg`: from the cache when an earlier run made them with the
 /// same domain and basis config, else made now and stored there.
@@ -56,14 +96,16 @@ pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<BasisPolici
         Err(std::fs::TryLockError::Error(e)) => return Err(locking(e)),
     }
     let summary = Some(dir.join("summary.json"));
-    if let Ok(names) = metapolicy_common::files::read_bounded_text(&index, "basis cache index") {
-        let files: metapolicy_common::Result<Vec<_>> = names
-            .lines()
-            .map(|n| PolicyFile::load(&dir.join(n)))
-            .collect();
-        if let Ok(files) = files {
-            info!(dir = %dir.display(), "loaded cached basis policies");
-            return Ok(BasisPolicies { files, summary });
+    if index.exists() {
+        match load_entry(cfg, &dir, &index) {
+            Ok(files) => {
+                info!(dir = %dir.display(), "loaded cached basis policies");
+                return Ok(BasisPolicies { files, summary });
+            }
+            Err(why) => warn!(
+                dir = %dir.display(),
+                "the cached basis policies are damaged ({why}): training them again"
+            ),
         }
     }
     info!(dir = %dir.display(), "training basis policies (not cached yet)");

@@ -100,9 +100,13 @@ impl LqrPolicy {
                 row.len()
             ));
         }
-        if !super::within_scale(p.gain.iter().flatten()) || !(p.u_max.is_finite() && p.u_max > 0.0)
-        {
-            return Err("lqr gain and u_max must be finite (u_max > 0)".into());
+        let sound =
+            super::within_scale(p.gain.iter().flatten()) && p.u_max.is_finite() && p.u_max > 0.0;
+        if !sound {
+            return Err(format!(
+                "lqr gain and u_max must be finite, the gain at most {:e} in magnitude, u_max > 0",
+                super::MAX_PARAMETER
+            ));
         }
         Ok(LqrPolicy::new(
             DMatrix::from_fn(rows, cols, |i, j| p.gain[i][j]),

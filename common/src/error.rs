@@ -23,6 +23,9 @@ pub enum Error {
         #[source]
         misfit: crate::policies::Misfit,
     },
+    /// Work stopped because a stop was asked for (a signal), before it was done.
+    #[error("{what} was stopped by a signal before it finished")]
+    Interrupted { what: &'static str },
     /// Network parameters of the wrong length for the experiment's network.
     #[error("{got} network parameters, the experiment's network has {expected}")]
     ParameterCount { got: usize, expected: usize },

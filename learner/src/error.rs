@@ -89,11 +89,13 @@ impl Error {
         }
     }
 
-    /// Whether this is (or wraps) a stop requested while waiting for workers.
-    pub fn is_stopped_while_waiting(&self) -> bool {
+    /// Whether this is (or wraps) a requested stop before anything of a run was
+    /// left half-done: waiting for workers, or making basis policies.
+    pub fn is_requested_stop(&self) -> bool {
         match self {
-            Error::StoppedWhileWaiting => true,
-            Error::Context { source, .. } => source.is_stopped_while_waiting(),
+            Error::StoppedWhileWaiting | Error::Stopped { .. } => true,
+            Error::Core(metapolicy_common::Error::Interrupted { .. }) => true,
+            Error::Context { source, .. } => source.is_requested_stop(),
             _ => false,
         }
     }

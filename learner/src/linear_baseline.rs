@@ -13,9 +13,14 @@ pub struct LinearFeatureBaseline {
     pub coefficients: Option<Vec<f64>>,
 }
 
+/// Features per step for observations of `obs_dim` (the coefficients a fit has).
+pub fn feature_width(obs_dim: usize) -> usize {
+    2 * obs_dim + 4
+}
+
 /// The features of steps 0..len of one episode, row-major.
 pub fn features(observations: &[f64], obs_dim: usize, len: usize) -> (Vec<f64>, usize) {
-    let width = 2 * obs_dim + 4;
+    let width = feature_width(obs_dim);
     let mut f = Vec::with_capacity(len * width);
     for t in 0..len {
         let o = &observations[t * obs_dim..(t + 1) * obs_dim];
@@ -47,7 +52,7 @@ impl LinearFeatureBaseline {
 
     /// Refits on episodes given as (observations, discounted returns) pairs.
     pub fn fit(&mut self, episodes: &[(&[f64], &[f64])], obs_dim: usize) {
-        let width = 2 * obs_dim + 4;
+        let width = feature_width(obs_dim);
         let mut ftf = DMatrix::<f64>::zeros(width, width);
         let mut ftr = DVector::<f64>::zeros(width);
         for (obs, returns) in episodes {

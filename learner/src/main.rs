@@ -84,7 +84,7 @@ fn main() -> ExitCode {
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
         // A requested stop, not a failure.
-        Err(e) if e.is_stopped_while_waiting() => {
+        Err(e) if e.is_requested_stop() => {
             eprintln!("{e}");
             ExitCode::SUCCESS
         }
@@ -102,7 +102,8 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
         (Some(Command::TrainBasis { config, out }), _) => {
             let experiment = Experiment::load(&config)?;
             let out = absolute(&out)?;
-            basis::train::run(&experiment, &out).context(|| config.display().to_string())
+            basis::train::run(&experiment, &out, &Stop::on_signals())
+                .context(|| config.display().to_string())
         }
         (
             Some(Command::Report {
@@ -134,7 +135,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
             };
             let experiment = Experiment::load(&config)?.listening_on(cli.listen)?;
             // Basis policies first (made and cached on a miss), then the run.
-            let basis = basis::obtain(&experiment)?;
+            let basis = basis::obtain(&experiment, &stop)?;
             if stop.requested() {
                 // A signal while the basis policies were made: nothing of the run
                 // exists yet, and nothing is written for it.

@@ -11,11 +11,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 pub struct Stop(Arc<AtomicBool>);
 
 impl Stop {
-    /// A flag that nothing sets but [`Stop::request`] (for runs inside a run, tests).
-    pub fn never() -> Stop {
-        Stop::default()
-    }
-
     /// A flag that SIGINT or SIGTERM sets, watched on a thread of its own.
     pub fn on_signals() -> Stop {
         let stop = Stop::default();

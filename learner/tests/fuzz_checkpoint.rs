@@ -7,12 +7,17 @@
 //! ```
 
 use metapolicy_learner::linear_baseline::LinearFeatureBaseline;
-use metapolicy_learner::run::checkpoint::{Checkpoint, CheckpointFile};
+use metapolicy_learner::run::checkpoint::{Checkpoint, CheckpointFile, RunShape};
 use metapolicy_learner::run::progress::ProgressRow;
 use proptest::prelude::*;
 
 const PARAMETERS: usize = 6;
 const ITERATIONS: usize = 10;
+const SHAPE: RunShape = RunShape {
+    parameters: PARAMETERS,
+    baseline_width: 12,
+    iterations: ITERATIONS,
+};
 
 fn row(i: usize) -> ProgressRow {
     ProgressRow {
@@ -86,7 +91,7 @@ proptest! {
         }
         std::fs::write(&path, &bytes).unwrap();
         let progress: Vec<ProgressRow> = (0..rows).map(row).collect();
-        if let Ok(c) = file.load(PARAMETERS, ITERATIONS, &progress) {
+        if let Ok(c) = file.load(SHAPE, &progress) {
             prop_assert_eq!(c.params.len(), PARAMETERS);
             prop_assert!(c.iteration <= ITERATIONS && c.iteration <= progress.len());
             prop_assert!(c.params.iter().all(|p| p.is_finite()));
@@ -104,7 +109,7 @@ fn the_valid_checkpoint_loads_against_its_rows() {
     let file = CheckpointFile::in_dir(dir.path());
     file.save(&valid()).unwrap();
     let rows: Vec<ProgressRow> = (0..6).map(row).collect();
-    let loaded = file.load(PARAMETERS, ITERATIONS, &rows).unwrap();
+    let loaded = file.load(SHAPE, &rows).unwrap();
     assert!(loaded.checksum.is_some(), "save signs the checkpoint");
     assert_eq!(
         Checkpoint {
@@ -117,9 +122,6 @@ fn the_valid_checkpoint_loads_against_its_rows() {
     let path = dir.path().join("checkpoints/latest.json");
     let text = std::fs::read_to_string(&path).unwrap();
     std::fs::write(&path, text.replacen("0.25", "0.26", 1)).unwrap();
-    let e = file
-        .load(PARAMETERS, ITERATIONS, &rows)
-        .unwrap_err()
-        .to_string();
+    let e = file.load(SHAPE, &rows).unwrap_err().to_string();
     assert!(e.contains("checksum"), "{e}");
 }

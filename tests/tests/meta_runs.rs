@@ -272,7 +272,7 @@ fn a_checkpoint_that_disagrees_with_progress_is_refused_by_name() {
         .take(4)
         .map(|l| format!("{l}\n"))
         .collect();
-    let cases: [(String, String, &str); 4] = [
+    let cases: [(String, String, &str); 5] = [
         (
             good_checkpoint.clone(),
             short,
@@ -292,6 +292,11 @@ fn a_checkpoint_that_disagrees_with_progress_is_refused_by_name() {
             json(&|v| v["iteration"] = 11.into()),
             good_progress.clone(),
             "past the config's 10",
+        ),
+        (
+            json(&|v| v["baseline"]["coefficients"] = serde_json::json!([0.5, 0.5])),
+            good_progress.clone(),
+            "a baseline of 2 coefficients",
         ),
     ];
     for (c, p, expected) in cases {
@@ -341,4 +346,45 @@ fn a_checkpoint_that_disagrees_with_progress_is_refused_by_name() {
     std::fs::write(&checkpoint, &good_checkpoint).unwrap();
     std::fs::write(&progress, &good_progress).unwrap();
     run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
+}
+
+/// A signal while the first run makes its basis policies (issue 12, case 6) ends
+/// the learner within a few seconds, exit 0, with nothing half-made: no cached
+/// policies, no summary or policy of an untrained run.
+#[test]
+fn a_signal_during_basis_training_stops_it_at_once_and_leaves_nothing_half_made() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let cache = dir.path().join("cache");
+    let cfg = dir.path().join("fresh.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "seed = 0\n[domain]\nkind = \"car-sd\"\n[basis.q_lambda]\nseed = 1\n[train]\npolicy = \"meta\"\niterations = 5\n[run]\ndir = {run_dir:?}\nbasis_cache = {cache:?}\n"
+        ),
+    )
+    .unwrap();
+    let log = dir.path().join("learner.log");
+    let mut learner =
+        metapolicy_tests::Reaped::spawn("learner", &["--config", cfg.to_str().unwrap()], &[], &log);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !learner.log_text().contains("training basis policies") {
+        assert!(Instant::now() < deadline, "{}", learner.log_text());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let signalled = Instant::now();
+    learner.signal("TERM");
+    let status = learner.wait(Duration::from_secs(30));
+    let took = signalled.elapsed();
+    assert_eq!(status.code(), Some(0), "{}", learner.log_text());
+    assert!(took < Duration::from_secs(5), "took {took:?} to stop");
+    for file in ["summary.json", "policy.json", "checkpoints/latest.json"] {
+        assert!(!run_dir.join(file).exists(), "{file} was written");
+    }
+    let cached_index = std::fs::read_dir(&cache)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .any(|e| e.path().join("policies.txt").exists());
+    assert!(!cached_index, "a half-made basis set was cached");
 }

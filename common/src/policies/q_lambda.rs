@@ -206,6 +206,16 @@ fn linear(start: f64, end: f64, progress: f64) -> f64 {
 
 /// Trains an `rbf-q` policy on `domain` (a discrete-action domain).
 pub fn train(domain: &mut dyn Domain, cfg: &QLambdaConfig) -> Result<QLambdaOutcome> {
+    train_until(domain, cfg, &|| false)
+}
+
+/// [`train`], checking `stop` before each episode: when it says so, training ends
+/// with `Error::Interrupted` (within one episode, a fraction of a second).
+pub fn train_until(
+    domain: &mut dyn Domain,
+    cfg: &QLambdaConfig,
+    stop: &dyn Fn() -> bool,
+) -> Result<QLambdaOutcome> {
     cfg.validate("basis.q_lambda")?;
     let actions = domain.action_space().discrete_count().ok_or_else(|| {
         Error::invalid(
@@ -259,6 +269,11 @@ pub fn train(domain: &mut dyn Domain, cfg: &QLambdaConfig) -> Result<QLambdaOutc
     let mut steps = 0u64;
 
     for episode in 0..cfg.episodes {
+        if stop() {
+            return Err(Error::Interrupted {
+                what: "Q(lambda) training",
+            });
+        }
         let progress = episode as f64 / cfg.episodes.max(1) as f64;
         let alpha = linear(cfg.step_size, cfg.step_size_final, progress);
         let epsilon = linear(cfg.epsilon, cfg.epsilon_final, progress);

@@ -15,6 +15,7 @@ use tracing::{info, warn};
 
 use crate::error::{Error, Result};
 use crate::run::BasisPolicies;
+use crate::stop::Stop;
 
 /// The policies of a cache entry, checked against what `cfg`'s recipe makes: the
 /// same names in the same order, each a valid policy that fits the domain.
@@ -58,7 +59,7 @@ fn load_entry(cfg: &ExperimentConfig, dir: &Path, index: &Path) -> Result<Vec<Po
 
 /// The basis policies of `cfg`: from the cache when an earlier run made them with the
 /// same domain and basis config, else made now and stored there.
-pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<BasisPolicies> {
+pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path, stop: &Stop) -> Result<BasisPolicies> {
     // The run seed is not part of the key: basis training depends on the basis seed
     // alone, so every meta-policy seed shares one set of basis policies.
     #[derive(Serialize)]
@@ -109,7 +110,7 @@ pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path) -> Result<BasisPolici
         }
     }
     info!(dir = %dir.display(), "training basis policies (not cached yet)");
-    let files = super::train::train_and_save(cfg, &dir)?;
+    let files = super::train::train_and_save(cfg, &dir, stop)?;
     std::fs::write(dir.join("key.toml"), text)
         .map_err(|e| Error::io(format!("writing {}", dir.join("key.toml").display()), e))?;
     let names: Vec<String> = files

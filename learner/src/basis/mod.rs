@@ -19,19 +19,21 @@ use metapolicy_common::policies::random::RandomParameters;
 use crate::error::Result;
 use crate::experiment::Experiment;
 use crate::run::BasisPolicies;
+use crate::stop::Stop;
 
 /// The basis policies of `experiment` (none for a new-policy experiment), made and
-/// cached on a miss. (Their type, [`BasisPolicies`], lives with the run that takes
+/// cached on a miss; a stop asked for while they are made ends that (nothing is
+/// cached half-made). (Their type, [`BasisPolicies`], lives with the run that takes
 /// them, so that `run` need not import this module, which trains through `run`.)
-pub fn obtain(experiment: &Experiment) -> Result<BasisPolicies> {
+pub fn obtain(experiment: &Experiment, stop: &Stop) -> Result<BasisPolicies> {
     let cfg = &experiment.config;
     if cfg.train.policy != PolicyKind::Meta {
         return Ok(BasisPolicies::default());
     }
     let mut set = if let Some(source) = &experiment.basis_from {
-        cache::load_or_train(source, &experiment.basis_cache)?
+        cache::load_or_train(source, &experiment.basis_cache, stop)?
     } else if cfg.basis.files.is_empty() {
-        cache::load_or_train(cfg, &experiment.basis_cache)?
+        cache::load_or_train(cfg, &experiment.basis_cache, stop)?
     } else {
         let files = cfg
             .basis

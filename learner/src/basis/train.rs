@@ -25,6 +25,7 @@ use tracing::info;
 
 use crate::error::{Context, Error, Result};
 use crate::experiment::Experiment;
+use crate::stop::Stop;
 
 /// One basis policy and its measurements.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -97,18 +98,18 @@ impl Criterion {
 }
 
 /// `learner train-basis`: makes the policies, then writes them and the summary.
-pub fn run(experiment: &Experiment, out: &Path) -> Result<()> {
-    let files = train_and_save(&experiment.config, out)?;
+pub fn run(experiment: &Experiment, out: &Path, stop: &Stop) -> Result<()> {
+    let files = train_and_save(&experiment.config, out, stop)?;
     info!(policies = files.len(), dir = %out.display(), "wrote the basis policies");
     Ok(())
 }
 
 /// Makes the basis policies of `cfg` and writes them and `summary.json` to `out`
 /// (which also holds the training runs of `trpo` policies).
-pub fn train_and_save(cfg: &ExperimentConfig, out: &Path) -> Result<Vec<PolicyFile>> {
+pub fn train_and_save(cfg: &ExperimentConfig, out: &Path, stop: &Stop) -> Result<Vec<PolicyFile>> {
     std::fs::create_dir_all(out)
         .map_err(|e| Error::io(format!("creating output directory {}", out.display()), e))?;
-    let (files, summary) = train(cfg, out)?;
+    let (files, summary) = train(cfg, out, stop)?;
     for f in &files {
         f.save(&out.join(format!("{}.policy.json", f.name)))?;
     }
@@ -125,13 +126,17 @@ pub(super) struct Made {
     pub report: BasisReport,
 }
 
-fn train(cfg: &ExperimentConfig, out: &Path) -> Result<(Vec<PolicyFile>, BasisSummary)> {
+fn train(
+    cfg: &ExperimentConfig,
+    out: &Path,
+    stop: &Stop,
+) -> Result<(Vec<PolicyFile>, BasisSummary)> {
     let started = Instant::now();
     let recipe = cfg.domain.basis_recipe().ok_or(Error::NoBasisRecipe {
         kind: cfg.domain.kind(),
     })?;
     // The policies are made at once, one per core.
-    let made = make_all(cfg, &recipe.policies, out)?;
+    let made = make_all(cfg, &recipe.policies, out, stop)?;
     let n = cfg.basis.evaluation_episodes;
     let mut criteria = Vec::new();
     let mut reports = Vec::new();
@@ -202,14 +207,19 @@ fn train(cfg: &ExperimentConfig, out: &Path) -> Result<(Vec<PolicyFile>, BasisSu
 }
 
 /// Makes every policy of the recipe, as many at once as there are cores.
-fn make_all(cfg: &ExperimentConfig, targets: &[BasisMap], out: &Path) -> Result<Vec<Made>> {
+fn make_all(
+    cfg: &ExperimentConfig,
+    targets: &[BasisMap],
+    out: &Path,
+    stop: &Stop,
+) -> Result<Vec<Made>> {
     let threads = metapolicy_common::evaluation::available_threads();
     let mut made = Vec::with_capacity(targets.len());
     for chunk in targets.chunks(threads.max(1)) {
         let results: Vec<Result<Made>> = std::thread::scope(|s| {
             let handles: Vec<_> = chunk
                 .iter()
-                .map(|t| s.spawn(|| super::trainers::make(cfg, t, out)))
+                .map(|t| s.spawn(|| super::trainers::make(cfg, t, out, stop)))
                 .collect();
             handles
                 .into_iter()

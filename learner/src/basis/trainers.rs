@@ -36,11 +36,16 @@ use crate::stop::Stop;
 
 /// Makes the basis policy `target` of `cfg` (LQR where the domain has a linear model,
 /// else by `basis.kind`).
-pub(super) fn make(cfg: &ExperimentConfig, target: &BasisMap, out: &Path) -> Result<Made> {
+pub(super) fn make(
+    cfg: &ExperimentConfig,
+    target: &BasisMap,
+    out: &Path,
+    stop: &Stop,
+) -> Result<Made> {
     match (&target.linear_model, cfg.basis.kind) {
         (Some(lqr), _) => make_lqr(cfg, target, lqr),
-        (None, BasisKind::Trpo) => train_trpo(cfg, target, out),
-        (None, _) => train_rbf_q(cfg, target),
+        (None, BasisKind::Trpo) => train_trpo(cfg, target, out, stop),
+        (None, _) => train_rbf_q(cfg, target, stop),
     }
 }
 
@@ -51,12 +56,12 @@ struct Trained {
     seconds: f64,
 }
 
-fn train_rbf_q(cfg: &ExperimentConfig, target: &BasisMap) -> Result<Made> {
+fn train_rbf_q(cfg: &ExperimentConfig, target: &BasisMap, stop: &Stop) -> Result<Made> {
     let mut domain = target.map.without_noise().build()?;
     let mut qcfg = cfg.basis.q_lambda.clone();
     qcfg.seed = seed::derive(qcfg.seed, &[stream::TRAINING, target.salt]);
     let started = Instant::now();
-    let outcome = q_lambda::train(domain.as_mut(), &qcfg)?;
+    let outcome = q_lambda::train_until(domain.as_mut(), &qcfg, &|| stop.requested())?;
     let seconds = started.elapsed().as_secs_f64();
     info!(name = %target.name, seconds, steps = outcome.steps, "trained rbf-q");
     let file = PolicyFile::new(
@@ -75,7 +80,7 @@ fn train_rbf_q(cfg: &ExperimentConfig, target: &BasisMap) -> Result<Made> {
 
 /// Trains a new policy by TRPO on the target's map (one local worker, so two train
 /// at once on two cores).
-fn train_trpo(cfg: &ExperimentConfig, target: &BasisMap, out: &Path) -> Result<Made> {
+fn train_trpo(cfg: &ExperimentConfig, target: &BasisMap, out: &Path, stop: &Stop) -> Result<Made> {
     let t = &cfg.basis.trpo;
     let mut run = ExperimentConfig {
         // A TOML integer is an i64, and the run's config is written as TOML.
@@ -101,10 +106,16 @@ fn train_trpo(cfg: &ExperimentConfig, target: &BasisMap, out: &Path) -> Result<M
     let started = Instant::now();
     let options = RunOptions {
         resume: Resume::No,
-        stop: Stop::never(),
+        stop: stop.clone(),
     };
     let summary = crate::run::run(&experiment, &BasisPolicies::default(), &options)
         .context(|| format!("training basis policy {} by TRPO", target.name))?;
+    if summary.evaluation.is_none() {
+        // Stopped by a signal: the policy is not trained, and is not kept.
+        return Err(Error::Stopped {
+            what: format!("basis policy {} was trained", target.name),
+        });
+    }
     let seconds = started.elapsed().as_secs_f64();
     info!(
         name = %target.name,

@@ -100,7 +100,7 @@ pub fn execute(
     for r in &pending {
         if prepared.insert(r.experiment) {
             info!(experiment = %r.name, "basis policies");
-            let set = crate::basis::obtain(&r.run)
+            let set = crate::basis::obtain(&r.run, stop)
                 .context(|| format!("basis policies of experiment {}", r.name))?;
             basis.insert(r.experiment, set);
         }

@@ -48,6 +48,17 @@ impl Checkpoint {
     }
 }
 
+/// What a run's checkpoint must fit.
+#[derive(Clone, Copy, Debug)]
+pub struct RunShape {
+    /// The network's parameters.
+    pub parameters: usize,
+    /// The linear baseline's coefficients (`linear_baseline::features` width).
+    pub baseline_width: usize,
+    /// The config's iterations.
+    pub iterations: usize,
+}
+
 /// Where a run keeps its checkpoint.
 #[derive(Clone, Debug)]
 pub struct CheckpointFile {
@@ -65,15 +76,12 @@ impl CheckpointFile {
         self.path.exists()
     }
 
-    /// The checkpoint of a run whose network has `parameter_count` parameters and
-    /// that runs `iterations` iterations, checked against `progress` (the rows it
-    /// covers must be there, in order, ending at its env steps).
-    pub fn load(
-        &self,
-        parameter_count: usize,
-        iterations: usize,
-        progress: &[ProgressRow],
-    ) -> Result<Checkpoint> {
+    /// The checkpoint of a run whose network has `shape.parameters` parameters, whose
+    /// baseline has `shape.baseline_width` coefficients once fitted, and that runs
+    /// `shape.iterations` iterations, checked against `progress` (the rows it covers
+    /// must be there, in order, ending at its env steps).
+    pub fn load(&self, shape: RunShape, progress: &[ProgressRow]) -> Result<Checkpoint> {
+        let (parameter_count, iterations) = (shape.parameters, shape.iterations);
         let bytes = metapolicy_common::files::read_bounded(&self.path, "--resume: checkpoint")?;
         let c: Checkpoint = serde_json::from_slice(&bytes).map_err(|e| {
             Error::parse(
@@ -119,6 +127,16 @@ impl CheckpointFile {
         }
         if c.params.iter().any(|p| !p.is_finite()) {
             return bad("holds non-finite parameters".into());
+        }
+        if let Some(w) = &c.baseline.coefficients
+            && (w.len() != shape.baseline_width || w.iter().any(|x| !x.is_finite()))
+        {
+            return bad(format!(
+                "holds a baseline of {} coefficients (finite: {}), the run's has {}",
+                w.len(),
+                w.iter().all(|x| x.is_finite()),
+                shape.baseline_width
+            ));
         }
         if progress.len() < c.iteration {
             return bad(format!(

@@ -31,7 +31,7 @@ use metapolicy_common::seed::{self, stream};
 use metapolicy_common::simulation::Simulation;
 use tracing::info;
 
-use self::checkpoint::{Checkpoint, CheckpointFile};
+use self::checkpoint::{Checkpoint, CheckpointFile, RunShape};
 use self::progress::ProgressFile;
 use self::summary::{RunSummary, SummaryFile};
 use self::training::LoopFiles;
@@ -105,11 +105,12 @@ pub fn run(
     };
     let mut state = if resume {
         let rows = progress.read()?;
-        let c = checkpoint.load(
-            simulation.network().parameter_count(),
-            cfg.train.iterations,
-            &rows,
-        )?;
+        let shape = RunShape {
+            parameters: simulation.network().parameter_count(),
+            baseline_width: crate::linear_baseline::feature_width(simulation.domain().obs_dim()),
+            iterations: cfg.train.iterations,
+        };
+        let c = checkpoint.load(shape, &rows)?;
         if let Some(hash) = c.progress_hash
             && progress.prefix_hash(c.iteration)? != hash
         {

@@ -250,14 +250,26 @@ impl EpisodeScheduler {
         self.changed.notify_all();
     }
 
-    /// Waits for the current iteration's batch and returns it in episode order.
-    pub fn wait_for_batch(&self) -> Result<Vec<Trajectory>, BatchFailed> {
+    /// Waits for the current iteration's batch and returns it in episode order, or
+    /// `None` as soon as `stop` says so (checked every 100 ms: a signal is honoured
+    /// mid-iteration, however long the rollouts take).
+    pub fn wait_for_batch(
+        &self,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Option<Vec<Trajectory>>, BatchFailed> {
         let mut s = self.state.lock().expect("scheduler lock");
         while !s.current.as_ref().is_some_and(|it| it.complete) {
             if let Some(f) = &s.failure {
                 return Err(BatchFailed(f.clone()));
             }
-            s = self.changed.wait(s).expect("scheduler lock");
+            if stop() {
+                return Ok(None);
+            }
+            s = self
+                .changed
+                .wait_timeout(s, Duration::from_millis(100))
+                .expect("scheduler lock")
+                .0;
         }
         let it = s.current.as_mut().expect("an iteration");
         // The prefix 0..m that first reaches batch_size steps (complete, so present).
@@ -270,7 +282,7 @@ impl EpisodeScheduler {
             batch.push(t);
             e += 1;
         }
-        Ok(batch)
+        Ok(Some(batch))
     }
 
     /// Stops every worker waiting for an assignment.
@@ -316,7 +328,10 @@ mod tests {
             assert_eq!(s.submit(&a[e], traj(e as u64, 10)), Submission::Accepted);
         }
         assert_eq!(s.submit(&a[0], traj(0, 10)), Submission::Accepted);
-        assert_eq!(tags(&s.wait_for_batch().unwrap()), vec![0, 1, 2]);
+        assert_eq!(
+            tags(&s.wait_for_batch(&|| false).unwrap().unwrap()),
+            vec![0, 1, 2]
+        );
     }
 
     #[test]
@@ -339,7 +354,10 @@ mod tests {
         assert_eq!(s.submit(&b, traj(1, 2)), Submission::Accepted);
         assert_eq!(s.submit(&b, traj(99, 2)), Submission::Duplicate);
         assert_eq!(s.submit(&a, traj(0, 5)), Submission::Accepted);
-        assert_eq!(tags(&s.wait_for_batch().unwrap()), vec![0]);
+        assert_eq!(
+            tags(&s.wait_for_batch(&|| false).unwrap().unwrap()),
+            vec![0]
+        );
         // After completion everything else is stale.
         assert_eq!(s.submit(&b, traj(1, 2)), Submission::Stale);
     }
@@ -363,7 +381,10 @@ mod tests {
         s.submit(&again, traj(0, 10));
         // The lost worker's late answer changes nothing.
         assert_eq!(s.submit(&lost, traj(0, 10)), Submission::Stale);
-        assert_eq!(tags(&s.wait_for_batch().unwrap()), vec![0, 1]);
+        assert_eq!(
+            tags(&s.wait_for_batch(&|| false).unwrap().unwrap()),
+            vec![0, 1]
+        );
     }
 
     #[test]
@@ -379,7 +400,10 @@ mod tests {
         );
         assert_eq!(s.submit(&slow, traj(0, 10)), Submission::Accepted);
         assert_eq!(s.submit(&fast, traj(0, 10)), Submission::Stale);
-        assert_eq!(tags(&s.wait_for_batch().unwrap()), vec![0]);
+        assert_eq!(
+            tags(&s.wait_for_batch(&|| false).unwrap().unwrap()),
+            vec![0]
+        );
     }
 
     #[test]
@@ -425,7 +449,7 @@ mod tests {
         s.begin_iteration(0, 0, Arc::new(vec![]), 10);
         s.fail("episode 3: boom".into());
         assert_eq!(
-            s.wait_for_batch().unwrap_err().to_string(),
+            s.wait_for_batch(&|| false).unwrap_err().to_string(),
             "episode 3: boom"
         );
     }

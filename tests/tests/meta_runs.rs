@@ -388,3 +388,35 @@ fn a_signal_during_basis_training_stops_it_at_once_and_leaves_nothing_half_made(
         .any(|e| e.path().join("policies.txt").exists());
     assert!(!cached_index, "a half-made basis set was cached");
 }
+
+/// SIGTERM in the middle of a long iteration (issue 12, case 3) is honoured within
+/// a second or two, not when the iteration ends: the iteration is dropped, the state
+/// before it checkpointed, and the run resumes from there.
+#[test]
+fn sigterm_mid_iteration_is_honoured_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("long");
+    // ~10 s of rollouts per iteration on this machine.
+    let train = "iterations = 3\nbatch_size = 4000000\nlocal_workers = 2";
+    let cfg = car_sd_meta_config(dir.path(), "long", 2, train, &run_dir);
+    let log = dir.path().join("long.log");
+    let mut learner =
+        metapolicy_tests::Reaped::spawn("learner", &["--config", cfg.to_str().unwrap()], &[], &log);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !run_dir.join("progress.csv").exists() {
+        assert!(Instant::now() < deadline, "{}", learner.log_text());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(1000));
+    let signalled = Instant::now();
+    learner.signal("TERM");
+    let status = learner.wait(Duration::from_secs(60));
+    let took = signalled.elapsed();
+    assert_eq!(status.code(), Some(0), "{}", learner.log_text());
+    assert!(took < Duration::from_secs(3), "took {took:?} to stop");
+    let checkpoint: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run_dir.join("checkpoints/latest.json")).unwrap())
+            .unwrap();
+    assert_eq!(checkpoint["iteration"], 0, "{checkpoint}");
+    assert_eq!(rows(&run_dir), 0);
+}

@@ -86,7 +86,18 @@ pub fn train(
             Arc::new(state.params.clone()),
             t.batch_size,
         );
-        let trajectories = scheduler.wait_for_batch()?;
+        let Some(trajectories) = scheduler.wait_for_batch(&|| stop.requested())? else {
+            // A signal mid-rollouts: this iteration is dropped (a resumed run redoes
+            // it, with the same episodes), the state before it is checkpointed.
+            progress.flush()?;
+            state.progress_hash = Some(progress.hash());
+            files.checkpoint.save(state)?;
+            info!(
+                iteration = state.iteration,
+                "stopping on a signal mid-iteration; checkpoint written"
+            );
+            break;
+        };
         totals.rollout_seconds += itr_start.elapsed().as_secs_f64();
 
         // 2.-3. Advantages, baseline refit, one TRPO step.

@@ -23,6 +23,9 @@ const QUICK: &str = "iterations = 20\ncheckpoint_every = 2";
 /// Long rollouts (~100 ms of 20,000 steps per iteration), for faults that must strike
 /// while episodes are out with workers.
 const LONG: &str = "iterations = 8\nbatch_size = 20000\ncheckpoint_every = 2";
+/// Long enough (~100 iterations, a few seconds) that a string of misbehaving
+/// clients, one after another, all meet a learner that is still running.
+const PATIENT: &str = "iterations = 100\ncheckpoint_every = 10";
 /// Long enough for a loaded 2-core machine, short enough to fail a hung run.
 const RUN_LIMIT: Duration = Duration::from_secs(180);
 
@@ -505,6 +508,8 @@ mod bad_client {
         OldProtocol,
         NoRegister,
         Oversized,
+        /// Reports that it cannot simulate its first episode.
+        ReportFailure,
     }
 
     /// Connects, registers, waits for an assignment and answers it wrongly; returns
@@ -558,6 +563,24 @@ mod bad_client {
             }
         }
         let a = assignment.unwrap();
+        if matches!(how, Misbehaviour::ReportFailure) {
+            tx.send(WorkerMessage {
+                body: Some(Out::Failure(metapolicy_proto::Failure {
+                    iteration: a.iteration,
+                    episode: a.episodes[0],
+                    message: "cannot simulate this".into(),
+                })),
+            })
+            .await
+            .unwrap();
+            loop {
+                match inbound.message().await {
+                    Ok(Some(_)) => {}
+                    Ok(None) => return tonic::Status::ok("the learner closed the session"),
+                    Err(status) => return status,
+                }
+            }
+        }
         // A trajectory of the right shape, then the one thing wrong with it.
         let steps = 5;
         let mut t = Trajectory {
@@ -582,7 +605,9 @@ mod bad_client {
             Misbehaviour::UnassignedEpisode => t.episode += 1000,
             Misbehaviour::OldVersion => t.version = t.version.wrapping_sub(1),
             Misbehaviour::Oversized => t.observations = vec![0.5; 3 << 20],
-            Misbehaviour::OldProtocol | Misbehaviour::NoRegister => unreachable!(),
+            Misbehaviour::OldProtocol | Misbehaviour::NoRegister | Misbehaviour::ReportFailure => {
+                unreachable!()
+            }
         }
         tx.send(WorkerMessage {
             body: Some(Out::Trajectories(metapolicy_proto::TrajectoryBatch {
@@ -604,7 +629,7 @@ mod bad_client {
 #[test]
 fn clients_that_break_the_protocol_are_refused_and_the_run_is_unharmed() {
     use bad_client::Misbehaviour::*;
-    let run = RemoteRun::new(QUICK, "min_workers = 1");
+    let run = RemoteRun::new(PATIENT, "min_workers = 1");
     let mut learner = run.learner(&[]);
     let _honest = run.worker("honest", &[]);
     while run.iterations_done() < 1 {
@@ -663,6 +688,13 @@ fn clients_that_break_the_protocol_are_refused_and_the_run_is_unharmed() {
         learner.log_text()
     );
     assert!(status.message().contains("too large"), "{status:?}");
+    assert!(learner.running(), "{}", learner.log_text());
+    // One client, two sessions, failing the same kind of episode twice: failures
+    // count per worker (address and name), so the run goes on.
+    for _ in 0..2 {
+        let status = runtime.block_on(bad_client::misbehave(run.url(), ReportFailure));
+        assert_eq!(status.code(), tonic::Code::Ok, "{status:?}");
+    }
     assert!(learner.running(), "{}", learner.log_text());
     run.assert_matches_reference(&mut learner);
 }

@@ -22,9 +22,8 @@ mod server;
 mod session;
 mod wrong_tokens;
 
-use std::collections::HashMap;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use metapolicy_common::config::ExperimentConfig;
@@ -44,7 +43,7 @@ pub use server::RunningServer;
 use session::{Outstanding, Session, SessionGuard, Slot, spawn_dispatcher};
 
 use crate::error::{Error, Result};
-use crate::scheduler::{EpisodeScheduler, WorkerId};
+use crate::scheduler::EpisodeScheduler;
 use crate::stop::Stop;
 
 /// Most threads a worker may ask to be fed for.
@@ -88,7 +87,7 @@ pub struct RolloutService {
     shutdown: watch::Receiver<Option<Goodbye>>,
     shutdown_tx: Arc<watch::Sender<Option<Goodbye>>>,
     /// Episodes a worker reported it could not simulate, and by whom.
-    failures: Arc<Mutex<HashMap<(u64, u64), WorkerId>>>,
+    failures: session::Failures,
     /// Wrong-token attempts by address.
     wrong_tokens: wrong_tokens::WrongTokens,
 }
@@ -198,6 +197,9 @@ impl Rollout for RolloutService {
                 self.limits.max_workers
             )));
         }
+        let peer = request
+            .remote_addr()
+            .map_or(std::net::IpAddr::from([0, 0, 0, 0]), |a| a.ip());
         let mut inbound = request.into_inner();
         let first = tokio::time::timeout(self.limits.silence_limit(), inbound.message())
             .await
@@ -269,6 +271,7 @@ impl Rollout for RolloutService {
             limits: self.limits.clone(),
             shutdown: self.shutdown.clone(),
             failures: self.failures.clone(),
+            identity: (peer, register.name.clone()),
         };
         tokio::spawn(session.run());
         Ok(Response::new(ReceiverStream::new(rx)))

@@ -19,6 +19,13 @@ use tracing::{info, warn};
 use super::{Goodbye, MAX_EPISODES_PER_ASSIGNMENT, MAX_IN_FLIGHT_PER_WORKER, ServiceLimits};
 use crate::scheduler::{EpisodeAssignment, EpisodeScheduler, Submission, WorkerId};
 
+/// A worker as failures count it: its address and the name it registered with.
+pub(super) type WorkerIdentity = (std::net::IpAddr, String);
+
+/// Episodes that workers reported they could not simulate, and which workers did.
+pub(super) type Failures =
+    Arc<Mutex<HashMap<(u64, u64), std::collections::HashSet<WorkerIdentity>>>>;
+
 /// Hands a worker's episodes back and frees its slot when its session ends, however
 /// it ends.
 pub(super) struct SessionGuard {
@@ -133,7 +140,9 @@ pub(super) struct Session {
     pub(super) shape: TrajectoryShape,
     pub(super) limits: ServiceLimits,
     pub(super) shutdown: watch::Receiver<Option<Goodbye>>,
-    pub(super) failures: Arc<Mutex<HashMap<(u64, u64), WorkerId>>>,
+    pub(super) failures: Failures,
+    /// Who this worker is across its sessions (for counting its failures once).
+    pub(super) identity: WorkerIdentity,
 }
 
 /// Why a session ended.
@@ -280,12 +289,15 @@ impl Session {
                 tracing::error!(worker = self.id, episode = f.episode, %message, "a worker could not simulate an episode");
                 // One worker's failure may be its own fault; two workers failing
                 // the same episode means the experiment cannot run.
-                let earlier = self
-                    .failures
-                    .lock()
-                    .expect("failures lock")
-                    .insert(key, self.id);
-                if earlier.is_some_and(|w| w != self.id) {
+                // Counted per worker (address and name), not per session: one worker
+                // reconnecting and failing again is still one worker.
+                let distinct = {
+                    let mut failures = self.failures.lock().expect("failures lock");
+                    let who = failures.entry(key).or_default();
+                    who.insert(self.identity.clone());
+                    who.len()
+                };
+                if distinct >= 2 {
                     self.scheduler.fail(format!(
                         "two workers could not simulate episode {} of iteration {}: {message}",
                         f.episode, f.iteration

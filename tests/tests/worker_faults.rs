@@ -1,7 +1,7 @@
-//! A worker against a learner that sends it bad data (issue 12, case 8): a fake
-//! learner on 127.0.0.1 sends a real experiment, then weights of the wrong length and
-//! an assignment for them. The worker must end that session with an error naming the
-//! problem, never panic a rollout thread.
+//! A worker against a learner that misbehaves (issue 12, case 8), played by a fake
+//! learner on 127.0.0.1 that sends a real experiment: weights of the wrong length
+//! must end the session with an error naming the problem, never panic a rollout
+//! thread; a learner that hangs up at once must see the worker back off.
 
 use std::time::{Duration, Instant};
 
@@ -13,9 +13,12 @@ use metapolicy_tests::{Reaped, car_sd_basis, free_port, workspace};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
-/// Sends `messages` to every worker that connects, then keeps the stream open.
+/// Sends `messages` to every worker that connects, then keeps the stream open (or,
+/// with `hang_up`, ends it at once); counts the sessions.
 struct FakeLearner {
     messages: Vec<LearnerMessage>,
+    hang_up: bool,
+    sessions: std::sync::Arc<std::sync::atomic::AtomicUsize>,
 }
 
 #[tonic::async_trait]
@@ -26,14 +29,20 @@ impl Rollout for FakeLearner {
         &self,
         request: Request<Streaming<WorkerMessage>>,
     ) -> Result<Response<Self::SessionStream>, Status> {
+        self.sessions
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
         let mut inbound = request.into_inner();
         let (tx, rx) = tokio::sync::mpsc::channel(16);
         let messages = self.messages.clone();
+        let hang_up = self.hang_up;
         tokio::spawn(async move {
             for m in messages {
                 if tx.send(Ok(m)).await.is_err() {
                     return;
                 }
+            }
+            if hang_up {
+                return;
             }
             // Read (and drop) what the worker sends until it leaves.
             while let Ok(Some(_)) = inbound.message().await {}
@@ -42,24 +51,55 @@ impl Rollout for FakeLearner {
     }
 }
 
-#[test]
-fn weights_of_the_wrong_length_end_the_session_with_a_reason_and_no_panic() {
+/// The experiment message of configs/car_sd_meta.toml over the test's basis policies.
+fn experiment() -> LearnerMessage {
     let basis = car_sd_basis();
     let config = std::fs::read_to_string(workspace().join("configs/car_sd_meta.toml")).unwrap();
     let basis_policies = ["car-sd-d1", "car-sd-d2"]
         .iter()
         .map(|n| std::fs::read(basis.join(format!("{n}.policy.json"))).unwrap())
         .collect();
+    LearnerMessage {
+        body: Some(Out::Experiment(Experiment {
+            config_toml: config,
+            basis_policies,
+            run_seed: 0,
+            worker_id: 7,
+            max_in_flight: 4,
+        })),
+    }
+}
+
+/// Serves `fake` on a fresh port of 127.0.0.1 from `runtime`; returns the URL.
+fn serve(runtime: &tokio::runtime::Runtime, fake: FakeLearner) -> String {
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}").parse().unwrap();
+    runtime.spawn(
+        tonic::transport::Server::builder()
+            .add_service(
+                RolloutServer::new(fake)
+                    .max_decoding_message_size(MAX_MESSAGE_BYTES)
+                    .max_encoding_message_size(MAX_MESSAGE_BYTES),
+            )
+            .serve(addr),
+    );
+    format!("http://127.0.0.1:{port}")
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+#[test]
+fn weights_of_the_wrong_length_end_the_session_with_a_reason_and_no_panic() {
     let body = |b| LearnerMessage { body: Some(b) };
     let fake = FakeLearner {
         messages: vec![
-            body(Out::Experiment(Experiment {
-                config_toml: config,
-                basis_policies,
-                run_seed: 0,
-                worker_id: 7,
-                max_in_flight: 4,
-            })),
+            experiment(),
             // The meta-policy MLP has 1,282 parameters; these are 5.
             body(Out::Weights(Weights {
                 version: 0,
@@ -71,25 +111,12 @@ fn weights_of_the_wrong_length_end_the_session_with_a_reason_and_no_panic() {
                 episodes: vec![0, 1],
             })),
         ],
+        hang_up: false,
+        sessions: Default::default(),
     };
-    let port = free_port();
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .unwrap();
-    let addr = format!("127.0.0.1:{port}").parse().unwrap();
-    runtime.spawn(
-        tonic::transport::Server::builder()
-            .add_service(
-                RolloutServer::new(fake)
-                    .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                    .max_encoding_message_size(MAX_MESSAGE_BYTES),
-            )
-            .serve(addr),
-    );
+    let runtime = runtime();
+    let url = serve(&runtime, fake);
     let dir = tempfile::tempdir().unwrap();
-    let url = format!("http://127.0.0.1:{port}");
     let mut worker = Reaped::spawn(
         "worker",
         &["--connect", &url, "--threads", "1"],
@@ -111,4 +138,30 @@ fn weights_of_the_wrong_length_end_the_session_with_a_reason_and_no_panic() {
     assert!(!log.contains("panicked"), "{log}");
     // It keeps trying (the learner may be fixed), it does not die.
     assert!(worker.running(), "{log}");
+}
+
+/// A learner that ends every session at once is not hammered: only a session that
+/// lasted resets the worker's backoff (it once reconnected every ~220 ms).
+#[test]
+fn a_learner_that_hangs_up_at_once_sees_the_worker_back_off() {
+    let sessions: std::sync::Arc<std::sync::atomic::AtomicUsize> = Default::default();
+    let fake = FakeLearner {
+        messages: vec![experiment()],
+        hang_up: true,
+        sessions: sessions.clone(),
+    };
+    let runtime = runtime();
+    let url = serve(&runtime, fake);
+    let dir = tempfile::tempdir().unwrap();
+    let _worker = Reaped::spawn(
+        "worker",
+        &["--connect", &url, "--threads", "1"],
+        &[],
+        &dir.path().join("worker.log"),
+    );
+    // Backoff 0.2, 0.4, 0.8, 1.6, 3.2 s (+ up to 25% jitter): at most 5 sessions in
+    // 4 s where a reset backoff would make ~18.
+    std::thread::sleep(Duration::from_secs(4));
+    let n = sessions.load(std::sync::atomic::Ordering::SeqCst);
+    assert!((1..=6).contains(&n), "{n} sessions in 4 s");
 }

@@ -352,3 +352,20 @@ async fn send_results(mut results: mpsc::Receiver<Out>, out: mpsc::Sender<Worker
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::shorten;
+
+    #[test]
+    fn a_huge_error_is_shortened_for_the_log() {
+        assert_eq!(shorten("short"), "short");
+        let line = format!("TOML parse error: {}", "x".repeat(15 << 20));
+        let s = shorten(&line);
+        assert!(s.chars().count() < 2100, "{}", s.len());
+        assert!(
+            s.ends_with(&format!("({} bytes in all)", line.len())),
+            "{s}"
+        );
+    }
+}

@@ -84,6 +84,8 @@ fn a_malformed_token_line_is_not_echoed() {
         "token = s3cret-value",
         "token = \"s3cret-value",
         "token s3cret-value",
+        "tokn = \"s3cret-value\"",
+        "\"token\" = s3cret-value",
     ] {
         let text = format!("[domain]\nkind = \"car-sd\"\n\n[service]\n{line}\n");
         let e = ExperimentConfig::from_toml(&text, Path::new("exp.toml"))
@@ -91,5 +93,17 @@ fn a_malformed_token_line_is_not_echoed() {
             .to_string();
         assert!(!e.contains("s3cret"), "{line}: {e}");
         assert!(e.contains("exp.toml"), "{e}");
+    }
+}
+
+/// An empty or blank token is no token: refused at load, by name.
+#[test]
+fn a_blank_token_is_refused() {
+    for token in ["\"\"", "\"   \""] {
+        let text = format!("[domain]\nkind = \"car-sd\"\n\n[service]\ntoken = {token}\n");
+        let e = ExperimentConfig::from_toml(&text, Path::new("exp.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("service.token"), "{e}");
     }
 }

@@ -134,6 +134,8 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
                 (false, false) => Resume::No,
             };
             let experiment = Experiment::load(&config)?.listening_on(cli.listen)?;
+            // Before any basis policy is made or any file written.
+            metapolicy_learner::service::check_exposure(&experiment.config)?;
             // Basis policies first (made and cached on a miss), then the run.
             let basis = basis::obtain(&experiment, &stop)?;
             if stop.requested() {

@@ -156,7 +156,14 @@ fn a_report_serves_only_workers_with_the_experiments_token() {
     );
     let status = learner.wait(Duration::from_secs(300));
     assert!(status.success(), "{}", learner.log_text());
-    assert!(!learner.log_text().contains("NO-TOKEN-WORKER connected"));
+    assert!(
+        !learner
+            .log_text()
+            .lines()
+            .any(|l| l.contains("worker connected") && l.contains("NO-TOKEN-WORKER")),
+        "{}",
+        learner.log_text()
+    );
     let config = std::fs::read_to_string(out.join("runs/guarded/seed-0/config.toml")).unwrap();
     assert!(!config.contains("s3cret"), "{config}");
 }
@@ -175,7 +182,12 @@ fn a_learner_will_not_serve_the_network_without_a_token() {
         &dir.path().join("open-run"),
     );
     metapolicy_tests::append(&open, &format!("[service]\nlisten = {listen:?}"));
-    let out = metapolicy_tests::run("learner", &["--config", open.to_str().unwrap()]);
+    let out = std::process::Command::new(metapolicy_tests::binary("learner"))
+        .args(["--config", open.to_str().unwrap()])
+        .env("RUST_LOG", "warn")
+        .env_remove("METAPOLICY_TOKEN")
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(

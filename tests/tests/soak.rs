@@ -4,7 +4,8 @@
 //! hold before admission was capped: it then failed to write its checkpoint), churns
 //! thousands of connections, and floods it with sessions that present a wrong token. The run
 //! must finish with the local run's results, the learner's memory and log must stay
-//! under their bounds, and the idle connections must be closed by the learner.
+//! under their bounds, and the idle (and half-open) connections must be closed by
+//! the learner while it runs.
 
 use std::io::Read;
 use std::time::{Duration, Instant};
@@ -73,9 +74,18 @@ fn idle_connections_churn_and_a_wrong_token_flood_do_not_harm_a_run() {
         std::thread::sleep(Duration::from_millis(20));
     }
 
-    // 1,000 connections that never send a byte.
+    // Connections that never send a byte, and some that send HTTP/2's preface and
+    // then nothing (they would pass a first-byte deadline).
+    let opened = Instant::now();
     let idle: Vec<std::net::TcpStream> = (0..IDLE)
-        .filter_map(|_| std::net::TcpStream::connect(&address).ok())
+        .filter_map(|i| {
+            let mut c = std::net::TcpStream::connect(&address).ok()?;
+            if i % 4 == 0 {
+                use std::io::Write;
+                let _ = c.write_all(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n");
+            }
+            Some(c)
+        })
         .collect();
     assert!(
         idle.len() >= IDLE / 2,
@@ -116,6 +126,16 @@ fn idle_connections_churn_and_a_wrong_token_flood_do_not_harm_a_run() {
         })
         .collect();
 
+    // Past the 10 s admission deadline, with the learner still running (it waits for
+    // its workers, which get in only as these slots free up): the idle and the
+    // half-open connections alike are closed by the learner.
+    std::thread::sleep(Duration::from_secs(12).saturating_sub(opened.elapsed()));
+    let mut idle = idle;
+    for (i, c) in idle.iter_mut().enumerate().step_by(25) {
+        assert!(closed_by_peer(c), "connection {i} is still open after 12 s");
+    }
+    assert!(learner.running(), "{}", learner.log_text());
+
     let mut peak = 0;
     let deadline = Instant::now() + Duration::from_secs(180);
     while learner.running() {
@@ -152,26 +172,22 @@ fn idle_connections_churn_and_a_wrong_token_flood_do_not_harm_a_run() {
         .filter(|l| l.contains("without the right token"))
         .count();
     assert!(wrong_lines <= 4, "{wrong_lines} wrong-token log lines");
-    // The learner closed the idle connections (at their deadline, or on exit): past
-    // the server's greeting, reading them ends (end-of-file or a reset), it does not
-    // hang.
-    for mut c in idle.into_iter().take(20) {
-        c.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-        let mut buf = [0u8; 4096];
-        loop {
-            match c.read(&mut buf) {
-                Ok(0) => break,
-                Ok(_) => continue,
-                Err(e) => {
-                    assert!(
-                        !matches!(
-                            e.kind(),
-                            std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                        ),
-                        "an idle connection is still open"
-                    );
-                    break;
-                }
+}
+
+/// Whether the learner closed `c`: past its greeting, reading ends (end-of-file or
+/// a reset) instead of waiting.
+fn closed_by_peer(c: &mut std::net::TcpStream) -> bool {
+    c.set_read_timeout(Some(Duration::from_secs(3))).unwrap();
+    let mut buf = [0u8; 4096];
+    loop {
+        match c.read(&mut buf) {
+            Ok(0) => return true,
+            Ok(_) => continue,
+            Err(e) => {
+                return !matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                );
             }
         }
     }

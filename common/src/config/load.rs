@@ -6,24 +6,30 @@ use std::path::{Path, PathBuf};
 use super::ExperimentConfig;
 use crate::{Error, Result};
 
-/// A TOML error quotes the offending line; when that is a `token = ...` line (a
-/// secret, malformed), its value is cut out of the message.
-fn redact_secrets(text: &str, message: &str) -> String {
-    let mut message = message.to_string();
-    for line in text.lines() {
-        let trimmed = line.trim_start();
-        if trimmed.starts_with("token") {
-            if let Some((key, value)) = line.split_once('=')
-                && !value.trim().is_empty()
-            {
-                message = message.replace(value.trim(), "<redacted>");
-                message = message.replace(line, &format!("{key}= <redacted>"));
-            } else if !trimmed.trim_end().eq("token") {
-                message = message.replace(trimmed, "token<redacted>");
-            }
-        }
-    }
+/// A TOML error quotes the offending source line (`5 | token = s3cret`); whatever
+/// follows a key there is cut out of the message, so a malformed secret (a token in
+/// any spelling or form) never reaches a terminal or a log.
+fn redact_secrets(_text: &str, message: &str) -> String {
     message
+        .lines()
+        .map(|line| match line.split_once(" | ") {
+            Some((number, source))
+                if !number.trim().is_empty()
+                    && number.trim().chars().all(|c| c.is_ascii_digit()) =>
+            {
+                let shown = match source.split_once('=') {
+                    Some((key, _)) => format!("{key}= <redacted>"),
+                    None => match source.split_whitespace().next() {
+                        Some(word) => format!("{word} <redacted>"),
+                        None => String::new(),
+                    },
+                };
+                format!("{number} | {shown}")
+            }
+            _ => line.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
 }
 
 impl ExperimentConfig {

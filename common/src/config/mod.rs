@@ -204,7 +204,9 @@ pub struct ServiceConfig {
     pub tls: Option<TlsConfig>,
     /// Serve beyond the loopback interface without a token. Off by default: such a
     /// learner refuses to start (as Redis's protected mode does), since anyone who
-    /// reaches the port could then feed it trajectories.
+    /// reaches the port could then feed it trajectories. Not written to the run's
+    /// config (workers have no use for it).
+    #[serde(skip_serializing)]
     pub insecure: bool,
 }
 

@@ -144,6 +144,17 @@ impl ExperimentConfig {
                 "must be positive",
             ));
         }
+        if self
+            .service
+            .token
+            .as_ref()
+            .is_some_and(|t| t.trim().is_empty() || t.len() > 4096)
+        {
+            return Err(Error::invalid(
+                "service.token",
+                "must be a non-blank string of at most 4096 bytes",
+            ));
+        }
         if self.service.min_workers > self.service.max_workers {
             return Err(Error::invalid(
                 "service.min_workers",

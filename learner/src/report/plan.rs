@@ -93,6 +93,12 @@ pub fn execute(
     stop: &Stop,
 ) -> Result<usize> {
     let pending: Vec<&PlannedRun> = plan.iter().filter(|r| !r.reusable).collect();
+    // A run that would serve the network without a token is refused before any runs.
+    for r in &pending {
+        let served = r.run.clone().listening_on(listen.map(String::from))?;
+        crate::service::check_exposure(&served.config)
+            .context(|| format!("experiment {} seed {}", r.name, r.seed))?;
+    }
     // Basis policies first, one experiment at a time: runs of one basis set share a
     // cache entry, and making it twice at once would race on its files.
     let mut basis = std::collections::HashMap::new();

@@ -104,7 +104,7 @@ pub fn run(
         Resume::IfPresent => checkpoint.exists(),
     };
     let mut state = if resume {
-        let rows = progress.read()?;
+        let rows = progress.read_leading()?;
         let shape = RunShape {
             parameters: simulation.network().parameter_count(),
             baseline_width: crate::linear_baseline::feature_width(simulation.domain().obs_dim()),

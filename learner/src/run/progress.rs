@@ -168,6 +168,17 @@ impl ProgressFile {
             .collect()
     }
 
+    /// The rows up to the first that does not parse (a torn last row after a crash
+    /// is past any checkpoint, and is cut by `truncate`).
+    pub fn read_leading(&self) -> Result<Vec<ProgressRow>> {
+        let text = read_bounded_text(&self.path, "progress")?;
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+        Ok(lines
+            .map_while(|line| ProgressRow::from_line(&header, line).ok())
+            .collect())
+    }
+
     /// Keeps the header and the first `iterations` rows (a resumed run redoes the
     /// iterations after its checkpoint).
     pub fn truncate(&self, iterations: usize) -> Result<()> {

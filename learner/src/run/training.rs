@@ -67,6 +67,9 @@ pub fn train(
             // Also before the first iteration (a signal during setup), so that
             // `--resume` finds this run's state, not an older run's.
             progress.flush()?;
+            state.elapsed_seconds = started.elapsed().as_secs_f64();
+            state.rollout_seconds = totals.rollout_seconds;
+            state.update_seconds = totals.update_seconds;
             state.progress_hash = Some(progress.hash());
             files.checkpoint.save(state)?;
             info!(
@@ -90,6 +93,9 @@ pub fn train(
             // A signal mid-rollouts: this iteration is dropped (a resumed run redoes
             // it, with the same episodes), the state before it is checkpointed.
             progress.flush()?;
+            state.elapsed_seconds = started.elapsed().as_secs_f64();
+            state.rollout_seconds = totals.rollout_seconds;
+            state.update_seconds = totals.update_seconds;
             state.progress_hash = Some(progress.hash());
             files.checkpoint.save(state)?;
             info!(

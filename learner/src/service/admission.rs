@@ -1,9 +1,10 @@
 //! Admission of TCP connections, before any of them has authenticated: at most
-//! `limit` open at once (the rest are closed on accept), each must send its first
-//! byte within `FIRST_BYTE_TIMEOUT` (an idle connection is closed), accept errors
-//! such as "too many open files" back off instead of spinning, and the limit leaves
-//! file-descriptor headroom for the learner's own files (checkpoints, progress).
-//! So no number of idle or churning connections can take the run down.
+//! `limit` open at once (the rest are closed on accept), each must open a session
+//! that passes the token check within `AUTHENTICATION_TIMEOUT` or be closed
+//! (however many bytes or pings it sends), accept errors such as "too many open
+//! files" back off instead of spinning, and the limit leaves file-descriptor
+//! headroom for the learner's own files (checkpoints, progress). So no number of
+//! idle, half-open or churning connections can take the run down.
 
 use std::pin::Pin;
 use std::sync::Arc;
@@ -18,8 +19,36 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::transport::server::{Connected, TcpConnectInfo};
 use tracing::warn;
 
-/// How long a new connection may stay silent before it is closed.
-pub const FIRST_BYTE_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long a new connection may take to open an authenticated session.
+pub const AUTHENTICATION_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// The peers (address and port) whose connection has an authenticated session: the
+/// service adds them, a closing connection removes itself.
+#[derive(Clone, Default)]
+pub struct Authenticated(Arc<std::sync::Mutex<std::collections::HashSet<std::net::SocketAddr>>>);
+
+impl Authenticated {
+    pub fn admit(&self, peer: std::net::SocketAddr) {
+        self.0
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(peer);
+    }
+
+    fn contains(&self, peer: &std::net::SocketAddr) -> bool {
+        self.0
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .contains(peer)
+    }
+
+    fn forget(&self, peer: &std::net::SocketAddr) {
+        self.0
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(peer);
+    }
+}
 
 /// File descriptors kept free for the learner's own files and threads.
 const FD_HEADROOM: u64 = 64;
@@ -47,6 +76,7 @@ fn open_file_limit() -> Option<u64> {
 pub fn admitted(
     listener: TcpListener,
     limit: usize,
+    authenticated: Authenticated,
 ) -> ReceiverStream<std::io::Result<AdmittedStream>> {
     let (tx, rx) = mpsc::channel(16);
     let permits = Arc::new(Semaphore::new(limit));
@@ -61,8 +91,8 @@ pub fn admitted(
             }
         };
         loop {
-            let stream = match listener.accept().await {
-                Ok((stream, _)) => stream,
+            let (stream, peer) = match listener.accept().await {
+                Ok(accepted) => accepted,
                 Err(e) => {
                     // Out of file descriptors (or another transient error): wait a
                     // little instead of spinning; open connections will close.
@@ -84,7 +114,9 @@ pub fn admitted(
             let admitted = AdmittedStream {
                 io: stream,
                 _permit: permit,
-                first_byte: Some(Box::pin(tokio::time::sleep(FIRST_BYTE_TIMEOUT))),
+                peer,
+                authenticated: authenticated.clone(),
+                deadline: Some(Box::pin(tokio::time::sleep(AUTHENTICATION_TIMEOUT))),
             };
             if tx.send(Ok(admitted)).await.is_err() {
                 return;
@@ -94,12 +126,38 @@ pub fn admitted(
     ReceiverStream::new(rx)
 }
 
-/// A connection that holds one of the admission permits until it closes, and that
-/// fails its reads if nothing arrives before its first-byte deadline.
+/// A connection that holds one of the admission permits until it closes, and whose
+/// reads fail once its deadline passes without an authenticated session on it.
 pub struct AdmittedStream {
     io: TcpStream,
     _permit: OwnedSemaphorePermit,
-    first_byte: Option<Pin<Box<tokio::time::Sleep>>>,
+    peer: std::net::SocketAddr,
+    authenticated: Authenticated,
+    deadline: Option<Pin<Box<tokio::time::Sleep>>>,
+}
+
+impl AdmittedStream {
+    /// Polls the deadline (registering the waker): an error once it passed without
+    /// an authenticated session; `None` from then on when there was one.
+    fn expired(&mut self, cx: &mut Context<'_>) -> bool {
+        let Some(deadline) = self.deadline.as_mut() else {
+            return false;
+        };
+        if deadline.as_mut().poll(cx).is_pending() {
+            return false;
+        }
+        if self.authenticated.contains(&self.peer) {
+            self.deadline = None;
+            return false;
+        }
+        true
+    }
+}
+
+impl Drop for AdmittedStream {
+    fn drop(&mut self) {
+        self.authenticated.forget(&self.peer);
+    }
 }
 
 impl AsyncRead for AdmittedStream {
@@ -109,30 +167,13 @@ impl AsyncRead for AdmittedStream {
         buf: &mut ReadBuf<'_>,
     ) -> Poll<std::io::Result<()>> {
         let this = &mut *self;
-        let before = buf.filled().len();
-        match Pin::new(&mut this.io).poll_read(cx, buf) {
-            Poll::Ready(Ok(())) => {
-                if buf.filled().len() > before {
-                    this.first_byte = None;
-                }
-                Poll::Ready(Ok(()))
-            }
-            Poll::Ready(Err(e)) => Poll::Ready(Err(e)),
-            Poll::Pending => {
-                let expired = this
-                    .first_byte
-                    .as_mut()
-                    .is_some_and(|deadline| deadline.as_mut().poll(cx).is_ready());
-                if expired {
-                    Poll::Ready(Err(std::io::Error::new(
-                        std::io::ErrorKind::TimedOut,
-                        "the connection sent nothing before its deadline",
-                    )))
-                } else {
-                    Poll::Pending
-                }
-            }
+        if this.expired(cx) {
+            return Poll::Ready(Err(std::io::Error::new(
+                std::io::ErrorKind::TimedOut,
+                "no authenticated session before the connection's deadline",
+            )));
         }
+        Pin::new(&mut this.io).poll_read(cx, buf)
     }
 }
 

@@ -90,6 +90,9 @@ pub struct RolloutService {
     failures: session::Failures,
     /// Wrong-token attempts by address.
     wrong_tokens: wrong_tokens::WrongTokens,
+    /// Connections with an authenticated session (the others are closed at their
+    /// admission deadline).
+    authenticated: admission::Authenticated,
 }
 
 impl RolloutService {
@@ -112,6 +115,7 @@ impl RolloutService {
             shutdown_tx: Arc::new(shutdown_tx),
             failures: Arc::default(),
             wrong_tokens: wrong_tokens::WrongTokens::default(),
+            authenticated: admission::Authenticated::default(),
         }
     }
 
@@ -125,7 +129,13 @@ impl RolloutService {
     /// the flooder time and the learner neither log nor CPU; the right token is
     /// always let in at once (honest workers may share an address with a flood).
     async fn check_token<T>(&self, request: &Request<T>) -> Result<(), Status> {
+        let admit = || {
+            if let Some(peer) = request.remote_addr() {
+                self.authenticated.admit(peer);
+            }
+        };
         let Some(token) = &self.limits.token else {
+            admit();
             return Ok(());
         };
         let presented = request
@@ -134,18 +144,19 @@ impl RolloutService {
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.strip_prefix("Bearer "));
         if presented.is_some_and(|p| constant_time_eq(p.as_bytes(), token.as_bytes())) {
+            admit();
             return Ok(());
         }
         let ip = request
             .remote_addr()
             .map_or(std::net::IpAddr::from([0, 0, 0, 0]), |a| a.ip());
-        if self.wrong_tokens.verdict(ip) == wrong_tokens::Verdict::Throttle {
+        let (verdict, log, attempts) = self.wrong_tokens.record(ip);
+        if verdict == wrong_tokens::Verdict::Throttle {
             tokio::time::sleep(THROTTLE_DELAY).await;
             return Err(Status::resource_exhausted(
                 "too many wrong tokens from this address: wait and try again",
             ));
         }
-        let (log, attempts) = self.wrong_tokens.record(ip);
         if log {
             warn!(
                 peer = %ip,
@@ -271,7 +282,7 @@ impl Rollout for RolloutService {
             limits: self.limits.clone(),
             shutdown: self.shutdown.clone(),
             failures: self.failures.clone(),
-            identity: (peer, register.name.clone()),
+            identity: (peer, printable(&register.name, 64)),
         };
         tokio::spawn(session.run());
         Ok(Response::new(ReceiverStream::new(rx)))
@@ -286,6 +297,44 @@ pub struct Goodbye {
     pub finished: bool,
 }
 
+/// The token workers must present: METAPOLICY_TOKEN, else `[service] token`; an
+/// empty or blank one is no token.
+fn effective_token(cfg: &ExperimentConfig) -> Option<String> {
+    std::env::var("METAPOLICY_TOKEN")
+        .ok()
+        .or_else(|| cfg.service.token.clone())
+        .filter(|t| !t.trim().is_empty())
+}
+
+/// The address the service would listen on, if it runs at all.
+fn listen_address(cfg: &ExperimentConfig) -> Option<String> {
+    match (&cfg.service.listen, cfg.train.local_workers) {
+        (Some(a), _) => Some(a.clone()),
+        (None, 0) => Some("0.0.0.0:50051".to_string()),
+        (None, _) => None,
+    }
+}
+
+/// Refuses to serve beyond loopback without a token (unless `service.insecure`):
+/// checked at the edge, before any basis policy is made or any file written.
+pub fn check_exposure(cfg: &ExperimentConfig) -> Result<()> {
+    let Some(listen) = listen_address(cfg) else {
+        return Ok(());
+    };
+    let Ok(addr) = listen.parse::<std::net::SocketAddr>() else {
+        return Ok(());
+    };
+    if effective_token(cfg).is_none() && !addr.ip().is_loopback() && !cfg.service.insecure {
+        return Err(Error::invalid(
+            "service.listen",
+            format!(
+                "serving {addr} without a token would let anyone who reaches it feed the run: set [service] token (or METAPOLICY_TOKEN), listen on 127.0.0.1, or set service.insecure = true"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Starts the rollout service when the config asks for one (or has no local
 /// workers), and waits for `service.min_workers` when there are no local workers.
 /// Workers get the resolved config and `basis` (the policy files) from it.
@@ -296,10 +345,8 @@ pub fn start(
     basis: &[PolicyFile],
     stop: &Stop,
 ) -> Result<Option<RunningServer>> {
-    let listen = match (&cfg.service.listen, cfg.train.local_workers) {
-        (Some(a), _) => a.clone(),
-        (None, 0) => "0.0.0.0:50051".to_string(),
-        (None, _) => return Ok(None),
+    let Some(listen) = listen_address(cfg) else {
+        return Ok(None);
     };
     let addr: std::net::SocketAddr = listen
         .parse()
@@ -316,18 +363,8 @@ pub fn start(
         actions: simulation.architecture().action_space(),
         horizon: simulation.domain().horizon(),
     };
-    let token = std::env::var("METAPOLICY_TOKEN")
-        .ok()
-        .filter(|t| !t.is_empty())
-        .or_else(|| cfg.service.token.clone());
-    if token.is_none() && !addr.ip().is_loopback() && !cfg.service.insecure {
-        return Err(Error::invalid(
-            "service.listen",
-            format!(
-                "serving {addr} without a token would let anyone who reaches it feed the run: set [service] token (or METAPOLICY_TOKEN), listen on 127.0.0.1, or set service.insecure = true"
-            ),
-        ));
-    }
+    let token = effective_token(cfg);
+    check_exposure(cfg)?;
     let limits = ServiceLimits {
         token,
         max_workers: cfg.service.max_workers,

@@ -64,6 +64,7 @@ pub fn spawn_server(
     tls: Option<tonic::transport::ServerTlsConfig>,
     connection_limit: usize,
 ) -> Result<RunningServer> {
+    let authenticated = service.authenticated.clone();
     let serving = |e: std::io::Error| Error::Serve {
         addr: addr.to_string(),
         source: Box::new(e),
@@ -80,7 +81,10 @@ pub fn spawn_server(
     let mut builder = tonic::transport::Server::builder()
         // Workers behind NAT or a dead peer: probe the connection too.
         .http2_keepalive_interval(Some(Duration::from_secs(10)))
-        .http2_keepalive_timeout(Some(Duration::from_secs(20)));
+        .http2_keepalive_timeout(Some(Duration::from_secs(20)))
+        // A worker needs one stream; a few more for retries, not thousands of
+        // parallel guesses on one connection.
+        .max_concurrent_streams(Some(8));
     if let Some(tls) = tls {
         builder = builder
             .tls_config(tls)
@@ -95,7 +99,8 @@ pub fn spawn_server(
                 let server = RolloutServer::new(service)
                     .max_decoding_message_size(MAX_MESSAGE_BYTES)
                     .max_encoding_message_size(MAX_MESSAGE_BYTES);
-                let incoming = super::admission::admitted(listener, connection_limit);
+                let incoming =
+                    super::admission::admitted(listener, connection_limit, authenticated);
                 let serve = builder.add_service(server).serve_with_incoming_shutdown(
                     incoming,
                     async move {

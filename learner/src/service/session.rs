@@ -22,9 +22,14 @@ use crate::scheduler::{EpisodeAssignment, EpisodeScheduler, Submission, WorkerId
 /// A worker as failures count it: its address and the name it registered with.
 pub(super) type WorkerIdentity = (std::net::IpAddr, String);
 
-/// Episodes that workers reported they could not simulate, and which workers did.
+/// Episodes that workers reported they could not simulate: which workers did, and
+/// in how many sessions.
 pub(super) type Failures =
-    Arc<Mutex<HashMap<(u64, u64), std::collections::HashSet<WorkerIdentity>>>>;
+    Arc<Mutex<HashMap<(u64, u64), (std::collections::HashSet<WorkerIdentity>, u32)>>>;
+
+/// Sessions that may fail one episode before the run stops, whoever they are (so a
+/// lone worker with an episode it cannot simulate does not loop forever).
+const FAILED_SESSIONS_LIMIT: u32 = 3;
 
 /// Hands a worker's episodes back and frees its slot when its session ends, however
 /// it ends.
@@ -291,13 +296,14 @@ impl Session {
                 // the same episode means the experiment cannot run.
                 // Counted per worker (address and name), not per session: one worker
                 // reconnecting and failing again is still one worker.
-                let distinct = {
+                let (distinct, sessions) = {
                     let mut failures = self.failures.lock().expect("failures lock");
-                    let who = failures.entry(key).or_default();
+                    let (who, sessions) = failures.entry(key).or_default();
                     who.insert(self.identity.clone());
-                    who.len()
+                    *sessions += 1;
+                    (who.len(), *sessions)
                 };
-                if distinct >= 2 {
+                if distinct >= 2 || sessions >= FAILED_SESSIONS_LIMIT {
                     self.scheduler.fail(format!(
                         "two workers could not simulate episode {} of iteration {}: {message}",
                         f.episode, f.iteration

@@ -37,18 +37,10 @@ pub struct WrongTokens {
 }
 
 impl WrongTokens {
-    /// How a wrong token from `ip` is refused.
-    pub fn verdict(&self, ip: IpAddr) -> Verdict {
-        let windows = self.windows.lock().unwrap_or_else(|p| p.into_inner());
-        match windows.get(&ip) {
-            Some(w) if w.started.elapsed() < WINDOW && w.wrong >= ALLOWED => Verdict::Throttle,
-            _ => Verdict::Check,
-        }
-    }
-
-    /// Records a wrong token from `ip`; returns whether to log it (the first of its
-    /// window) and how many came in the window.
-    pub fn record(&self, ip: IpAddr) -> (bool, u32) {
+    /// Records a wrong token from `ip` (one lock for the check and the count, so
+    /// parallel attempts cannot all pass as fresh); returns how to refuse it, whether
+    /// to log it (the first of its window) and how many came in the window.
+    pub fn record(&self, ip: IpAddr) -> (Verdict, bool, u32) {
         let mut windows = self.windows.lock().unwrap_or_else(|p| p.into_inner());
         if windows.len() >= MAX_ADDRESSES && !windows.contains_key(&ip) {
             windows.retain(|_, w| w.started.elapsed() < WINDOW);
@@ -75,10 +67,15 @@ impl WrongTokens {
                 logged: false,
             };
         }
-        w.wrong += 1;
+        w.wrong = w.wrong.saturating_add(1);
+        let verdict = if w.wrong > ALLOWED {
+            Verdict::Throttle
+        } else {
+            Verdict::Check
+        };
         let log = !w.logged;
         w.logged = true;
-        (log, w.wrong)
+        (verdict, log, w.wrong)
     }
 }
 
@@ -93,13 +90,14 @@ mod tests {
         let b: IpAddr = "10.0.0.2".parse().unwrap();
         let mut logged = 0;
         for _ in 0..ALLOWED {
-            assert_eq!(t.verdict(a), Verdict::Check);
-            logged += usize::from(t.record(a).0);
+            let (verdict, log, _) = t.record(a);
+            assert_eq!(verdict, Verdict::Check);
+            logged += usize::from(log);
         }
         assert_eq!(logged, 1);
-        assert_eq!(t.verdict(a), Verdict::Throttle);
+        assert_eq!(t.record(a).0, Verdict::Throttle);
         assert_eq!(
-            t.verdict(b),
+            t.record(b).0,
             Verdict::Check,
             "other addresses are not affected"
         );

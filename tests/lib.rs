@@ -156,8 +156,27 @@ pub struct Reaped {
 impl Reaped {
     /// Spawns `name` with `args`, stderr into `log`, RUST_LOG=info unless `env` sets it.
     pub fn spawn(name: &str, args: &[&str], env: &[(&str, &str)], log: &Path) -> Reaped {
+        Reaped::spawn_wrapped(&[], name, args, env, log)
+    }
+
+    /// Spawns `name` under `wrapper` (e.g. `["prlimit", "--nofile=1024:1024"]`; none
+    /// when empty), the same way as [`Reaped::spawn`].
+    pub fn spawn_wrapped(
+        wrapper: &[&str],
+        name: &str,
+        args: &[&str],
+        env: &[(&str, &str)],
+        log: &Path,
+    ) -> Reaped {
         let file = std::fs::File::create(log).expect("creating a log file");
-        let mut command = Command::new(binary(name));
+        let mut command = match wrapper.split_first() {
+            Some((program, rest)) => {
+                let mut c = Command::new(program);
+                c.args(rest).arg(binary(name));
+                c
+            }
+            None => Command::new(binary(name)),
+        };
         command
             .args(args)
             .env("RUST_LOG", "info")
@@ -169,34 +188,6 @@ impl Reaped {
         }
         Reaped {
             child: command.spawn().expect("spawning a binary"),
-            log: log.to_path_buf(),
-        }
-    }
-
-    /// Spawns `name` under `wrapper` (e.g. `["prlimit", "--nofile=1024:1024"]`), the
-    /// same way as [`Reaped::spawn`].
-    pub fn spawn_wrapped(
-        wrapper: &[&str],
-        name: &str,
-        args: &[&str],
-        env: &[(&str, &str)],
-        log: &Path,
-    ) -> Reaped {
-        let file = std::fs::File::create(log).expect("creating a log file");
-        let mut command = Command::new(wrapper[0]);
-        command
-            .args(&wrapper[1..])
-            .arg(binary(name))
-            .args(args)
-            .env("RUST_LOG", "info")
-            .env_remove("METAPOLICY_TOKEN")
-            .stdout(std::process::Stdio::null())
-            .stderr(file);
-        for (k, v) in env {
-            command.env(k, v);
-        }
-        Reaped {
-            child: command.spawn().expect("spawning a wrapped binary"),
             log: log.to_path_buf(),
         }
     }

@@ -17,7 +17,7 @@ use metapolicy_common::rollout::Trajectory;
 use tracing::info;
 
 use super::checkpoint::{Checkpoint, CheckpointFile};
-use super::progress::{ProgressFile, ProgressRow};
+use super::progress::{ProgressAppender, ProgressFile, ProgressRow};
 use crate::advantages::{center_and_scale, discount_cumsum, explained_variance, gae};
 use crate::error::Result;
 use crate::linear_baseline::LinearFeatureBaseline;
@@ -66,12 +66,7 @@ pub fn train(
         if stop.requested() {
             // Also before the first iteration (a signal during setup), so that
             // `--resume` finds this run's state, not an older run's.
-            progress.flush()?;
-            state.elapsed_seconds = started.elapsed().as_secs_f64();
-            state.rollout_seconds = totals.rollout_seconds;
-            state.update_seconds = totals.update_seconds;
-            state.progress_hash = Some(progress.hash());
-            files.checkpoint.save(state)?;
+            checkpoint(files, &mut progress, state, started, &totals)?;
             info!(
                 iteration = state.iteration,
                 "stopping on a signal; checkpoint written"
@@ -92,12 +87,7 @@ pub fn train(
         let Some(trajectories) = scheduler.wait_for_batch(&|| stop.requested())? else {
             // A signal mid-rollouts: this iteration is dropped (a resumed run redoes
             // it, with the same episodes), the state before it is checkpointed.
-            progress.flush()?;
-            state.elapsed_seconds = started.elapsed().as_secs_f64();
-            state.rollout_seconds = totals.rollout_seconds;
-            state.update_seconds = totals.update_seconds;
-            state.progress_hash = Some(progress.hash());
-            files.checkpoint.save(state)?;
+            checkpoint(files, &mut progress, state, started, &totals)?;
             info!(
                 iteration = state.iteration,
                 "stopping on a signal mid-iteration; checkpoint written"
@@ -160,19 +150,30 @@ pub fn train(
             || state.iteration == t.iterations
             || stop.requested()
         {
-            // The rows a checkpoint covers are on disk before it is.
-            progress.flush()?;
-            state.elapsed_seconds = started.elapsed().as_secs_f64();
-            state.rollout_seconds = totals.rollout_seconds;
-            state.update_seconds = totals.update_seconds;
-            state.progress_hash = Some(progress.hash());
-            files.checkpoint.save(state)?;
+            checkpoint(files, &mut progress, state, started, &totals)?;
         }
     }
     progress.flush()?;
     bar.finish();
     totals.seconds = started.elapsed().as_secs_f64();
     Ok(totals)
+}
+
+/// Writes the checkpoint of `state`, after the progress rows it covers are on disk,
+/// with the run's timings and the hash of those rows.
+fn checkpoint(
+    files: &LoopFiles,
+    progress: &mut ProgressAppender,
+    state: &mut Checkpoint,
+    started: Instant,
+    totals: &TrainingTotals,
+) -> Result<()> {
+    progress.flush()?;
+    state.elapsed_seconds = started.elapsed().as_secs_f64();
+    state.rollout_seconds = totals.rollout_seconds;
+    state.update_seconds = totals.update_seconds;
+    state.progress_hash = Some(progress.hash());
+    files.checkpoint.save(state)
 }
 
 /// A batch ready for the update.

@@ -129,13 +129,8 @@ pub fn final_parameters(run_dir: &Path) -> Vec<f64> {
         .collect()
 }
 
-/// FNV-1a, 64 bits: a hash that is stable across platforms and releases, for
-/// pinning results (goldens).
-pub fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
-    })
-}
+/// FNV-1a, 64 bits (stable across platforms and releases), for pinning results.
+pub use metapolicy_common::files::fnv1a;
 
 /// A port on 127.0.0.1 that was free a moment ago.
 pub fn free_port() -> u16 {

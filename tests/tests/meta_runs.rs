@@ -348,6 +348,15 @@ fn a_checkpoint_that_disagrees_with_progress_is_refused_by_name() {
     run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
 }
 
+/// Sends SIGTERM, asserts a clean exit 0, and returns how long the learner took.
+fn terminate(learner: &mut metapolicy_tests::Reaped) -> Duration {
+    let signalled = Instant::now();
+    learner.signal("TERM");
+    let status = learner.wait(Duration::from_secs(60));
+    assert_eq!(status.code(), Some(0), "{}", learner.log_text());
+    signalled.elapsed()
+}
+
 /// A signal while the first run makes its basis policies (issue 12, case 6) ends
 /// the learner within a few seconds, exit 0, with nothing half-made: no cached
 /// policies, no summary or policy of an untrained run.
@@ -373,11 +382,7 @@ fn a_signal_during_basis_training_stops_it_at_once_and_leaves_nothing_half_made(
         std::thread::sleep(Duration::from_millis(20));
     }
     std::thread::sleep(Duration::from_millis(500));
-    let signalled = Instant::now();
-    learner.signal("TERM");
-    let status = learner.wait(Duration::from_secs(30));
-    let took = signalled.elapsed();
-    assert_eq!(status.code(), Some(0), "{}", learner.log_text());
+    let took = terminate(&mut learner);
     assert!(took < Duration::from_secs(5), "took {took:?} to stop");
     for file in ["summary.json", "policy.json", "checkpoints/latest.json"] {
         assert!(!run_dir.join(file).exists(), "{file} was written");
@@ -390,13 +395,13 @@ fn a_signal_during_basis_training_stops_it_at_once_and_leaves_nothing_half_made(
 }
 
 /// SIGTERM in the middle of a long iteration (issue 12, case 3) is honoured within
-/// a second or two, not when the iteration ends: the iteration is dropped, the state
-/// before it checkpointed, and the run resumes from there.
+/// a second or two, not when the iteration ends: the iteration is dropped and the
+/// state before it checkpointed (iteration 0, no rows).
 #[test]
 fn sigterm_mid_iteration_is_honoured_at_once() {
     let dir = tempfile::tempdir().unwrap();
     let run_dir = dir.path().join("long");
-    // ~10 s of rollouts per iteration on this machine.
+    // 4M steps: several seconds of rollouts on 2 cores (20,000 steps take ~50 ms).
     let train = "iterations = 3\nbatch_size = 4000000\nlocal_workers = 2";
     let cfg = car_sd_meta_config(dir.path(), "long", 2, train, &run_dir);
     let log = dir.path().join("long.log");
@@ -408,11 +413,7 @@ fn sigterm_mid_iteration_is_honoured_at_once() {
         std::thread::sleep(Duration::from_millis(20));
     }
     std::thread::sleep(Duration::from_millis(1000));
-    let signalled = Instant::now();
-    learner.signal("TERM");
-    let status = learner.wait(Duration::from_secs(60));
-    let took = signalled.elapsed();
-    assert_eq!(status.code(), Some(0), "{}", learner.log_text());
+    let took = terminate(&mut learner);
     assert!(took < Duration::from_secs(3), "took {took:?} to stop");
     let checkpoint: serde_json::Value =
         serde_json::from_slice(&std::fs::read(run_dir.join("checkpoints/latest.json")).unwrap())

@@ -9,7 +9,7 @@ use crate::{Error, Result};
 /// A TOML error quotes the offending source line (`5 | token = s3cret`); whatever
 /// follows a key there is cut out of the message, so a malformed secret (a token in
 /// any spelling or form) never reaches a terminal or a log.
-fn redact_secrets(_text: &str, message: &str) -> String {
+fn redact_secrets(message: &str) -> String {
     message
         .lines()
         .map(|line| match line.split_once(" | ") {
@@ -37,7 +37,7 @@ impl ExperimentConfig {
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
         let cfg: ExperimentConfig = toml::from_str(text).map_err(|e| Error::Config {
             path: path.to_path_buf(),
-            message: redact_secrets(text, &e.to_string()),
+            message: redact_secrets(&e.to_string()),
         })?;
         cfg.validate().map_err(|e| Error::Config {
             path: path.to_path_buf(),

@@ -55,17 +55,22 @@ pub const MAX_FILE_BYTES: u64 = 256 << 20;
 /// "reading `what` PATH".
 pub fn read_bounded(path: &Path, what: &str) -> Result<Vec<u8>> {
     use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
     let fail = |e| Error::io(format!("reading {what} {}", path.display()), e);
     let refuse = |kind, message: String| fail(std::io::Error::new(kind, message));
-    // Refuse what is not a regular file before opening it: opening a FIFO blocks.
-    let meta = std::fs::metadata(path).map_err(fail)?;
-    if !meta.is_file() {
+    // Opened without blocking (a FIFO with no writer would block `open`), then the
+    // type is checked on the open file itself, so nothing can be swapped in between.
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(fail)?;
+    if !file.metadata().map_err(fail)?.is_file() {
         return Err(refuse(
             std::io::ErrorKind::InvalidInput,
             "not a regular file (a FIFO, device or directory)".into(),
         ));
     }
-    let file = std::fs::File::open(path).map_err(fail)?;
     let mut bytes = Vec::new();
     file.take(MAX_FILE_BYTES + 1)
         .read_to_end(&mut bytes)

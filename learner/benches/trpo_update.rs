@@ -38,7 +38,7 @@ fn bench(c: &mut Criterion, name: &str, net: &dyn PolicyNetwork) {
     group.bench_function(name, |bench| {
         bench.iter(|| {
             let mut p = params.clone();
-            trpo::update(net, &mut p, &b, &adv, &cfg)
+            trpo::update(net, &mut p, &b, &adv, &cfg, &|| false)
         })
     });
     group.finish();

@@ -165,12 +165,14 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// (4): solves A x = b for symmetric positive definite A given as `apply`.
+/// (4): solves A x = b for symmetric positive definite A given as `apply`; `None`
+/// when `stop` says so between two products.
 pub fn conjugate_gradient(
     apply: impl Fn(&[f64]) -> Vec<f64>,
     b: &[f64],
     iterations: usize,
-) -> Vec<f64> {
+    stop: &dyn Fn() -> bool,
+) -> Option<Vec<f64>> {
     let mut x = vec![0.0; b.len()];
     let mut r = b.to_vec();
     let mut p = b.to_vec();
@@ -178,6 +180,9 @@ pub fn conjugate_gradient(
     for _ in 0..iterations {
         if rr < 1e-10 {
             break;
+        }
+        if stop() {
+            return None;
         }
         let ap = apply(&p);
         let alpha = rr / dot(&p, &ap);
@@ -192,17 +197,20 @@ pub fn conjugate_gradient(
         }
         rr = rr_new;
     }
-    x
+    Some(x)
 }
 
-/// One TRPO update of `params` on `batch` with (centred) `advantages`.
+/// One TRPO update of `params` on `batch` with (centred) `advantages`. `stop` is
+/// asked between the products (a few ms apart): when it says so, the update is
+/// abandoned with `params` untouched and `None` returned.
 pub fn update(
     net: &dyn PolicyNetwork,
     params: &mut [f64],
     batch: &EpisodeBatch,
     advantages: &[f64],
     cfg: &TrpoConfig,
-) -> UpdateStats {
+    stop: &dyn Fn() -> bool,
+) -> Option<UpdateStats> {
     let (old_dist, cache) = net.forward(params, batch);
     let dist = net.distribution();
     let p = dist.parameter_count();
@@ -223,15 +231,18 @@ pub fn update(
     };
     let fvp =
         |v: &[f64]| fisher_vector_product(net, params, batch, &cache, &old_dist, v, cfg.cg_damping);
-    let x = conjugate_gradient(fvp, &g, cfg.cg_iterations);
+    let x = conjugate_gradient(fvp, &g, cfg.cg_iterations, stop)?;
     let xhx = dot(&x, &fvp(&x));
     if !(xhx.is_finite() && xhx > 0.0) {
-        return rejected(loss_before);
+        return Some(rejected(loss_before));
     }
     let scale = (2.0 * cfg.step_size / xhx).sqrt();
     let old = params.to_vec();
     let mut candidate = vec![0.0; params.len()];
     for j in 0..cfg.max_backtracks {
+        if stop() {
+            return None;
+        }
         let frac = cfg.backtrack_ratio.powi(j as i32) * scale;
         for i in 0..candidate.len() {
             candidate[i] = old[i] - frac * x[i];
@@ -241,16 +252,16 @@ pub fn update(
         let kl = mean_kl(net, &old_dist, &new_dist);
         if loss < loss_before && kl <= cfg.step_size {
             params.copy_from_slice(&candidate);
-            return UpdateStats {
+            return Some(UpdateStats {
                 loss_before,
                 loss_after: loss,
                 mean_kl: kl,
                 entropy,
                 accepted: true,
                 backtracks: j,
-            };
+            });
         }
     }
     // Nothing accepted: the parameters stay where they were.
-    rejected(loss_before)
+    Some(rejected(loss_before))
 }

@@ -225,7 +225,8 @@ fn accepted_steps_respect_the_trust_region_and_rejected_ones_change_nothing() {
                     ..Default::default()
                 }
             };
-            let stats = trpo::update(net.as_ref(), &mut theta, &b, &adv, &cfg);
+            let stats = trpo::update(net.as_ref(), &mut theta, &b, &adv, &cfg, &|| false)
+                .expect("never stopped");
             let (old_dist, _) = net.forward(&before, &b);
             let (new_dist, _) = net.forward(&theta, &b);
             if stats.accepted {
@@ -252,4 +253,33 @@ fn accepted_steps_respect_the_trust_region_and_rejected_ones_change_nothing() {
     }
     assert!(accepted >= 20, "only {accepted} accepted updates");
     assert!(rejected >= 1, "no rejected update was exercised");
+}
+
+#[test]
+fn a_stop_at_any_point_abandons_the_update_and_leaves_the_parameters() {
+    for (name, net, b) in networks() {
+        let theta = params(net.as_ref(), 7);
+        let adv = direction(b.steps(), 8);
+        let cfg = TrpoConfig::default();
+        // How many times an uninterrupted update asks.
+        let asked = std::cell::Cell::new(0usize);
+        let mut full = theta.clone();
+        let finished = trpo::update(net.as_ref(), &mut full, &b, &adv, &cfg, &|| {
+            asked.set(asked.get() + 1);
+            false
+        });
+        assert!(finished.is_some(), "{name}");
+        let asks = asked.get();
+        assert!(asks >= cfg.cg_iterations, "{name}: asked only {asks} times");
+        for stop_at in 0..asks {
+            let calls = std::cell::Cell::new(0usize);
+            let mut p = theta.clone();
+            let out = trpo::update(net.as_ref(), &mut p, &b, &adv, &cfg, &|| {
+                calls.set(calls.get() + 1);
+                calls.get() > stop_at
+            });
+            assert!(out.is_none(), "{name}: a stop at ask {stop_at} was ignored");
+            assert_eq!(p, theta, "{name}: parameters changed by a stopped update");
+        }
+    }
 }

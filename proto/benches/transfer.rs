@@ -4,7 +4,7 @@
 //! Car-SD-shaped: 4 observations, 2 choices).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use metapolicy_common::domains::ActionSpace;
+use metapolicy_common::domains::{ActionSpace, ValueRanges};
 use metapolicy_proto::wire::{TrajectoryShape, trajectory_from_message};
 use metapolicy_proto::worker_message::Body;
 use metapolicy_proto::{Trajectory, TrajectoryBatch, Weights, WorkerMessage};
@@ -44,6 +44,11 @@ fn bench(c: &mut Criterion) {
         obs_dim: 4,
         actions: ActionSpace::Discrete { n: 2 },
         horizon: 500,
+        ranges: ValueRanges {
+            observation_low: vec![-1e3; 4],
+            observation_high: vec![1e3; 4],
+            reward: 1e3,
+        },
     };
     // As workers send them: a message per episode, or batches of 8.
     for per_message in [1usize, 8] {

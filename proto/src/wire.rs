@@ -2,7 +2,7 @@
 //! protocol version, the largest message, the heartbeat stamp, and the trajectory
 //! conversions (with the checks a received trajectory must pass).
 
-use metapolicy_common::domains::ActionSpace;
+use metapolicy_common::domains::{ActionSpace, ValueRanges};
 use metapolicy_common::rollout::Trajectory;
 
 /// The protocol version both sides speak; a learner refuses workers of another.
@@ -11,9 +11,10 @@ pub const PROTOCOL_VERSION: u32 = 1;
 /// Largest message accepted or sent (a 500-step trajectory is ~30 KiB).
 pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 
-/// Largest magnitude of any number in a trajectory: far beyond every domain's scale
-/// (rewards of at most a few hundred per step, observations within the room or map),
-/// and small enough that no batch's sums and variances can overflow to infinity.
+/// Largest magnitude of a continuous action in a trajectory (a policy's sample, which
+/// no domain bounds before clipping): small enough that no batch's sums and
+/// variances can overflow to infinity. Observations and rewards are held to the
+/// domain's own [`ValueRanges`].
 pub const MAX_ABS_VALUE: f64 = 1e9;
 
 /// A heartbeat stamped with the sender's wall clock (for logs; never for ordering).
@@ -58,6 +59,8 @@ pub struct TrajectoryShape {
     pub actions: ActionSpace,
     /// Most steps in an episode.
     pub horizon: usize,
+    /// What the domain's observations and rewards can be.
+    pub ranges: ValueRanges,
 }
 
 /// Why a received trajectory was refused.
@@ -81,9 +84,29 @@ pub enum InvalidTrajectory {
     #[error("episode {episode}: non-finite numbers")]
     NonFinite { episode: u64 },
     #[error(
-        "episode {episode}: the value {value:e} is beyond any domain's scale (|x| <= {MAX_ABS_VALUE:e})"
+        "episode {episode}: step {step}'s observation {dimension} is {value:e}, outside the domain's range [{low:e}, {high:e}]"
     )]
-    OutOfScale { episode: u64, value: f64 },
+    ObservationRange {
+        episode: u64,
+        step: usize,
+        dimension: usize,
+        value: f64,
+        low: f64,
+        high: f64,
+    },
+    #[error(
+        "episode {episode}: step {step}'s reward {value:e} is beyond the domain's largest (|r| <= {bound:e})"
+    )]
+    RewardRange {
+        episode: u64,
+        step: usize,
+        value: f64,
+        bound: f64,
+    },
+    #[error(
+        "episode {episode}: the action value {value:e} is beyond any policy's scale (|a| <= {MAX_ABS_VALUE:e})"
+    )]
+    ActionScale { episode: u64, value: f64 },
     #[error("episode {episode}: {actions} actions for {steps} steps")]
     ActionCount {
         episode: u64,
@@ -135,14 +158,31 @@ pub fn trajectory_from_message(
     {
         return Err(InvalidTrajectory::NonFinite { episode });
     }
-    if let Some(&x) = t
-        .observations
+    if let Some((step, dimension, value)) = shape.ranges.observation_outside(&t.observations) {
+        return Err(InvalidTrajectory::ObservationRange {
+            episode,
+            step,
+            dimension,
+            value,
+            low: shape.ranges.observation_low[dimension],
+            high: shape.ranges.observation_high[dimension],
+        });
+    }
+    let bound = shape.ranges.reward;
+    if let Some((step, &value)) = t.rewards.iter().enumerate().find(|(_, r)| r.abs() > bound) {
+        return Err(InvalidTrajectory::RewardRange {
+            episode,
+            step,
+            value,
+            bound,
+        });
+    }
+    if let Some(&value) = t
+        .continuous_actions
         .iter()
-        .chain(&t.rewards)
-        .chain(&t.continuous_actions)
         .find(|x| x.abs() > MAX_ABS_VALUE)
     {
-        return Err(InvalidTrajectory::OutOfScale { episode, value: x });
+        return Err(InvalidTrajectory::ActionScale { episode, value });
     }
     match shape.actions {
         ActionSpace::Discrete { n } => {
@@ -192,6 +232,11 @@ mod tests {
             obs_dim: 2,
             actions: ActionSpace::Discrete { n: 3 },
             horizon: 10,
+            ranges: ValueRanges {
+                observation_low: vec![0.0, -1.0],
+                observation_high: vec![2.0, 3.0],
+                reward: 5.0,
+            },
         }
     }
 
@@ -237,10 +282,32 @@ mod tests {
             Err(InvalidTrajectory::NonFinite { episode: 4 })
         ));
         let mut m = trajectory_to_message(trajectory(), ID);
-        m.rewards[1] = 1e308;
+        m.rewards[1] = 5.5;
+        assert_eq!(
+            trajectory_from_message(m, &shape())
+                .unwrap_err()
+                .to_string(),
+            "episode 4: step 1's reward 5.5e0 is beyond the domain's largest (|r| <= 5e0)"
+        );
+        let mut m = trajectory_to_message(trajectory(), ID);
+        m.observations[3] = 3.25;
         assert!(matches!(
             trajectory_from_message(m, &shape()),
-            Err(InvalidTrajectory::OutOfScale { episode: 4, .. })
+            Err(InvalidTrajectory::ObservationRange {
+                step: 1,
+                dimension: 1,
+                ..
+            })
+        ));
+        let mut m = trajectory_to_message(trajectory(), ID);
+        m.observations[0] = -1e-3;
+        assert!(matches!(
+            trajectory_from_message(m, &shape()),
+            Err(InvalidTrajectory::ObservationRange {
+                step: 0,
+                dimension: 0,
+                ..
+            })
         ));
         let mut m = trajectory_to_message(trajectory(), ID);
         m.observations.pop();

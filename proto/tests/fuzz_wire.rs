@@ -6,7 +6,7 @@
 //! PROPTEST_CASES=200000 cargo test --release -p metapolicy-proto --test fuzz_wire
 //! ```
 
-use metapolicy_common::domains::ActionSpace;
+use metapolicy_common::domains::{ActionSpace, ValueRanges};
 use metapolicy_proto::wire::{TrajectoryShape, trajectory_from_message};
 use metapolicy_proto::worker_message::Body;
 use metapolicy_proto::{Trajectory, WorkerMessage};
@@ -19,6 +19,11 @@ fn shapes() -> [TrajectoryShape; 2] {
             obs_dim: 4,
             actions: ActionSpace::Discrete { n: 2 },
             horizon: 50,
+            ranges: ValueRanges {
+                observation_low: vec![-10.0, -5.0, 0.0, -3.0],
+                observation_high: vec![10.0, 5.0, 8.0, 3.0],
+                reward: 9.0,
+            },
         },
         TrajectoryShape {
             obs_dim: 2,
@@ -27,6 +32,11 @@ fn shapes() -> [TrajectoryShape; 2] {
                 max_norm: f64::INFINITY,
             },
             horizon: 50,
+            ranges: ValueRanges {
+                observation_low: vec![-1e9, -1e9],
+                observation_high: vec![1e9, 1e9],
+                reward: 1e12,
+            },
         },
     ]
 }
@@ -37,12 +47,13 @@ fn check(t: Trajectory, shape: &TrajectoryShape) -> Result<(), TestCaseError> {
         let steps = ok.rewards.len();
         prop_assert!(steps >= 1 && steps <= shape.horizon);
         prop_assert_eq!(ok.observations.len(), steps * shape.obs_dim);
-        prop_assert!(
-            ok.observations
-                .iter()
-                .chain(&ok.rewards)
-                .all(|x| x.is_finite())
-        );
+        let r = &shape.ranges;
+        for (i, x) in ok.observations.iter().enumerate() {
+            let d = i % shape.obs_dim;
+            prop_assert!(*x >= r.observation_low[d] && *x <= r.observation_high[d]);
+        }
+        prop_assert!(ok.rewards.iter().all(|x| x.abs() <= r.reward));
+        prop_assert!(ok.continuous_actions.iter().all(|x| x.abs() <= 1e9));
         match shape.actions {
             ActionSpace::Discrete { n } => {
                 prop_assert_eq!(ok.choices.len(), steps);

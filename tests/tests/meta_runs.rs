@@ -421,3 +421,47 @@ fn sigterm_mid_iteration_is_honoured_at_once() {
     assert_eq!(checkpoint["iteration"], 0, "{checkpoint}");
     assert_eq!(rows(&run_dir), 0);
 }
+
+/// SIGTERM during a TRPO update (issue 12, case 3) is honoured between two
+/// products, not when the update ends: the iteration is dropped (its baseline refit
+/// too), and the resumed run matches an uninterrupted one. Wide layers make the
+/// update the long part of each iteration, so the signal lands in it.
+#[test]
+fn sigterm_mid_update_is_honoured_at_once_and_the_run_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let train = "iterations = 2\nbatch_size = 10000\nhidden_sizes = [128, 128]\nlocal_workers = 2";
+    let whole = dir.path().join("whole");
+    let cfg = car_sd_meta_config(dir.path(), "whole", 6, train, &whole);
+    let started = Instant::now();
+    run_ok("learner", &["--config", cfg.to_str().unwrap()]);
+    let whole_took = started.elapsed();
+
+    let stopped = dir.path().join("stopped");
+    let cfg = car_sd_meta_config(dir.path(), "stopped", 6, train, &stopped);
+    let log = dir.path().join("stopped.log");
+    let mut learner =
+        metapolicy_tests::Reaped::spawn("learner", &["--config", cfg.to_str().unwrap()], &[], &log);
+    let deadline = Instant::now() + Duration::from_secs(120);
+    // The log line, not progress.csv: rows reach the file at checkpoints.
+    while !learner.log_text().contains("iteration iteration=0") {
+        assert!(Instant::now() < deadline, "{}", learner.log_text());
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // A third of an iteration in: past the rollouts, inside the update.
+    std::thread::sleep(whole_took / 6);
+    let took = terminate(&mut learner);
+    let text = learner.log_text();
+    assert!(
+        text.contains("stopping on a signal mid-update"),
+        "whole run {whole_took:?}; {text}"
+    );
+    assert!(took < Duration::from_secs(3), "took {took:?} to stop");
+    assert_eq!(rows(&stopped), 1);
+    eprintln!("whole run {whole_took:?}; stopped mid-update in {took:?}");
+    run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
+    assert_eq!(
+        progress_without_time(&stopped),
+        progress_without_time(&whole)
+    );
+    assert_eq!(final_parameters(&stopped), final_parameters(&whole));
+}

@@ -500,7 +500,10 @@ mod bad_client {
     #[derive(Clone, Copy, Debug)]
     pub enum Misbehaviour {
         NanReward,
+        /// A reward of 1e6: within the old generic bound (1e9), far beyond Car-SD's.
         HugeReward,
+        /// A car 1e6 m away from a 10 m room.
+        ObservationOutsideTheRoom,
         WrongLength,
         ActionOutOfRange,
         UnassignedEpisode,
@@ -597,7 +600,8 @@ mod bad_client {
         };
         match how {
             Misbehaviour::NanReward => t.rewards[2] = f64::NAN,
-            Misbehaviour::HugeReward => t.rewards[2] = 1e308,
+            Misbehaviour::HugeReward => t.rewards[2] = 1e6,
+            Misbehaviour::ObservationOutsideTheRoom => t.observations[4] = 1e6,
             Misbehaviour::WrongLength => {
                 t.observations.pop();
             }
@@ -645,7 +649,12 @@ fn clients_that_break_the_protocol_are_refused_and_the_run_is_unharmed() {
         (
             HugeReward,
             tonic::Code::InvalidArgument,
-            "beyond any domain's scale",
+            "step 2's reward 1e6 is beyond the domain's largest",
+        ),
+        (
+            ObservationOutsideTheRoom,
+            tonic::Code::InvalidArgument,
+            "step 1's observation 0 is 1e6, outside the domain's range",
         ),
         (
             WrongLength,

@@ -72,7 +72,9 @@ pub fn hint(e: &anyhow::Error, url: &str) -> &'static str {
             || text.contains("h2 protocol error")
             || text.contains("frame"))
     {
-        " (if the learner serves TLS, connect to https://... and pass --ca-cert)"
+        // A learner at its connection limit also closes at once, with no message.
+        " (if the learner serves TLS, connect to https://... and pass --ca-cert; \
+         or it is at its connection limit: see its log)"
     } else if url.starts_with("https://")
         && (text.contains("corrupt message")
             || text.contains("invalid content type")

@@ -11,7 +11,9 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::car_dynamics::{CAR_ACTIONS, CarBias, CarModel, Rect};
-use super::{Action, ActionSpace, Domain, ObservationBounds, StepOutcome, check, domain_error};
+use super::{
+    Action, ActionSpace, Domain, ObservationBounds, StepOutcome, ValueRanges, check, domain_error,
+};
 use crate::Result;
 use crate::math::PI;
 use crate::seed::{self, SimRng};
@@ -227,6 +229,42 @@ impl Domain for CarRoom {
             high: vec![r.xmax, r.ymax, c.vmax, PI],
             angular: vec![false, false, false, true],
         }
+    }
+
+    fn value_ranges(&self) -> ValueRanges {
+        let r = &self.spec.model.room;
+        let c = &self.spec.model.constants;
+        let (s, [jx, jy, _]) = (self.spec.start, self.spec.jitter);
+        // A step clamps to the room, but a (jittered) start need not lie in it.
+        let observation_low = vec![
+            r.xmin.min(s[0] - jx),
+            r.ymin.min(s[1] - jy),
+            c.vmin.min(s[2]),
+            -PI,
+        ];
+        let observation_high = vec![
+            r.xmax.max(s[0] + jx),
+            r.ymax.max(s[1] + jy),
+            c.vmax.max(s[2]),
+            PI,
+        ];
+        // Shaping is paid on the state after a step, so inside the room.
+        let diagonal = (r.xmax - r.xmin).hypot(r.ymax - r.ymin);
+        let shaping = self
+            .spec
+            .shaping
+            .reward(diagonal)
+            .abs()
+            .max(self.spec.shaping.scale);
+        let reward = shaping
+            .max(self.spec.goal_reward.abs())
+            .max(self.spec.crash_reward.unwrap_or(0.0).abs());
+        ValueRanges {
+            observation_low,
+            observation_high,
+            reward,
+        }
+        .with_rounding_slack()
     }
 
     fn reset(&mut self, seed: u64) -> &[f64] {

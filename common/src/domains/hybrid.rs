@@ -15,7 +15,9 @@ use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 use super::sensing_noise::NoiseConfig;
-use super::{Action, ActionSpace, Domain, ObservationBounds, StepOutcome, check, domain_error};
+use super::{
+    Action, ActionSpace, Domain, ObservationBounds, StepOutcome, ValueRanges, check, domain_error,
+};
 use crate::math::{PI, clamp, cos, sin};
 use crate::seed::{self, SimRng, stream};
 use crate::{Error, Result};
@@ -313,6 +315,27 @@ impl Domain for HybridControl {
             high: vec![s - g[0], s - g[1]],
             angular: vec![false, false],
         }
+    }
+
+    fn value_ranges(&self) -> ValueRanges {
+        let (g, s, start) = (self.cfg.goal, self.cfg.map_size, self.cfg.start);
+        // A step clamps the position to the map; the start need not lie in it.
+        let observation_low = vec![(-g[0]).min(start[0] - g[0]), (-g[1]).min(start[1] - g[1])];
+        let observation_high = vec![
+            (s - g[0]).max(start[0] - g[0]),
+            (s - g[1]).max(start[1] - g[1]),
+        ];
+        // The reward is paid on the clamped error after a step.
+        let (ex, ey) = (
+            g[0].abs().max((s - g[0]).abs()),
+            g[1].abs().max((s - g[1]).abs()),
+        );
+        ValueRanges {
+            observation_low,
+            observation_high,
+            reward: self.cfg.reward_scale * (ex * ex + ey * ey),
+        }
+        .with_rounding_slack()
     }
 
     fn reset(&mut self, seed: u64) -> &[f64] {

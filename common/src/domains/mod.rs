@@ -123,6 +123,74 @@ pub struct ObservationBounds {
     pub angular: Vec<bool>,
 }
 
+/// Every value an episode of the domain can produce: each observation dimension lies
+/// in `[observation_low, observation_high]` and each reward in `[-reward, reward]`.
+/// A learner refuses a remote worker's trajectory with a value outside them, so they
+/// must hold for every honest episode (starts, jitter and sensing noise included).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ValueRanges {
+    pub observation_low: Vec<f64>,
+    pub observation_high: Vec<f64>,
+    pub reward: f64,
+}
+
+/// Largest |observation| any domain may produce (so no batch statistic overflows).
+pub const MAX_OBSERVATION: f64 = 1e9;
+/// Largest |reward| a step may pay: a whole 1e8-step batch still sums and squares
+/// finitely.
+pub const MAX_REWARD: f64 = 1e12;
+
+impl ValueRanges {
+    /// Slack for rounding: a distance or a clamp may land an ulp beyond a bound.
+    fn with_rounding_slack(mut self) -> Self {
+        let slack = |x: f64| 1e-9 * (1.0 + x.abs());
+        for x in &mut self.observation_low {
+            *x -= slack(*x);
+        }
+        for x in &mut self.observation_high {
+            *x += slack(*x);
+        }
+        self.reward += slack(self.reward);
+        self
+    }
+
+    /// The first observation value outside the ranges, as (step, dimension, value).
+    pub fn observation_outside(&self, observations: &[f64]) -> Option<(usize, usize, f64)> {
+        let dim = self.observation_low.len().max(1);
+        observations.iter().enumerate().find_map(|(i, &x)| {
+            let d = i % dim;
+            let inside = x >= self.observation_low[d] && x <= self.observation_high[d];
+            (!inside).then_some((i / dim, d, x))
+        })
+    }
+
+    /// Refuses ranges beyond what the learner's statistics can hold.
+    fn check_limits(&self, kind: &str) -> Result<()> {
+        let bounds = || self.observation_low.iter().chain(&self.observation_high);
+        let widest = bounds().fold(0.0f64, |m, x| m.max(x.abs()));
+        if bounds().any(|x| x.is_nan()) || widest > MAX_OBSERVATION {
+            return Err(Error::invalid(
+                "domain",
+                format!(
+                    "a {kind} observation could reach {widest:e}; at most {MAX_OBSERVATION:e} \
+                     (shrink the room or map, the start, or the noise)"
+                ),
+            ));
+        }
+        if self.reward.is_nan() || self.reward > MAX_REWARD {
+            return Err(Error::invalid(
+                "domain",
+                format!(
+                    "a {kind} step could pay a reward of {:e}; at most {MAX_REWARD:e} \
+                     (lower the rewards or the shaping scale, or shrink the room or map)",
+                    self.reward
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// A task: reset(seed) -> observation, step(action) -> (reward, terminated, truncated).
 pub trait Domain: Send + Sync {
     /// The domain's kind, as written in configs (`car-sd`, ...).
@@ -132,6 +200,8 @@ pub trait Domain: Send + Sync {
     /// Steps after which an episode is truncated.
     fn horizon(&self) -> usize;
     fn observation_bounds(&self) -> ObservationBounds;
+    /// Every observation and reward value an episode can produce.
+    fn value_ranges(&self) -> ValueRanges;
 
     /// Starts an episode whose randomness comes from `seed` alone.
     fn reset(&mut self, seed: u64) -> &[f64];
@@ -216,6 +286,8 @@ impl DomainConfig {
     }
 
     /// Builds the domain (validating first), wrapped in sensing noise if configured.
+    /// Values too large for the learner's statistics are refused here, once the
+    /// domain can say what its episodes produce.
     pub fn build(&self) -> Result<Box<dyn Domain>> {
         self.validate()?;
         let inner: Box<dyn Domain> = match self {
@@ -224,10 +296,12 @@ impl DomainConfig {
             DomainConfig::CarBarrier(c) => Box::new(c.build()),
             DomainConfig::Hybrid(c) => Box::new(c.build()),
         };
-        Ok(match self.noise() {
+        let domain: Box<dyn Domain> = match self.noise() {
             Some(noise) => Box::new(sensing_noise::SensingNoise::new(inner, noise.clone())),
             None => inner,
-        })
+        };
+        domain.value_ranges().check_limits(self.kind())?;
+        Ok(domain)
     }
 }
 

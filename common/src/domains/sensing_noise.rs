@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Action, ActionSpace, Domain, ObservationBounds, StepOutcome};
+use super::{Action, ActionSpace, Domain, ObservationBounds, StepOutcome, ValueRanges};
 use crate::seed::{self, SimRng, stream};
 use crate::{Error, Result};
 
@@ -140,6 +140,21 @@ impl Domain for SensingNoise {
 
     fn observation_bounds(&self) -> ObservationBounds {
         self.inner.observation_bounds()
+    }
+
+    fn value_ranges(&self) -> ValueRanges {
+        let mut ranges = self.inner.value_ranges();
+        for d in 0..ranges.observation_low.len() {
+            // `standard_normal` draws from 1 - u >= 2^-53, so |z| <= sqrt(106 ln 2) < 8.6.
+            let margin = match self.cfg.kind {
+                NoiseKind::Gaussian => 8.6 * self.cfg.std.get(d),
+                NoiseKind::Uniform => self.cfg.std.get(d),
+                NoiseKind::Dropout => 0.0,
+            };
+            ranges.observation_low[d] -= margin;
+            ranges.observation_high[d] += margin;
+        }
+        ranges
     }
 
     fn reset(&mut self, seed: u64) -> &[f64] {

@@ -98,16 +98,28 @@ pub fn train(
 
         // 2.-3. Advantages, baseline refit, one TRPO step.
         let update_start = Instant::now();
+        let baseline_before = state.baseline.clone();
         let samples = process_samples(cfg, &trajectories, &mut state.baseline);
         let mut advantages = samples.advantages;
         center_and_scale(&mut advantages);
-        let stats = trpo::update(
+        let Some(stats) = trpo::update(
             network,
             &mut state.params,
             &samples.batch,
             &advantages,
             &cfg.trpo,
-        );
+            &|| stop.requested(),
+        ) else {
+            // A signal mid-update: dropped like one mid-rollouts, with the baseline
+            // as it was before this iteration's refit.
+            state.baseline = baseline_before;
+            checkpoint(files, &mut progress, state, started, &totals)?;
+            info!(
+                iteration = state.iteration,
+                "stopping on a signal mid-update; checkpoint written"
+            );
+            break;
+        };
         totals.update_seconds += update_start.elapsed().as_secs_f64();
 
         // 4. Log.

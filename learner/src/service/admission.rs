@@ -58,10 +58,25 @@ const SPARE_CONNECTIONS: u64 = 32;
 
 /// How many connections may be open at once: the workers allowed plus some spare,
 /// within the process's open-file limit less the headroom.
+/// Warns when the open-file limit admits fewer connections than `max_workers`.
 pub fn connection_limit(max_workers: usize) -> usize {
-    let wanted = max_workers as u64 + SPARE_CONNECTIONS;
     let files = open_file_limit().unwrap_or(1024);
-    wanted.min(files.saturating_sub(FD_HEADROOM).max(1)) as usize
+    let limit = limit_within(max_workers, files);
+    if limit < max_workers {
+        warn!(
+            open_files = files,
+            connections = limit,
+            max_workers,
+            "the open-file limit admits fewer connections than service.max_workers; \
+             raise it (ulimit -n) or lower max_workers"
+        );
+    }
+    limit
+}
+
+fn limit_within(max_workers: usize, open_files: u64) -> usize {
+    let wanted = max_workers as u64 + SPARE_CONNECTIONS;
+    wanted.min(open_files.saturating_sub(FD_HEADROOM).max(1)) as usize
 }
 
 /// The soft limit on open files (`Max open files` in /proc/self/limits).
@@ -232,5 +247,12 @@ mod tests {
             connection_limit(4) as u64,
             (4 + SPARE_CONNECTIONS).min(files - FD_HEADROOM)
         );
+    }
+
+    #[test]
+    fn the_limit_keeps_headroom_for_the_learners_own_files() {
+        assert_eq!(limit_within(256, 1024), 288);
+        assert_eq!(limit_within(256, 256), 192);
+        assert_eq!(limit_within(8, 10), 1);
     }
 }

@@ -362,6 +362,7 @@ pub fn start(
         obs_dim: simulation.domain().obs_dim(),
         actions: simulation.architecture().action_space(),
         horizon: simulation.domain().horizon(),
+        ranges: simulation.domain().value_ranges(),
     };
     let token = effective_token(cfg);
     check_exposure(cfg)?;

@@ -102,6 +102,73 @@ proptest! {
     }
 }
 
+fn value() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        4 => -10.0..10.0f64,
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+        1 => Just(-1.0),
+        1 => any::<f64>(),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: ProptestConfig::default().cases.max(256),
+        ..ProptestConfig::default()
+    })]
+
+    /// Signed by `save`, so the checksum passes and the cross-checks against the
+    /// config and progress.csv are what decide.
+    #[test]
+    fn signed_checkpoints_of_any_content_load_consistently_or_fail(
+        iteration in 0usize..14,
+        env_steps in prop_oneof![Just(None), (0u64..12_000).prop_map(Some), Just(Some(u64::MAX))],
+        params in prop::collection::vec(value(), 4..8),
+        baseline in prop::option::of(prop::collection::vec(value(), 10..14)),
+        seconds in prop::collection::vec(value(), 3),
+        rows in 0usize..12,
+        renumber in prop::option::of(0usize..12),
+    ) {
+        let dir = tempfile::tempdir().unwrap();
+        let file = CheckpointFile::in_dir(dir.path());
+        std::fs::create_dir_all(dir.path().join("checkpoints")).unwrap();
+        let c = Checkpoint {
+            iteration,
+            params,
+            baseline: LinearFeatureBaseline { coefficients: baseline },
+            env_steps: env_steps.unwrap_or(1000 * iteration as u64),
+            elapsed_seconds: seconds[0],
+            rollout_seconds: seconds[1],
+            update_seconds: seconds[2],
+            progress_hash: None,
+            checksum: None,
+        };
+        // Non-finite numbers are not JSON: save refuses them, which is fine.
+        if file.save(&c).is_err() {
+            return Ok(());
+        }
+        let mut progress: Vec<ProgressRow> = (0..rows).map(row).collect();
+        if let Some(r) = renumber.filter(|&r| r < rows) {
+            progress[r].iteration += 1;
+        }
+        if let Ok(c) = file.load(SHAPE, &progress) {
+            prop_assert_eq!(c.params.len(), PARAMETERS);
+            prop_assert!(c.iteration <= ITERATIONS && c.iteration <= progress.len());
+            prop_assert!(c.params.iter().all(|p| p.is_finite()));
+            let seconds = [c.elapsed_seconds, c.rollout_seconds, c.update_seconds];
+            prop_assert!(seconds.iter().all(|s| *s >= 0.0 && s.is_finite()));
+            if let Some(w) = &c.baseline.coefficients {
+                prop_assert_eq!(w.len(), SHAPE.baseline_width);
+                prop_assert!(w.iter().all(|x| x.is_finite()));
+            }
+            prop_assert!(progress.iter().take(c.iteration).enumerate().all(|(i, r)| r.iteration == i));
+            let steps = c.iteration.checked_sub(1).map_or(0, |i| progress[i].env_steps);
+            prop_assert_eq!(c.env_steps, steps);
+        }
+    }
+}
+
 #[test]
 fn the_valid_checkpoint_loads_against_its_rows() {
     let dir = tempfile::tempdir().unwrap();

@@ -15,7 +15,7 @@
 //! `jvp` runs forward mode through time; `vjp` is back-propagation through each
 //! whole episode.
 
-use super::dense::{axpy_rows, gemm_acc, gemm_tn_acc, transpose};
+use super::kernels::{axpy_rows, gemm_acc, gemm_tn_acc, transpose};
 use super::{Cache, Distribution, EpisodeBatch, PolicyNetwork};
 use crate::math::{exp_fast, tanh_fast as tanh};
 use crate::seed::{self, stream};

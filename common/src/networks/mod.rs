@@ -13,14 +13,15 @@
 //! product is `vjp(F_dist . jvp(v))`, F_dist being the Fisher matrix of the
 //! distribution in its own parameters ([`distributions`]).
 //!
-//! All arithmetic is plain f64 loops in a fixed order (no BLAS, no FMA), so the same
-//! parameters give the same bits on every host.
+//! All arithmetic is plain f64 loops in a fixed order (no BLAS, no FMA; the matrix
+//! products in [`kernels`]), so the same parameters give the same bits on every host.
 
 pub mod categorical_gru;
 pub mod categorical_mlp;
 pub mod dense;
 pub mod distributions;
 pub mod gaussian_mlp;
+pub mod kernels;
 
 use serde::{Deserialize, Serialize};
 

@@ -1,0 +1,463 @@
+//! The matrix kernels every network runs on: `axpy_rows` (a vector-matrix product),
+//! `gemm_acc` (a batch of them) and `gemm_tn_acc` (a layer's weight gradient).
+//!
+//! Each output adds its products in order of the summed index, with a separate
+//! multiply and add (no fused multiply-add), exactly as the plain triple loop does:
+//! blocking only decides which outputs are computed together, never the order of an
+//! output's sum. So every path — portable, AVX2, AVX-512 — gives the plain loop's
+//! bits (a test compares them on every shape the networks use); only the vector
+//! width differs. The path is chosen once, at first use, from what the CPU has.
+//!
+//! No output falls into a scalar loop because the matrix is narrow: when fewer than
+//! 8 columns are left, 8 rows (or 8 weight-gradient rows) become the vector lanes
+//! instead, which is what makes the 32 -> 2 and 32 -> 9 output layers fast.
+
+use std::sync::OnceLock;
+
+/// Which compiled copy of the kernels runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Level {
+    Portable,
+    Avx2,
+    Avx512,
+}
+
+/// The widest level this CPU supports, decided once.
+pub fn level() -> Level {
+    static LEVEL: OnceLock<Level> = OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Level::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Level::Avx2;
+            }
+        }
+        Level::Portable
+    })
+}
+
+/// Every level this CPU can run (for the tests that compare them).
+pub fn available_levels() -> Vec<Level> {
+    [Level::Portable, Level::Avx2, Level::Avx512]
+        .into_iter()
+        .filter(|&l| match l {
+            Level::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        })
+        .collect()
+}
+
+/// `pub fn $name(args)` running `$portable` at [`level`], and `pub fn $with(level,
+/// args)` at a given one: the same Rust compiled three times, for the portable target,
+/// for AVX2 and for AVX-512. A level the CPU lacks runs the portable copy.
+macro_rules! dispatched {
+    ($(#[$meta:meta])* pub fn $name:ident / $with:ident($($arg:ident: $ty:ty),*) => $portable:ident) => {
+        $(#[$meta])*
+        #[inline]
+        pub fn $name($($arg: $ty),*) {
+            $with(level(), $($arg),*)
+        }
+
+        /// As the function without `_with`, at `level`.
+        pub fn $with(level: Level, $($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                unsafe fn avx2($($arg: $ty),*) {
+                    $portable($($arg),*)
+                }
+                #[target_feature(enable = "avx512f")]
+                unsafe fn avx512($($arg: $ty),*) {
+                    $portable($($arg),*)
+                }
+                match level {
+                    Level::Avx512 if std::arch::is_x86_feature_detected!("avx512f") => {
+                        // SAFETY: the CPU supports AVX-512F, checked just above.
+                        unsafe { avx512($($arg),*) };
+                        return;
+                    }
+                    Level::Avx2 if std::arch::is_x86_feature_detected!("avx2") => {
+                        // SAFETY: the CPU supports AVX2, checked just above.
+                        unsafe { avx2($($arg),*) };
+                        return;
+                    }
+                    _ => {}
+                }
+            }
+            let _ = level;
+            $portable($($arg),*)
+        }
+    };
+}
+
+/// Vector lanes of a block (8 f64: one AVX-512 register, two AVX2 ones).
+const L: usize = 8;
+
+dispatched! {
+    /// out += sum_k coeffs[k] * m[k, :], m having rows of length `width`: the axpy form
+    /// of a vector-matrix product, summing over k in order.
+    pub fn axpy_rows / axpy_rows_with(out: &mut [f64], coeffs: &[f64], m: &[f64], width: usize) => axpy_rows_portable
+}
+
+#[inline(always)]
+fn axpy_rows_portable(out: &mut [f64], coeffs: &[f64], m: &[f64], width: usize) {
+    let out = &mut out[..width];
+    for (k, &c) in coeffs.iter().enumerate() {
+        let row = &m[k * width..(k + 1) * width];
+        for (o, &v) in out.iter_mut().zip(row) {
+            *o += c * v;
+        }
+    }
+}
+
+dispatched! {
+    /// out[r, :] += sum_k a[r, k] * m[k, :] for every row r of a (rows x kdim) and out
+    /// (rows x width), summing over k in order.
+    pub fn gemm_acc / gemm_acc_with(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) => gemm_acc_portable
+}
+
+#[inline(always)]
+fn gemm_acc_portable(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
+    if width == 0 {
+        return;
+    }
+    let rows = out.len() / width;
+    let full = width / L * L;
+    let mut r = 0;
+    while r + 4 <= rows {
+        for c in (0..full).step_by(L) {
+            gemm_block::<4>(out, a, kdim, m, width, r, c);
+        }
+        r += 4;
+    }
+    while r < rows {
+        for c in (0..full).step_by(L) {
+            gemm_block::<1>(out, a, kdim, m, width, r, c);
+        }
+        r += 1;
+    }
+    match width - full {
+        0 => {}
+        1 => gemm_narrow::<1>(out, a, kdim, m, width, full),
+        2 => gemm_narrow::<2>(out, a, kdim, m, width, full),
+        3 => gemm_narrow::<3>(out, a, kdim, m, width, full),
+        4 => gemm_narrow::<4>(out, a, kdim, m, width, full),
+        5 => gemm_narrow::<5>(out, a, kdim, m, width, full),
+        6 => gemm_narrow::<6>(out, a, kdim, m, width, full),
+        _ => gemm_narrow::<7>(out, a, kdim, m, width, full),
+    }
+}
+
+/// Rows r..r+R, columns c..c+8 of `gemm_acc` in registers while k runs.
+#[inline(always)]
+fn gemm_block<const R: usize>(
+    out: &mut [f64],
+    a: &[f64],
+    kdim: usize,
+    m: &[f64],
+    width: usize,
+    r: usize,
+    c: usize,
+) {
+    let mut acc = [[0.0f64; L]; R];
+    for (i, row) in acc.iter_mut().enumerate() {
+        row.copy_from_slice(&out[(r + i) * width + c..(r + i) * width + c + L]);
+    }
+    let a = &a[r * kdim..(r + R) * kdim];
+    for k in 0..kdim {
+        let v: &[f64; L] = m[k * width + c..k * width + c + L]
+            .try_into()
+            .expect("a full block");
+        for (i, row) in acc.iter_mut().enumerate() {
+            let coeff = a[i * kdim + k];
+            for j in 0..L {
+                row[j] += coeff * v[j];
+            }
+        }
+    }
+    for (i, row) in acc.iter().enumerate() {
+        out[(r + i) * width + c..(r + i) * width + c + L].copy_from_slice(row);
+    }
+}
+
+/// The last T < 8 columns of `gemm_acc`, from column `c`: 8 rows are the lanes (their
+/// coefficients transposed into a small buffer), the T columns the registers.
+#[inline(always)]
+fn gemm_narrow<const T: usize>(
+    out: &mut [f64],
+    a: &[f64],
+    kdim: usize,
+    m: &[f64],
+    width: usize,
+    c: usize,
+) {
+    let rows = out.len() / width;
+    let mut at = vec![0.0f64; kdim * L];
+    let mut r = 0;
+    while r + L <= rows {
+        for i in 0..L {
+            for k in 0..kdim {
+                at[k * L + i] = a[(r + i) * kdim + k];
+            }
+        }
+        let mut acc = [[0.0f64; L]; T];
+        for (j, lanes) in acc.iter_mut().enumerate() {
+            for (i, x) in lanes.iter_mut().enumerate() {
+                *x = out[(r + i) * width + c + j];
+            }
+        }
+        for k in 0..kdim {
+            let coeffs: &[f64; L] = at[k * L..(k + 1) * L].try_into().expect("a lane block");
+            let mk: &[f64; T] = m[k * width + c..k * width + c + T]
+                .try_into()
+                .expect("the tail");
+            for (lanes, &mv) in acc.iter_mut().zip(mk) {
+                for i in 0..L {
+                    lanes[i] += coeffs[i] * mv;
+                }
+            }
+        }
+        for (j, lanes) in acc.iter().enumerate() {
+            for (i, &x) in lanes.iter().enumerate() {
+                out[(r + i) * width + c + j] = x;
+            }
+        }
+        r += L;
+    }
+    for r in r..rows {
+        for j in c..width {
+            let mut x = out[r * width + j];
+            for k in 0..kdim {
+                x += a[r * kdim + k] * m[k * width + j];
+            }
+            out[r * width + j] = x;
+        }
+    }
+}
+
+dispatched! {
+    /// out[j, :] += sum_r a[r, j] * b[r, :] (out: adim x bdim; a: rows x adim; b: rows x
+    /// bdim), summing over r in order: the weight gradient of a layer.
+    pub fn gemm_tn_acc / gemm_tn_acc_with(out: &mut [f64], a: &[f64], adim: usize, b: &[f64], bdim: usize) => gemm_tn_acc_portable
+}
+
+/// Rows of a and b taken per pass, so the blocks' inputs stay in the L1 cache.
+const TN_ROWS: usize = 128;
+
+#[inline(always)]
+fn gemm_tn_acc_portable(out: &mut [f64], a: &[f64], adim: usize, b: &[f64], bdim: usize) {
+    if adim == 0 || bdim == 0 {
+        return;
+    }
+    let rows = a.len() / adim;
+    let full = bdim / L * L;
+    // Passes over rows in order: each output still sums r = 0, 1, ... in order.
+    for r0 in (0..rows).step_by(TN_ROWS) {
+        let r1 = (r0 + TN_ROWS).min(rows);
+        for c in (0..full).step_by(L) {
+            let mut j = 0;
+            while j + 4 <= adim {
+                tn_block::<4>(out, a, adim, b, bdim, (r0, r1), j, c);
+                j += 4;
+            }
+            while j < adim {
+                tn_block::<1>(out, a, adim, b, bdim, (r0, r1), j, c);
+                j += 1;
+            }
+        }
+        let rows = (r0, r1);
+        match bdim - full {
+            0 => {}
+            1 => tn_narrow::<1>(out, a, adim, b, bdim, rows, full),
+            2 => tn_narrow::<2>(out, a, adim, b, bdim, rows, full),
+            3 => tn_narrow::<3>(out, a, adim, b, bdim, rows, full),
+            4 => tn_narrow::<4>(out, a, adim, b, bdim, rows, full),
+            5 => tn_narrow::<5>(out, a, adim, b, bdim, rows, full),
+            6 => tn_narrow::<6>(out, a, adim, b, bdim, rows, full),
+            _ => tn_narrow::<7>(out, a, adim, b, bdim, rows, full),
+        }
+    }
+}
+
+/// Outputs j..j+J, columns c..c+8 of `gemm_tn_acc` in registers over rows r0..r1.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn tn_block<const J: usize>(
+    out: &mut [f64],
+    a: &[f64],
+    adim: usize,
+    b: &[f64],
+    bdim: usize,
+    (r0, r1): (usize, usize),
+    j: usize,
+    c: usize,
+) {
+    let mut acc = [[0.0f64; L]; J];
+    for (jj, row) in acc.iter_mut().enumerate() {
+        row.copy_from_slice(&out[(j + jj) * bdim + c..(j + jj) * bdim + c + L]);
+    }
+    for r in r0..r1 {
+        let v: &[f64; L] = b[r * bdim + c..r * bdim + c + L]
+            .try_into()
+            .expect("a full block");
+        let ar = &a[r * adim + j..r * adim + j + J];
+        for (row, &coeff) in acc.iter_mut().zip(ar) {
+            for x in 0..L {
+                row[x] += coeff * v[x];
+            }
+        }
+    }
+    for (jj, row) in acc.iter().enumerate() {
+        out[(j + jj) * bdim + c..(j + jj) * bdim + c + L].copy_from_slice(row);
+    }
+}
+
+/// The last T < 8 columns of `gemm_tn_acc`, from column `c`, over rows r0..r1: 8
+/// outputs j (contiguous in a's rows) are the lanes, the T columns the registers.
+#[inline(always)]
+fn tn_narrow<const T: usize>(
+    out: &mut [f64],
+    a: &[f64],
+    adim: usize,
+    b: &[f64],
+    bdim: usize,
+    (r0, r1): (usize, usize),
+    c: usize,
+) {
+    let mut j = 0;
+    while j + L <= adim {
+        let mut acc = [[0.0f64; L]; T];
+        for (cc, lanes) in acc.iter_mut().enumerate() {
+            for (jj, x) in lanes.iter_mut().enumerate() {
+                *x = out[(j + jj) * bdim + c + cc];
+            }
+        }
+        for r in r0..r1 {
+            let av: &[f64; L] = a[r * adim + j..r * adim + j + L]
+                .try_into()
+                .expect("a lane block");
+            let bv: &[f64; T] = b[r * bdim + c..r * bdim + c + T]
+                .try_into()
+                .expect("the tail");
+            for (lanes, &bc) in acc.iter_mut().zip(bv) {
+                for x in 0..L {
+                    lanes[x] += av[x] * bc;
+                }
+            }
+        }
+        for (cc, lanes) in acc.iter().enumerate() {
+            for (jj, &x) in lanes.iter().enumerate() {
+                out[(j + jj) * bdim + c + cc] = x;
+            }
+        }
+        j += L;
+    }
+    for j in j..adim {
+        for cc in c..bdim {
+            let mut x = out[j * bdim + cc];
+            for r in r0..r1 {
+                x += a[r * adim + j] * b[r * bdim + cc];
+            }
+            out[j * bdim + cc] = x;
+        }
+    }
+}
+
+/// The transpose of a rows x cols row-major matrix.
+pub fn transpose(m: &[f64], rows: usize, cols: usize) -> Vec<f64> {
+    let mut t = vec![0.0; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            t[c * rows + r] = m[r * cols + c];
+        }
+    }
+    t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::seed;
+
+    fn random(n: usize, s: u64) -> Vec<f64> {
+        let mut rng = seed::rng(s);
+        (0..n).map(|_| seed::uniform(&mut rng, -1.0, 1.0)).collect()
+    }
+
+    /// Every size the networks use (inputs 1-9, hidden 32-256, GRU gates 96, outputs
+    /// 1-9), and odd ones around the block sizes.
+    const DIMS: [usize; 15] = [1, 2, 3, 4, 5, 7, 8, 9, 15, 16, 17, 32, 33, 96, 128];
+    const ROWS: [usize; 9] = [1, 3, 4, 7, 8, 9, 17, 129, 300];
+
+    #[test]
+    fn every_path_gives_the_plain_loops_bits_on_every_shape() {
+        let levels = available_levels();
+        let mut checked = 0;
+        for (s, &rows) in ROWS.iter().enumerate() {
+            for &kdim in &DIMS {
+                for &width in &DIMS {
+                    let seed = (s * 10_000 + kdim * 100 + width) as u64;
+                    let a = random(rows * kdim, seed);
+                    let m = random(kdim * width, seed + 1);
+                    let start = random(rows * width, seed + 2);
+                    let mut plain = start.clone();
+                    for r in 0..rows {
+                        for k in 0..kdim {
+                            for j in 0..width {
+                                plain[r * width + j] += a[r * kdim + k] * m[k * width + j];
+                            }
+                        }
+                    }
+                    let b = random(rows * width, seed + 3);
+                    let tn_start = random(kdim * width, seed + 4);
+                    let mut tn_plain = tn_start.clone();
+                    for r in 0..rows {
+                        for j in 0..kdim {
+                            for c in 0..width {
+                                tn_plain[j * width + c] += a[r * kdim + j] * b[r * width + c];
+                            }
+                        }
+                    }
+                    for &level in &levels {
+                        let mut blocked = start.clone();
+                        gemm_acc_with(level, &mut blocked, &a, kdim, &m, width);
+                        assert_eq!(blocked, plain, "gemm {level:?} {rows}x{kdim}x{width}");
+                        let mut rowwise = start.clone();
+                        for r in 0..rows {
+                            axpy_rows_with(
+                                level,
+                                &mut rowwise[r * width..(r + 1) * width],
+                                &a[r * kdim..(r + 1) * kdim],
+                                &m,
+                                width,
+                            );
+                        }
+                        assert_eq!(rowwise, plain, "axpy {level:?} {rows}x{kdim}x{width}");
+                        let mut tn = tn_start.clone();
+                        gemm_tn_acc_with(level, &mut tn, &a, kdim, &b, width);
+                        assert_eq!(tn, tn_plain, "tn {level:?} {rows}x{kdim}x{width}");
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked >= ROWS.len() * DIMS.len() * DIMS.len());
+    }
+
+    #[test]
+    fn the_chosen_level_is_one_the_cpu_runs() {
+        assert!(available_levels().contains(&level()));
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            assert_eq!(level(), Level::Avx512);
+        }
+    }
+}

@@ -7,6 +7,7 @@ use metapolicy_common::networks::categorical_mlp::CategoricalMlp;
 use metapolicy_common::networks::{EpisodeBatch, PolicyNetwork};
 use metapolicy_common::seed;
 use metapolicy_learner::trpo::{self, TrpoConfig};
+use metapolicy_learner::update_pool::UpdatePool;
 
 /// 4000 steps in 40 episodes of Car-SD-like observations and 2 choices.
 fn batch() -> (EpisodeBatch, Vec<f64>) {
@@ -35,12 +36,15 @@ fn bench(c: &mut Criterion, name: &str, net: &dyn PolicyNetwork) {
     let cfg = TrpoConfig::default();
     let mut group = c.benchmark_group("trpo_update");
     group.sample_size(10);
-    group.bench_function(name, |bench| {
-        bench.iter(|| {
-            let mut p = params.clone();
-            trpo::update(net, &mut p, &b, &adv, &cfg, &|| false)
-        })
-    });
+    for threads in [1, 2] {
+        let pool = UpdatePool::new(threads);
+        group.bench_function(format!("{name}_threads_{threads}"), |bench| {
+            bench.iter(|| {
+                let mut p = params.clone();
+                trpo::update(net, &mut p, &b, &adv, &cfg, &pool, &|| false)
+            })
+        });
+    }
     group.finish();
 }
 

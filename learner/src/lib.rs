@@ -27,5 +27,6 @@ pub mod scheduler;
 pub mod service;
 pub mod stop;
 pub mod trpo;
+pub mod update_pool;
 
 pub use error::{Error, Result};

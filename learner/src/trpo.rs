@@ -11,10 +11,18 @@
 //!           L(theta) < L(theta_old) and KL(theta) <= delta                               (6)
 //! ```
 //! If no j is accepted the parameters stay at theta_old.
+//!
+//! Every mean over the batch is computed on a fixed split of it into [`Shards`]
+//! (whole episodes for a recurrent network, runs of steps otherwise): each shard's
+//! sum on some thread of the [`UpdatePool`], the shards' sums added in shard order.
+//! The split depends on the batch alone, so the bits do not depend on the number of
+//! update threads (or of rollout workers).
 
 use metapolicy_common::math::exp;
 use metapolicy_common::networks::distributions::ActionRef;
-use metapolicy_common::networks::{EpisodeBatch, PolicyNetwork};
+use metapolicy_common::networks::{Cache, EpisodeBatch, PolicyNetwork};
+
+use crate::update_pool::UpdatePool;
 
 pub use metapolicy_common::config::TrpoConfig;
 
@@ -44,8 +52,91 @@ fn action_dim(batch: &EpisodeBatch) -> usize {
     batch.continuous_actions.len() / batch.steps().max(1)
 }
 
-/// (1): the surrogate loss at `new_dist` given the old distribution parameters.
-pub fn surrogate_loss(
+/// Steps per shard (a recurrent network's shards end at the next episode end).
+pub const SHARD_STEPS: usize = 128;
+
+/// A batch cut into shards, each with its advantages, in batch order.
+pub struct Shards {
+    pub parts: Vec<(EpisodeBatch, Vec<f64>)>,
+    /// Steps in the whole batch: every mean divides by this.
+    pub steps: usize,
+}
+
+impl Shards {
+    /// The fixed split of `batch`: runs of `SHARD_STEPS` steps, or for a recurrent
+    /// network whole episodes gathered until a shard has at least that many.
+    pub fn split(batch: &EpisodeBatch, advantages: &[f64], recurrent: bool) -> Shards {
+        let steps = batch.steps();
+        let mut cuts = vec![0];
+        if recurrent {
+            for ep in batch.episodes() {
+                if ep.end - cuts.last().unwrap() >= SHARD_STEPS || ep.end == steps {
+                    cuts.push(ep.end);
+                }
+            }
+        } else {
+            cuts.extend((SHARD_STEPS..steps).step_by(SHARD_STEPS));
+            cuts.push(steps);
+        }
+        cuts.dedup();
+        let parts = cuts
+            .windows(2)
+            .map(|w| (slice(batch, w[0]..w[1]), advantages[w[0]..w[1]].to_vec()))
+            .collect();
+        Shards { parts, steps }
+    }
+
+    /// The whole batch as one shard (for the per-batch formulas below).
+    fn whole(batch: &EpisodeBatch, advantages: &[f64]) -> Shards {
+        Shards {
+            parts: vec![(batch.clone(), advantages.to_vec())],
+            steps: batch.steps(),
+        }
+    }
+}
+
+/// Steps `range` of `batch` as a batch of its own; an episode cut at the range's start
+/// starts there (only a feed-forward network's batches are cut mid-episode).
+fn slice(batch: &EpisodeBatch, range: std::ops::Range<usize>) -> EpisodeBatch {
+    let (d, dim) = (batch.obs_dim, action_dim(batch));
+    let mut episode_starts = vec![0];
+    episode_starts.extend(
+        batch
+            .episode_starts
+            .iter()
+            .filter(|&&s| s > range.start && s < range.end)
+            .map(|&s| s - range.start),
+    );
+    EpisodeBatch {
+        obs_dim: d,
+        observations: batch.observations[range.start * d..range.end * d].to_vec(),
+        discrete_actions: batch
+            .discrete_actions
+            .get(range.clone())
+            .map_or_else(Vec::new, <[usize]>::to_vec),
+        continuous_actions: if batch.continuous_actions.is_empty() {
+            Vec::new()
+        } else {
+            batch.continuous_actions[range.start * dim..range.end * dim].to_vec()
+        },
+        episode_starts,
+    }
+}
+
+/// Adds the shards' vectors in shard order.
+fn sum_in_order(parts: Vec<Vec<f64>>) -> Vec<f64> {
+    let mut parts = parts.into_iter();
+    let mut total = parts.next().unwrap_or_default();
+    for p in parts {
+        for (t, x) in total.iter_mut().zip(p) {
+            *t += x;
+        }
+    }
+    total
+}
+
+/// (1) summed over one shard: sum_t ratio_t A_t.
+fn surrogate_sum(
     net: &dyn PolicyNetwork,
     batch: &EpisodeBatch,
     old_dist: &[f64],
@@ -55,34 +146,42 @@ pub fn surrogate_loss(
     let dist = net.distribution();
     let p = dist.parameter_count();
     let dim = action_dim(batch);
-    let n = batch.steps();
-    let total: f64 = (0..n)
+    (0..batch.steps())
         .map(|t| {
             let a = action(batch, t, dim);
             let ratio = exp(dist.log_prob(&new_dist[t * p..(t + 1) * p], a)
                 - dist.log_prob(&old_dist[t * p..(t + 1) * p], a));
             ratio * advantages[t]
         })
-        .sum();
-    -total / n as f64
+        .sum()
 }
 
-/// d(1)/d theta at `params` (whose forward pass gave `new_dist` and `cache`).
-pub fn surrogate_gradient(
+/// (2) summed over one shard.
+fn kl_sum(net: &dyn PolicyNetwork, old_dist: &[f64], new_dist: &[f64]) -> f64 {
+    let dist = net.distribution();
+    let p = dist.parameter_count();
+    (0..old_dist.len() / p)
+        .map(|t| dist.kl(&old_dist[t * p..(t + 1) * p], &new_dist[t * p..(t + 1) * p]))
+        .sum()
+}
+
+/// d(1)/d theta over one shard, of a batch of `n` steps in all.
+#[allow(clippy::too_many_arguments)]
+fn surrogate_gradient_part(
     net: &dyn PolicyNetwork,
     params: &[f64],
     batch: &EpisodeBatch,
-    cache: &metapolicy_common::networks::Cache,
+    cache: &Cache,
     old_dist: &[f64],
     new_dist: &[f64],
     advantages: &[f64],
+    n: usize,
 ) -> Vec<f64> {
     let dist = net.distribution();
     let p = dist.parameter_count();
     let dim = action_dim(batch);
-    let n = batch.steps();
-    let mut g = vec![0.0; n * p];
-    for t in 0..n {
+    let mut g = vec![0.0; batch.steps() * p];
+    for t in 0..batch.steps() {
         let a = action(batch, t, dim);
         let (o, w) = (&old_dist[t * p..(t + 1) * p], &new_dist[t * p..(t + 1) * p]);
         let ratio = exp(dist.log_prob(w, a) - dist.log_prob(o, a));
@@ -94,15 +193,61 @@ pub fn surrogate_gradient(
     net.vjp(params, batch, cache, &g)
 }
 
-/// (2): the mean KL from the old distribution parameters to `new_dist`.
-pub fn mean_kl(net: &dyn PolicyNetwork, old_dist: &[f64], new_dist: &[f64]) -> f64 {
+/// (3) over one shard, of a batch of `n` steps in all, without the damping: the
+/// network's Jacobian, the distribution's Fisher matrix, the Jacobian transposed.
+fn fisher_vector_part(
+    net: &dyn PolicyNetwork,
+    params: &[f64],
+    batch: &EpisodeBatch,
+    cache: &Cache,
+    dist_params: &[f64],
+    v: &[f64],
+    n: usize,
+) -> Vec<f64> {
     let dist = net.distribution();
     let p = dist.parameter_count();
-    let n = old_dist.len() / p;
-    (0..n)
-        .map(|t| dist.kl(&old_dist[t * p..(t + 1) * p], &new_dist[t * p..(t + 1) * p]))
-        .sum::<f64>()
-        / n as f64
+    let jv = net.jvp(params, batch, cache, v);
+    let mut fjv = vec![0.0; batch.steps() * p];
+    for t in 0..batch.steps() {
+        dist.fisher_apply(
+            &dist_params[t * p..(t + 1) * p],
+            &jv[t * p..(t + 1) * p],
+            &mut fjv[t * p..(t + 1) * p],
+        );
+    }
+    fjv.iter_mut().for_each(|x| *x /= n as f64);
+    net.vjp(params, batch, cache, &fjv)
+}
+
+/// (1): the surrogate loss at `new_dist` given the old distribution parameters.
+pub fn surrogate_loss(
+    net: &dyn PolicyNetwork,
+    batch: &EpisodeBatch,
+    old_dist: &[f64],
+    new_dist: &[f64],
+    advantages: &[f64],
+) -> f64 {
+    -surrogate_sum(net, batch, old_dist, new_dist, advantages) / batch.steps() as f64
+}
+
+/// d(1)/d theta at `params` (whose forward pass gave `new_dist` and `cache`).
+pub fn surrogate_gradient(
+    net: &dyn PolicyNetwork,
+    params: &[f64],
+    batch: &EpisodeBatch,
+    cache: &Cache,
+    old_dist: &[f64],
+    new_dist: &[f64],
+    advantages: &[f64],
+) -> Vec<f64> {
+    let n = batch.steps();
+    surrogate_gradient_part(net, params, batch, cache, old_dist, new_dist, advantages, n)
+}
+
+/// (2): the mean KL from the old distribution parameters to `new_dist`.
+pub fn mean_kl(net: &dyn PolicyNetwork, old_dist: &[f64], new_dist: &[f64]) -> f64 {
+    let n = old_dist.len() / net.distribution().parameter_count();
+    kl_sum(net, old_dist, new_dist) / n as f64
 }
 
 /// d(2)/d theta at `params`: used by tests to check the Fisher-vector product.
@@ -130,31 +275,17 @@ pub fn kl_gradient(
     net.vjp(params, batch, &cache, &g)
 }
 
-/// (3): H v, the exact Fisher-vector product at `params` (= theta_old): the
-/// network's Jacobian, the distribution's Fisher matrix, the Jacobian transposed.
+/// (3): H v, the exact Fisher-vector product at `params` (= theta_old), damped.
 pub fn fisher_vector_product(
     net: &dyn PolicyNetwork,
     params: &[f64],
     batch: &EpisodeBatch,
-    cache: &metapolicy_common::networks::Cache,
+    cache: &Cache,
     dist_params: &[f64],
     v: &[f64],
     damping: f64,
 ) -> Vec<f64> {
-    let dist = net.distribution();
-    let p = dist.parameter_count();
-    let n = batch.steps();
-    let jv = net.jvp(params, batch, cache, v);
-    let mut fjv = vec![0.0; n * p];
-    for t in 0..n {
-        dist.fisher_apply(
-            &dist_params[t * p..(t + 1) * p],
-            &jv[t * p..(t + 1) * p],
-            &mut fjv[t * p..(t + 1) * p],
-        );
-    }
-    fjv.iter_mut().for_each(|x| *x /= n as f64);
-    let mut hv = net.vjp(params, batch, cache, &fjv);
+    let mut hv = fisher_vector_part(net, params, batch, cache, dist_params, v, batch.steps());
     for (h, &vi) in hv.iter_mut().zip(v) {
         *h += damping * vi;
     }
@@ -200,27 +331,67 @@ pub fn conjugate_gradient(
     Some(x)
 }
 
-/// One TRPO update of `params` on `batch` with (centred) `advantages`. `stop` is
-/// asked between the products (a few ms apart): when it says so, the update is
-/// abandoned with `params` untouched and `None` returned.
+/// One TRPO update of `params` on `batch` with (centred) `advantages`, its products
+/// spread over `pool`. `stop` is asked between the products (a few ms apart): when
+/// it says so, the update is abandoned with `params` untouched and `None` returned.
 pub fn update(
     net: &dyn PolicyNetwork,
     params: &mut [f64],
     batch: &EpisodeBatch,
     advantages: &[f64],
     cfg: &TrpoConfig,
+    pool: &UpdatePool,
     stop: &dyn Fn() -> bool,
 ) -> Option<UpdateStats> {
-    let (old_dist, cache) = net.forward(params, batch);
+    let shards = Shards::split(batch, advantages, net.is_recurrent());
+    update_on(net, params, &shards, cfg, pool, stop)
+}
+
+/// As [`update`] with the whole batch as one shard: the single-threaded reference
+/// the tests compare with.
+pub fn update_unsharded(
+    net: &dyn PolicyNetwork,
+    params: &mut [f64],
+    batch: &EpisodeBatch,
+    advantages: &[f64],
+    cfg: &TrpoConfig,
+) -> UpdateStats {
+    let shards = Shards::whole(batch, advantages);
+    update_on(net, params, &shards, cfg, &UpdatePool::new(1), &|| false).expect("never stopped")
+}
+
+fn update_on(
+    net: &dyn PolicyNetwork,
+    params: &mut [f64],
+    shards: &Shards,
+    cfg: &TrpoConfig,
+    pool: &UpdatePool,
+    stop: &dyn Fn() -> bool,
+) -> Option<UpdateStats> {
+    let (parts, n) = (&shards.parts, shards.steps);
     let dist = net.distribution();
     let p = dist.parameter_count();
-    let n = batch.steps();
-    let entropy = (0..n)
-        .map(|t| dist.entropy(&old_dist[t * p..(t + 1) * p]))
+    let theta_old: &[f64] = params;
+    let old: Vec<(Vec<f64>, Cache)> =
+        pool.map(parts.len(), |s| net.forward(theta_old, &parts[s].0));
+    let entropy = old
+        .iter()
+        .map(|(d, _)| {
+            (0..d.len() / p)
+                .map(|t| dist.entropy(&d[t * p..(t + 1) * p]))
+                .sum::<f64>()
+        })
         .sum::<f64>()
         / n.max(1) as f64;
-    let loss_before = surrogate_loss(net, batch, &old_dist, &old_dist, advantages);
-    let g = surrogate_gradient(net, params, batch, &cache, &old_dist, &old_dist, advantages);
+    // (1) and its gradient at theta_old.
+    let sums = pool.map(parts.len(), |s| {
+        let ((b, adv), (d, cache)) = (&parts[s], &old[s]);
+        let loss = surrogate_sum(net, b, d, d, adv);
+        let grad = surrogate_gradient_part(net, theta_old, b, cache, d, d, adv, n);
+        (loss, grad)
+    });
+    let loss_before = -sums.iter().map(|(l, _)| l).sum::<f64>() / n as f64;
+    let g = sum_in_order(sums.into_iter().map(|(_, g)| g).collect());
     let rejected = |loss_after| UpdateStats {
         loss_before,
         loss_after,
@@ -229,27 +400,45 @@ pub fn update(
         accepted: false,
         backtracks: cfg.max_backtracks,
     };
-    let fvp =
-        |v: &[f64]| fisher_vector_product(net, params, batch, &cache, &old_dist, v, cfg.cg_damping);
+    // (3)-(4): x = H^-1 g.
+    let fvp = |v: &[f64]| {
+        let mut hv = sum_in_order(pool.map(parts.len(), |s| {
+            let ((b, _), (d, cache)) = (&parts[s], &old[s]);
+            fisher_vector_part(net, theta_old, b, cache, d, v, n)
+        }));
+        for (h, &vi) in hv.iter_mut().zip(v) {
+            *h += cfg.cg_damping * vi;
+        }
+        hv
+    };
     let x = conjugate_gradient(fvp, &g, cfg.cg_iterations, stop)?;
+    // (5): the step's scale.
     let xhx = dot(&x, &fvp(&x));
     if !(xhx.is_finite() && xhx > 0.0) {
         return Some(rejected(loss_before));
     }
     let scale = (2.0 * cfg.step_size / xhx).sqrt();
-    let old = params.to_vec();
-    let mut candidate = vec![0.0; params.len()];
+    // (6): the line search.
+    let old_params = theta_old.to_vec();
+    let mut candidate = vec![0.0; old_params.len()];
     for j in 0..cfg.max_backtracks {
         if stop() {
             return None;
         }
         let frac = cfg.backtrack_ratio.powi(j as i32) * scale;
         for i in 0..candidate.len() {
-            candidate[i] = old[i] - frac * x[i];
+            candidate[i] = old_params[i] - frac * x[i];
         }
-        let (new_dist, _) = net.forward(&candidate, batch);
-        let loss = surrogate_loss(net, batch, &old_dist, &new_dist, advantages);
-        let kl = mean_kl(net, &old_dist, &new_dist);
+        let sums = pool.map(parts.len(), |s| {
+            let ((b, adv), (d, _)) = (&parts[s], &old[s]);
+            let (new_dist, _) = net.forward(&candidate, b);
+            (
+                surrogate_sum(net, b, d, &new_dist, adv),
+                kl_sum(net, d, &new_dist),
+            )
+        });
+        let loss = -sums.iter().map(|(l, _)| l).sum::<f64>() / n as f64;
+        let kl = sums.iter().map(|(_, k)| k).sum::<f64>() / n as f64;
         if loss < loss_before && kl <= cfg.step_size {
             params.copy_from_slice(&candidate);
             return Some(UpdateStats {

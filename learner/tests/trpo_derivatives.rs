@@ -9,14 +9,24 @@ use metapolicy_common::networks::gaussian_mlp::GaussianMlp;
 use metapolicy_common::networks::{EpisodeBatch, PolicyNetwork};
 use metapolicy_common::seed;
 use metapolicy_learner::trpo::{self, TrpoConfig};
+use metapolicy_learner::update_pool::UpdatePool;
 
 /// Three episodes (5, 7 and 4 steps) of random observations and actions.
 fn batch(obs_dim: usize, actions: Result<usize, usize>, s: u64) -> EpisodeBatch {
+    batch_of(obs_dim, actions, s, 16, vec![0, 5, 12])
+}
+
+fn batch_of(
+    obs_dim: usize,
+    actions: Result<usize, usize>,
+    s: u64,
+    steps: usize,
+    episode_starts: Vec<usize>,
+) -> EpisodeBatch {
     let mut rng = seed::rng(s);
-    let steps = 16;
     let mut b = EpisodeBatch {
         obs_dim,
-        episode_starts: vec![0, 5, 12],
+        episode_starts,
         ..Default::default()
     };
     b.observations = (0..steps * obs_dim)
@@ -225,8 +235,16 @@ fn accepted_steps_respect_the_trust_region_and_rejected_ones_change_nothing() {
                     ..Default::default()
                 }
             };
-            let stats = trpo::update(net.as_ref(), &mut theta, &b, &adv, &cfg, &|| false)
-                .expect("never stopped");
+            let stats = trpo::update(
+                net.as_ref(),
+                &mut theta,
+                &b,
+                &adv,
+                &cfg,
+                &UpdatePool::new(1),
+                &|| false,
+            )
+            .expect("never stopped");
             let (old_dist, _) = net.forward(&before, &b);
             let (new_dist, _) = net.forward(&theta, &b);
             if stats.accepted {
@@ -264,7 +282,8 @@ fn a_stop_at_any_point_abandons_the_update_and_leaves_the_parameters() {
         // How many times an uninterrupted update asks.
         let asked = std::cell::Cell::new(0usize);
         let mut full = theta.clone();
-        let finished = trpo::update(net.as_ref(), &mut full, &b, &adv, &cfg, &|| {
+        let pool = UpdatePool::new(2);
+        let finished = trpo::update(net.as_ref(), &mut full, &b, &adv, &cfg, &pool, &|| {
             asked.set(asked.get() + 1);
             false
         });
@@ -274,12 +293,64 @@ fn a_stop_at_any_point_abandons_the_update_and_leaves_the_parameters() {
         for stop_at in 0..asks {
             let calls = std::cell::Cell::new(0usize);
             let mut p = theta.clone();
-            let out = trpo::update(net.as_ref(), &mut p, &b, &adv, &cfg, &|| {
+            let out = trpo::update(net.as_ref(), &mut p, &b, &adv, &cfg, &pool, &|| {
                 calls.set(calls.get() + 1);
                 calls.get() > stop_at
             });
             assert!(out.is_none(), "{name}: a stop at ask {stop_at} was ignored");
             assert_eq!(p, theta, "{name}: parameters changed by a stopped update");
+        }
+    }
+}
+
+#[test]
+fn the_update_gives_the_same_bits_for_any_number_of_threads() {
+    let pools: Vec<UpdatePool> = [1, 2, 3, 8].into_iter().map(UpdatePool::new).collect();
+    // Episodes of 1 to 300 steps, 1,500 steps in all: many shards, some cut mid-episode.
+    let mut starts = vec![0];
+    for len in [1, 300, 7, 250, 129, 128, 64, 200, 3, 180] {
+        starts.push(starts.last().unwrap() + len);
+    }
+    let steps = 1_500;
+    for (name, net, _) in networks() {
+        let b = match name {
+            "Gaussian MLP" => batch_of(2, Err(2), 5, steps, starts.clone()),
+            _ => batch_of(4, Ok(3), 6, steps, starts.clone()),
+        };
+        let shards = trpo::Shards::split(&b, &vec![0.0; steps], net.is_recurrent());
+        assert!(
+            shards.parts.len() >= 5,
+            "{name}: {} shards",
+            shards.parts.len()
+        );
+        for trial in 0..3u64 {
+            let theta = params(net.as_ref(), 300 + trial);
+            let adv = direction(b.steps(), 400 + trial);
+            let cfg = TrpoConfig::default();
+            let runs: Vec<_> = pools
+                .iter()
+                .map(|pool| {
+                    let mut p = theta.clone();
+                    let stats = trpo::update(net.as_ref(), &mut p, &b, &adv, &cfg, pool, &|| false);
+                    (p, format!("{stats:?}"))
+                })
+                .collect();
+            for (run, pool) in runs.iter().zip(&pools).skip(1) {
+                assert_eq!(
+                    run,
+                    &runs[0],
+                    "{name}: {} threads differ from 1",
+                    pool.threads()
+                );
+            }
+            // Against the whole batch summed at once: only the order of the sums differs.
+            let mut whole = theta.clone();
+            let stats = trpo::update_unsharded(net.as_ref(), &mut whole, &b, &adv, &cfg);
+            let e = relative_error(&runs[0].0, &whole);
+            assert!(
+                e < 1e-9,
+                "{name}: sharded and whole updates differ by {e} ({stats:?})"
+            );
         }
     }
 }

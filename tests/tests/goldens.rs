@@ -2,9 +2,12 @@
 //!
 //! Each run's progress.csv (minus the time columns Time, ItrTime, SamplesPerSecond)
 //! and its final policy parameters (their IEEE-754 bit patterns) are hashed and
-//! compared with the hashes recorded before the learner's redesign (issue 11). A
-//! refactoring that changes any bit of any run fails here; a change that is meant to
-//! alter results updates the hashes and says why in its commit.
+//! compared with recorded hashes. A refactoring that changes any bit of any run fails
+//! here; a change that is meant to alter results updates the hashes and says why in
+//! its commit. Recorded before the learner's redesign (issue 11); re-recorded once
+//! when the TRPO update began summing over fixed shards of the batch (issue 13: the
+//! order of the sums changed, nothing else — the unsharded update still gives the
+//! old hashes).
 //!
 //! The runs are the repository's configs with fewer iterations (to keep CI short),
 //! their own run directory and a basis cache of the test's own.
@@ -55,26 +58,26 @@ fn four_experiments_give_the_recorded_bits() {
         (
             "car_sd_meta.toml",
             100,
-            0x1157845b44196a18,
-            0xb7ddb39b332a1c01,
+            0x537912dc1f856de8,
+            0xb492bff8f6dedc84,
         ),
         (
             "paper/hybrid_4.toml",
             100,
-            0xb60851120483b1e5,
-            0x026d3a4c90e45000,
+            0x5e11f5bae5417699,
+            0x0c232b5b15a90f8f,
         ),
         (
             "paper/car_barrier_distractors_1.toml",
             40,
-            0x3c0b9e29b46ca51b,
-            0xd5f64fdf96fa058b,
+            0x646a9a24e5a70e23,
+            0x17bd264b1b7668d8,
         ),
         (
             "car_sd_noise_meta_gru.toml",
             10,
-            0x8cb571ce75503965,
-            0xf483f49e9b447415,
+            0x4be581e7acd11e6f,
+            0x626078247aa2aff7,
         ),
     ];
     let cache = tempfile::tempdir().unwrap();

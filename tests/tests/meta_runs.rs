@@ -50,17 +50,19 @@ fn meta_policy_reaches_the_goal_in_90_percent_of_episodes_by_iteration_100_on_th
     }
 }
 
+/// Rollout workers 1 / 2 / 4 crossed with update threads 1 / 2 / 3 (issue 13): the
+/// batch's fixed shards make the bits independent of both.
 #[test]
-fn results_are_identical_with_one_two_and_four_local_workers() {
+fn results_are_identical_with_one_two_and_four_local_workers_and_any_update_threads() {
     let dir = tempfile::tempdir().unwrap();
     let mut runs = Vec::new();
-    for workers in [1, 2, 4] {
-        let run_dir = dir.path().join(format!("w{workers}"));
+    for (workers, threads) in [(1, 2), (2, 1), (4, 3), (2, 2)] {
+        let run_dir = dir.path().join(format!("w{workers}t{threads}"));
         let cfg = car_sd_meta_config(
             dir.path(),
-            &format!("w{workers}"),
+            &format!("w{workers}t{threads}"),
             5,
-            &format!("iterations = 20\nlocal_workers = {workers}"),
+            &format!("iterations = 20\nlocal_workers = {workers}\nupdate_threads = {threads}"),
             &run_dir,
         );
         run_ok("learner", &["--config", cfg.to_str().unwrap()]);
@@ -424,40 +426,39 @@ fn sigterm_mid_iteration_is_honoured_at_once() {
 
 /// SIGTERM during a TRPO update (issue 12, case 3) is honoured between two
 /// products, not when the update ends: the iteration is dropped (its baseline refit
-/// too), and the resumed run matches an uninterrupted one. Wide layers make the
-/// update the long part of each iteration, so the signal lands in it.
+/// too), and the resumed run matches an uninterrupted one. The signal follows the
+/// learner's debug line for the update; wide layers make the update last ~0.5 s.
 #[test]
 fn sigterm_mid_update_is_honoured_at_once_and_the_run_resumes() {
     let dir = tempfile::tempdir().unwrap();
     let train = "iterations = 2\nbatch_size = 10000\nhidden_sizes = [128, 128]\nlocal_workers = 2";
     let whole = dir.path().join("whole");
     let cfg = car_sd_meta_config(dir.path(), "whole", 6, train, &whole);
-    let started = Instant::now();
     run_ok("learner", &["--config", cfg.to_str().unwrap()]);
-    let whole_took = started.elapsed();
 
     let stopped = dir.path().join("stopped");
     let cfg = car_sd_meta_config(dir.path(), "stopped", 6, train, &stopped);
     let log = dir.path().join("stopped.log");
-    let mut learner =
-        metapolicy_tests::Reaped::spawn("learner", &["--config", cfg.to_str().unwrap()], &[], &log);
+    let debug = [("RUST_LOG", "info,metapolicy_learner::run::training=debug")];
+    let mut learner = metapolicy_tests::Reaped::spawn(
+        "learner",
+        &["--config", cfg.to_str().unwrap()],
+        &debug,
+        &log,
+    );
     let deadline = Instant::now() + Duration::from_secs(120);
-    // The log line, not progress.csv: rows reach the file at checkpoints.
-    while !learner.log_text().contains("iteration iteration=0") {
+    // The second iteration's update has begun (its first product takes longer than
+    // the 5 ms this polls at).
+    while !learner.log_text().contains("updating iteration=1") {
         assert!(Instant::now() < deadline, "{}", learner.log_text());
         std::thread::sleep(Duration::from_millis(5));
     }
-    // A third of an iteration in: past the rollouts, inside the update.
-    std::thread::sleep(whole_took / 6);
     let took = terminate(&mut learner);
     let text = learner.log_text();
-    assert!(
-        text.contains("stopping on a signal mid-update"),
-        "whole run {whole_took:?}; {text}"
-    );
+    assert!(text.contains("stopping on a signal mid-update"), "{text}");
     assert!(took < Duration::from_secs(3), "took {took:?} to stop");
     assert_eq!(rows(&stopped), 1);
-    eprintln!("whole run {whole_took:?}; stopped mid-update in {took:?}");
+    eprintln!("stopped mid-update in {took:?}");
     run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
     assert_eq!(
         progress_without_time(&stopped),

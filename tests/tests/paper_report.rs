@@ -1,12 +1,13 @@
 //! `learner report --quick` on configs/paper/all.toml, as CI runs it: the report is
 //! written, every claim gets a verdict, the Car-SD ordering holds, and report.json
-//! (less its wall-clock seconds) has the bits recorded before the learner's
-//! redesign (issue 11).
+//! (less its wall-clock seconds) has the recorded bits: recorded before the
+//! learner's redesign (issue 11), re-recorded when the TRPO update began summing over
+//! fixed shards of the batch (issue 13; the order of the sums changed).
 
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0x2d7a_7421_e2c5_b437;
+const REPORT_JSON_HASH: u64 = 0x7e6c_bd6c_b624_c99b;
 
 #[test]
 fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {

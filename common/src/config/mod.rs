@@ -125,6 +125,8 @@ pub struct TrainConfig {
     pub gae_lambda: f64,
     /// In-process rollout workers (0: remote workers only).
     pub local_workers: usize,
+    /// Threads of the TRPO update (absent: one per core). Results do not depend on it.
+    pub update_threads: Option<usize>,
     /// Write a checkpoint every this many iterations (and at the end).
     pub checkpoint_every: usize,
     /// Initial log standard deviation of the Gaussian policy (continuous actions).
@@ -146,6 +148,7 @@ impl Default for TrainConfig {
             discount: 0.995,
             gae_lambda: 1.0,
             local_workers: 2,
+            update_threads: None,
             checkpoint_every: 10,
             map_at: Vec::new(),
             initial_log_std: 0.0,

@@ -101,6 +101,14 @@ impl ExperimentConfig {
                 format!("needs positive layer sizes, got {:?}", t.hidden_sizes),
             ));
         }
+        if let Some(n) = t.update_threads
+            && !(1..=256).contains(&n)
+        {
+            return Err(Error::invalid(
+                "train.update_threads",
+                format!("must be in 1..=256, got {n}"),
+            ));
+        }
         if t.local_workers > 256 {
             return Err(Error::invalid(
                 "train.local_workers",

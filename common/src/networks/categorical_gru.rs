@@ -126,6 +126,10 @@ impl CategoricalGru {
 }
 
 impl PolicyNetwork for CategoricalGru {
+    fn is_recurrent(&self) -> bool {
+        true
+    }
+
     fn parameter_count(&self) -> usize {
         let (i, h, k) = (self.input_size(), self.hidden, self.choices);
         3 * h * i + 3 * h + 3 * h * h + h + k * h + k

@@ -90,6 +90,11 @@ pub trait PolicyNetwork: Send + Sync {
     ) -> Vec<f64>;
     /// Initial parameters from a seed (Glorot-uniform weights, zero biases).
     fn initial_parameters(&self, seed: u64) -> Vec<f64>;
+    /// Whether a step's outputs depend on earlier steps of its episode (so a batch
+    /// may be cut only between episodes).
+    fn is_recurrent(&self) -> bool {
+        false
+    }
 
     /// The per-episode state of a single-step rollout (empty for feed-forward nets).
     fn initial_memory(&self, _params: &[f64]) -> Vec<f64> {

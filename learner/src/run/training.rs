@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use metapolicy_common::config::ExperimentConfig;
 use metapolicy_common::networks::{EpisodeBatch, PolicyNetwork};
 use metapolicy_common::rollout::Trajectory;
-use tracing::info;
+use tracing::{debug, info};
 
 use super::checkpoint::{Checkpoint, CheckpointFile};
 use super::progress::{ProgressAppender, ProgressFile, ProgressRow};
@@ -24,6 +24,7 @@ use crate::linear_baseline::LinearFeatureBaseline;
 use crate::scheduler::EpisodeScheduler;
 use crate::stop::Stop;
 use crate::trpo;
+use crate::update_pool::UpdatePool;
 
 /// How long the run took, over all its processes (the rest of its summary comes
 /// from progress.csv).
@@ -60,6 +61,9 @@ pub fn train(
         rollout_seconds: state.rollout_seconds,
         update_seconds: state.update_seconds,
     };
+    let pool = UpdatePool::new(t.update_threads.unwrap_or_else(|| {
+        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+    }));
     let bar = ProgressBar::new(t.iterations, state.iteration);
     let mut progress = files.progress.appender()?;
     while state.iteration < t.iterations {
@@ -98,6 +102,7 @@ pub fn train(
 
         // 2.-3. Advantages, baseline refit, one TRPO step.
         let update_start = Instant::now();
+        debug!(iteration = it, "updating");
         let baseline_before = state.baseline.clone();
         let samples = process_samples(cfg, &trajectories, &mut state.baseline);
         let mut advantages = samples.advantages;
@@ -108,6 +113,7 @@ pub fn train(
             &samples.batch,
             &advantages,
             &cfg.trpo,
+            &pool,
             &|| stop.requested(),
         ) else {
             // A signal mid-update: dropped like one mid-rollouts, with the baseline

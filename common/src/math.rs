@@ -76,6 +76,32 @@ pub fn tanh_fast(x: f64) -> f64 {
     ((1.0 - t) / (1.0 + t)).copysign(x)
 }
 
+/// `tanh_fast` with every step in a form a loop over a slice vectorises: the
+/// exponent's integer from the rounding constant's bits instead of a float-to-int
+/// conversion, and 2^m from a logical shift (`-2|x| >= -80`, so k + 1023 * 64 > 0).
+/// The same operations on the same values: the same bits as `tanh_fast` (a test
+/// checks).
+#[inline(always)]
+pub fn tanh_lanes(x: f64) -> f64 {
+    const INV_STEP: f64 = 64.0 / std::f64::consts::LN_2;
+    const STEP_HI: f64 = 0.010_830_417_275_428_772;
+    const STEP_LO: f64 = 7.420_820_373_486_988e-9;
+    const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
+    let a = x.abs().min(40.0);
+    let e = -2.0 * a;
+    let y = e * INV_STEP + ROUND;
+    let kf = y - ROUND;
+    let bits = y.to_bits();
+    // k = bits - ROUND's bits; ROUND's low 6 bits are zero, so k & 63 = bits & 63.
+    let j = (bits & 63) as usize;
+    let biased = bits.wrapping_sub(ROUND.to_bits()).wrapping_add(1023 * 64);
+    let scale = f64::from_bits((biased >> 6) << 52);
+    let r = (e - kf * STEP_HI) - kf * STEP_LO;
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0)))));
+    let t = EXP2[j] * p * scale;
+    ((1.0 - t) / (1.0 + t)).copysign(x)
+}
+
 /// Wraps an angle into [-pi, pi] the way RLPy's `wrap` does: add or subtract 2 pi
 /// while outside (not a modulo, so values already inside keep their exact bits).
 #[inline]
@@ -133,6 +159,34 @@ mod tests {
         }
         assert!(worst < 1e-15, "worst relative error {worst}");
         assert_eq!(exp_fast(0.0), 1.0);
+    }
+
+    #[test]
+    fn tanh_lanes_gives_tanh_fasts_bits() {
+        let mut rng = crate::seed::rng(9);
+        let specials = [
+            0.0,
+            -0.0,
+            1e-300,
+            -1e-300,
+            40.0,
+            -40.0,
+            1e300,
+            f64::INFINITY,
+        ];
+        let random = (0..200_000).map(|i| {
+            let scale = [1e-8, 1e-3, 1.0, 5.0, 30.0, 100.0][i % 6];
+            crate::seed::uniform(&mut rng, -scale, scale)
+        });
+        for x in specials.into_iter().chain(random) {
+            assert_eq!(tanh_lanes(x).to_bits(), tanh_fast(x).to_bits(), "x = {x:e}");
+            assert_eq!(
+                tanh_lanes(-x).to_bits(),
+                tanh_fast(-x).to_bits(),
+                "x = {:e}",
+                -x
+            );
+        }
     }
 
     #[test]

@@ -6,8 +6,7 @@
 //! The products run on [`super::kernels`], which never reassociate a sum: results
 //! do not depend on the CPU.
 
-use super::kernels::{gemm_acc, gemm_tn_acc, transpose};
-use crate::math::tanh_fast as tanh;
+use super::kernels::{gemm_acc, gemm_tn_acc, tanh_in_place, transpose};
 use crate::seed::{self, stream};
 
 /// Shapes and parameter offsets of a dense network.
@@ -68,7 +67,7 @@ impl Dense {
             let x = if l == 0 { input } else { &acts[l - 1] };
             let mut z = affine(params, self, l, x, rows);
             if l + 2 < self.sizes.len() {
-                z.iter_mut().for_each(|v| *v = tanh(*v));
+                tanh_in_place(&mut z);
             }
             acts.push(z);
         }

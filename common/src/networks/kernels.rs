@@ -118,25 +118,71 @@ fn axpy_rows_portable(out: &mut [f64], coeffs: &[f64], m: &[f64], width: usize) 
     }
 }
 
-dispatched! {
-    /// out[r, :] += sum_k a[r, k] * m[k, :] for every row r of a (rows x kdim) and out
-    /// (rows x width), summing over k in order.
-    pub fn gemm_acc / gemm_acc_with(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) => gemm_acc_portable
+/// out[r, :] += sum_k a[r, k] * m[k, :] for every row r of a (rows x kdim) and out
+/// (rows x width), summing over k in order.
+#[inline]
+pub fn gemm_acc(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
+    gemm_acc_with(level(), out, a, kdim, m, width)
+}
+
+/// As [`gemm_acc`], at `level`. AVX-512 takes 8 rows per block (8 registers of
+/// independent sums, enough to hide the adds' latency); the others 4 (8 AVX2
+/// registers). Which outputs share a block never changes an output's sum.
+pub fn gemm_acc_with(
+    level: Level,
+    out: &mut [f64],
+    a: &[f64],
+    kdim: usize,
+    m: &[f64],
+    width: usize,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
+            gemm_acc_portable::<4>(out, a, kdim, m, width)
+        }
+        #[target_feature(enable = "avx512f")]
+        unsafe fn avx512(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
+            gemm_acc_portable::<8>(out, a, kdim, m, width)
+        }
+        match level {
+            Level::Avx512 if std::arch::is_x86_feature_detected!("avx512f") => {
+                // SAFETY: the CPU supports AVX-512F, checked just above.
+                unsafe { avx512(out, a, kdim, m, width) };
+                return;
+            }
+            Level::Avx2 if std::arch::is_x86_feature_detected!("avx2") => {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                unsafe { avx2(out, a, kdim, m, width) };
+                return;
+            }
+            _ => {}
+        }
+    }
+    let _ = level;
+    gemm_acc_portable::<4>(out, a, kdim, m, width)
 }
 
 #[inline(always)]
-fn gemm_acc_portable(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
+fn gemm_acc_portable<const R: usize>(
+    out: &mut [f64],
+    a: &[f64],
+    kdim: usize,
+    m: &[f64],
+    width: usize,
+) {
     if width == 0 {
         return;
     }
     let rows = out.len() / width;
     let full = width / L * L;
     let mut r = 0;
-    while r + 4 <= rows {
+    while r + R <= rows {
         for c in (0..full).step_by(L) {
-            gemm_block::<4>(out, a, kdim, m, width, r, c);
+            gemm_block::<R>(out, a, kdim, m, width, r, c);
         }
-        r += 4;
+        r += R;
     }
     while r < rows {
         for c in (0..full).step_by(L) {
@@ -188,6 +234,30 @@ fn gemm_block<const R: usize>(
     }
 }
 
+/// at[k * 8 + i] = a[i * kdim + k] for the 8 rows of `a`: in 8 x 8 tiles, each row's
+/// piece read whole, so the compiler can shuffle in registers instead of scattering.
+#[inline(always)]
+fn transpose_rows(a: &[f64], kdim: usize, at: &mut [f64]) {
+    let full = kdim / L * L;
+    for kb in (0..full).step_by(L) {
+        let mut tile = [[0.0f64; L]; L];
+        for (i, row) in tile.iter_mut().enumerate() {
+            row.copy_from_slice(&a[i * kdim + kb..i * kdim + kb + L]);
+        }
+        let out: &mut [f64; L * L] = (&mut at[kb * L..(kb + L) * L]).try_into().expect("a tile");
+        for kk in 0..L {
+            for i in 0..L {
+                out[kk * L + i] = tile[i][kk];
+            }
+        }
+    }
+    for k in full..kdim {
+        for i in 0..L {
+            at[k * L + i] = a[i * kdim + k];
+        }
+    }
+}
+
 /// The last T < 8 columns of `gemm_acc`, from column `c`: 8 rows are the lanes (their
 /// coefficients transposed into a small buffer), the T columns the registers.
 #[inline(always)]
@@ -203,11 +273,7 @@ fn gemm_narrow<const T: usize>(
     let mut at = vec![0.0f64; kdim * L];
     let mut r = 0;
     while r + L <= rows {
-        for i in 0..L {
-            for k in 0..kdim {
-                at[k * L + i] = a[(r + i) * kdim + k];
-            }
-        }
+        transpose_rows(&a[r * kdim..(r + L) * kdim], kdim, &mut at);
         let mut acc = [[0.0f64; L]; T];
         for (j, lanes) in acc.iter_mut().enumerate() {
             for (i, x) in lanes.iter_mut().enumerate() {
@@ -371,6 +437,19 @@ fn tn_narrow<const T: usize>(
     }
 }
 
+dispatched! {
+    /// x = tanh(x) for every element (`math::tanh_lanes`: `tanh_fast`'s bits), in
+    /// vector lanes.
+    pub fn tanh_in_place / tanh_in_place_with(xs: &mut [f64]) => tanh_in_place_portable
+}
+
+#[inline(always)]
+fn tanh_in_place_portable(xs: &mut [f64]) {
+    for x in xs.iter_mut() {
+        *x = crate::math::tanh_lanes(*x);
+    }
+}
+
 /// The transpose of a rows x cols row-major matrix.
 pub fn transpose(m: &[f64], rows: usize, cols: usize) -> Vec<f64> {
     let mut t = vec![0.0; rows * cols];
@@ -450,6 +529,21 @@ mod tests {
             }
         }
         assert!(checked >= ROWS.len() * DIMS.len() * DIMS.len());
+    }
+
+    #[test]
+    fn tanh_gives_tanh_fasts_bits_on_every_path() {
+        let xs: Vec<f64> = random(4099, 5).iter().map(|x| x * 25.0).collect();
+        let plain: Vec<u64> = xs
+            .iter()
+            .map(|&x| crate::math::tanh_fast(x).to_bits())
+            .collect();
+        for level in available_levels() {
+            let mut ys = xs.clone();
+            tanh_in_place_with(level, &mut ys);
+            let bits: Vec<u64> = ys.iter().map(|y| y.to_bits()).collect();
+            assert_eq!(bits, plain, "{level:?}");
+        }
     }
 
     #[test]

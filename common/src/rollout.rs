@@ -57,7 +57,8 @@ pub fn training_episode_seed(run_seed: u64, iteration: u64, episode: u64) -> u64
     seed::derive(run_seed, &[stream::EPISODE, iteration, episode])
 }
 
-/// Simulates one episode of `domain` under `network` with `params`.
+/// Simulates one episode of `domain` under `network` with `params` (prepared for
+/// acting once, here, not at every step).
 pub fn rollout(
     domain: &mut dyn Domain,
     network: &dyn PolicyNetwork,
@@ -65,14 +66,15 @@ pub fn rollout(
     controller: &Controller,
     seed: u64,
 ) -> Result<Trajectory> {
+    let acting = network.acting_parameters(params);
     let mut recorder = Recorder {
         network,
-        params,
+        acting: &acting,
         controller,
         dist: network.distribution(),
         choice_rng: seed::rng(seed::derive(seed, &[stream::POLICY, 0])),
         basis_rng: seed::rng(seed::derive(seed, &[stream::POLICY, 1])),
-        memory: network.initial_memory(params),
+        memory: network.initial_memory(&acting),
         basis_memory: match controller {
             Controller::Meta { basis } => basis.iter().map(|p| p.initial_memory()).collect(),
             Controller::Direct => Vec::new(),
@@ -92,7 +94,7 @@ pub fn rollout(
 /// The network acting (directly or through a basis policy), recording the trajectory.
 struct Recorder<'a> {
     network: &'a dyn PolicyNetwork,
-    params: &'a [f64],
+    acting: &'a [f64],
     controller: &'a Controller<'a>,
     dist: Distribution,
     choice_rng: SimRng,
@@ -107,7 +109,7 @@ impl Actor for Recorder<'_> {
         let obs = domain.observation();
         let s = domain.state();
         self.traj.positions.push([s[0], s[1]]);
-        let dist_params = self.network.step(self.params, &mut self.memory, obs);
+        let dist_params = self.network.step(self.acting, &mut self.memory, obs);
         let action = match (self.dist, self.controller) {
             (Distribution::Categorical { .. }, Controller::Meta { basis }) => {
                 let j = self

@@ -31,8 +31,9 @@ fn an_observing_gru_takes_the_executed_action_as_its_previous_action() {
 
     // The same network, acting and choosing action 3 itself.
     let network = architecture.build();
-    let mut acted = network.initial_memory(&params);
-    network.step(&params, &mut acted, &obs);
+    let acting = network.acting_parameters(&params);
+    let mut acted = network.initial_memory(&acting);
+    network.step(&acting, &mut acted, &obs);
     network.record_action(&mut acted, 3);
     assert_eq!(observed, acted);
 

@@ -347,16 +347,29 @@ impl PolicyNetwork for CategoricalGru {
         m
     }
 
-    fn step(&self, params: &[f64], memory: &mut Vec<f64>, obs: &[f64]) -> Vec<f64> {
+    /// W_x, W_h and W_o transposed in place; the biases and h0 where they were.
+    fn acting_parameters(&self, params: &[f64]) -> Vec<f64> {
         let p = self.blocks(params);
         let (n, k, i) = (self.hidden, self.choices, self.input_size());
+        let mut acting = Vec::with_capacity(params.len());
+        acting.extend(transpose(p.wx, 3 * n, i));
+        acting.extend_from_slice(p.b);
+        acting.extend(transpose(p.wh, 3 * n, n));
+        acting.extend_from_slice(p.h0);
+        acting.extend(transpose(p.wo, k, n));
+        acting.extend_from_slice(p.bo);
+        acting
+    }
+
+    fn step(&self, acting: &[f64], memory: &mut Vec<f64>, obs: &[f64]) -> Vec<f64> {
+        // The blocks of the acting parameters: wx, wh and wo hold the transposes.
+        let p = self.blocks(acting);
+        let (n, k) = (self.hidden, self.choices);
         let mut x = obs.to_vec();
         x.extend_from_slice(&memory[n..]);
-        let wxt = transpose(p.wx, 3 * n, i);
-        let wht = transpose(p.wh, 3 * n, n);
-        let [hn, ..] = self.cell(&p, &wxt, &wht, &x, &memory[..n]);
+        let [hn, ..] = self.cell(&p, p.wx, p.wh, &x, &memory[..n]);
         let mut out = p.bo.to_vec();
-        axpy_rows(&mut out, &hn, &transpose(p.wo, k, n), k);
+        axpy_rows(&mut out, &hn, p.wo, k);
         memory[..n].copy_from_slice(&hn);
         out
     }

@@ -77,7 +77,11 @@ impl PolicyNetwork for CategoricalMlp {
         self.net.initial_parameters(seed)
     }
 
-    fn step(&self, params: &[f64], _memory: &mut Vec<f64>, obs: &[f64]) -> Vec<f64> {
-        self.net.forward_one(params, obs)
+    fn acting_parameters(&self, params: &[f64]) -> Vec<f64> {
+        self.net.acting_parameters(params)
+    }
+
+    fn step(&self, acting: &[f64], _memory: &mut Vec<f64>, obs: &[f64]) -> Vec<f64> {
+        self.net.forward_one(acting, obs)
     }
 }

@@ -6,7 +6,7 @@
 //! The products run on [`super::kernels`], which never reassociate a sum: results
 //! do not depend on the CPU.
 
-use super::kernels::{gemm_acc, gemm_tn_acc, tanh_in_place, transpose};
+use super::kernels::{axpy_rows, gemm_acc, gemm_tn_acc, tanh_in_place, transpose};
 use crate::seed::{self, stream};
 
 /// Shapes and parameter offsets of a dense network.
@@ -74,9 +74,33 @@ impl Dense {
         acts
     }
 
-    /// One row's output (the single-step act of a policy).
-    pub fn forward_one(&self, params: &[f64], input: &[f64]) -> Vec<f64> {
-        self.forward(params, input, 1).pop().unwrap()
+    /// `params` with every layer's W (out x in) stored transposed (in x out): what
+    /// [`forward_one`](Self::forward_one) reads.
+    pub fn acting_parameters(&self, params: &[f64]) -> Vec<f64> {
+        let mut acting = params.to_vec();
+        for l in 0..self.sizes.len() - 1 {
+            let (i, o) = (self.sizes[l], self.sizes[l + 1]);
+            let (w, _) = self.layer(params, l);
+            acting[self.offsets[l]..self.offsets[l] + i * o].copy_from_slice(&transpose(w, o, i));
+        }
+        acting
+    }
+
+    /// One row's output (the single-step act of a policy), from acting parameters:
+    /// the bits of `forward` on that row.
+    pub fn forward_one(&self, acting: &[f64], input: &[f64]) -> Vec<f64> {
+        let mut x = input.to_vec();
+        for l in 0..self.sizes.len() - 1 {
+            let o = self.sizes[l + 1];
+            let (wt, b) = self.layer(acting, l);
+            let mut z = b.to_vec();
+            axpy_rows(&mut z, &x, wt, o);
+            if l + 2 < self.sizes.len() {
+                tanh_in_place(&mut z);
+            }
+            x = z;
+        }
+        x
     }
 
     /// d(output) along the parameter direction `dp` (and, if given, the input

@@ -109,9 +109,16 @@ impl PolicyNetwork for GaussianMlp {
         p
     }
 
-    fn step(&self, params: &[f64], _memory: &mut Vec<f64>, obs: &[f64]) -> Vec<f64> {
+    fn acting_parameters(&self, params: &[f64]) -> Vec<f64> {
         let (net_params, log_std) = self.split(params);
-        let mut out = self.net.forward_one(net_params, obs);
+        let mut acting = self.net.acting_parameters(net_params);
+        acting.extend_from_slice(log_std);
+        acting
+    }
+
+    fn step(&self, acting: &[f64], _memory: &mut Vec<f64>, obs: &[f64]) -> Vec<f64> {
+        let (net_acting, log_std) = self.split(acting);
+        let mut out = self.net.forward_one(net_acting, obs);
         out.extend_from_slice(log_std);
         out
     }

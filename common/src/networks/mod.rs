@@ -96,12 +96,18 @@ pub trait PolicyNetwork: Send + Sync {
         false
     }
 
-    /// The per-episode state of a single-step rollout (empty for feed-forward nets).
-    fn initial_memory(&self, _params: &[f64]) -> Vec<f64> {
+    /// The parameters in the form [`step`](Self::step) reads them (the weight
+    /// matrices transposed, so no step transposes them again): made once per episode
+    /// or policy, not per step. Same length as `params`.
+    fn acting_parameters(&self, params: &[f64]) -> Vec<f64>;
+    /// The per-episode state of a single-step rollout (empty for feed-forward nets),
+    /// from the acting parameters.
+    fn initial_memory(&self, _acting: &[f64]) -> Vec<f64> {
         Vec::new()
     }
-    /// One step of a rollout: the distribution parameters at `obs`, updating `memory`.
-    fn step(&self, params: &[f64], memory: &mut Vec<f64>, obs: &[f64]) -> Vec<f64>;
+    /// One step of a rollout: the distribution parameters at `obs`, updating
+    /// `memory`, from the acting parameters (the same bits as `forward` on the step).
+    fn step(&self, acting: &[f64], memory: &mut Vec<f64>, obs: &[f64]) -> Vec<f64>;
     /// Tells a recurrent network which discrete action was taken (its next input).
     fn record_action(&self, _memory: &mut [f64], _action: usize) {}
 }

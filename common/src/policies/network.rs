@@ -136,7 +136,8 @@ pub struct NetworkParameters {
 /// A trained network acting as a policy: samples from its distribution.
 pub struct NetworkPolicy {
     network: Box<dyn PolicyNetwork>,
-    params: Vec<f64>,
+    /// The parameters in the network's acting form (made once, at load).
+    acting: Vec<f64>,
     obs_dim: usize,
     action_space: ActionSpace,
     recurrent: bool,
@@ -171,8 +172,8 @@ impl NetworkPolicy {
         };
         let recurrent = matches!(p.architecture, Architecture::CategoricalGru { .. });
         Ok(NetworkPolicy {
+            acting: network.acting_parameters(&p.parameters),
             network,
-            params: p.parameters.clone(),
             obs_dim: p.architecture.obs_dim(),
             action_space,
             recurrent,
@@ -194,11 +195,11 @@ impl Policy for NetworkPolicy {
     }
 
     fn initial_memory(&self) -> Memory {
-        self.network.initial_memory(&self.params)
+        self.network.initial_memory(&self.acting)
     }
 
     fn act(&self, obs: &[f64], memory: &mut Memory, rng: &mut SimRng) -> Action {
-        let d = self.network.step(&self.params, memory, obs);
+        let d = self.network.step(&self.acting, memory, obs);
         match self.network.distribution() {
             dist @ Distribution::Categorical { .. } => {
                 let a = dist.sample_discrete(&d, rng);
@@ -215,7 +216,7 @@ impl Policy for NetworkPolicy {
     /// action that was executed as its previous action (its GRU input).
     fn observe(&self, obs: &[f64], taken: &Action, memory: &mut Memory) {
         if self.recurrent {
-            self.network.step(&self.params, memory, obs);
+            self.network.step(&self.acting, memory, obs);
             if let Action::Discrete(a) = taken {
                 self.network.record_action(memory, *a);
             }

@@ -31,6 +31,8 @@ fn batch() -> (EpisodeBatch, Vec<f64>) {
 }
 
 fn bench(c: &mut Criterion, name: &str, net: &dyn PolicyNetwork) {
+    // As the learner binary does at start (large buffers stay on the heap).
+    metapolicy_common::allocator::keep_large_blocks_on_heap();
     let (b, adv) = batch();
     let params = net.initial_parameters(3);
     let cfg = TrpoConfig::default();

@@ -118,60 +118,19 @@ fn axpy_rows_portable(out: &mut [f64], coeffs: &[f64], m: &[f64], width: usize) 
     }
 }
 
-/// out[r, :] += sum_k a[r, k] * m[k, :] for every row r of a (rows x kdim) and out
-/// (rows x width), summing over k in order.
-#[inline]
-pub fn gemm_acc(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
-    gemm_acc_with(level(), out, a, kdim, m, width)
+dispatched! {
+    /// out[r, :] += sum_k a[r, k] * m[k, :] for every row r of a (rows x kdim) and out
+    /// (rows x width), summing over k in order.
+    pub fn gemm_acc / gemm_acc_with(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) => gemm_acc_portable
 }
 
-/// As [`gemm_acc`], at `level`. AVX-512 takes 8 rows per block (8 registers of
-/// independent sums, enough to hide the adds' latency); the others 4 (8 AVX2
-/// registers). Which outputs share a block never changes an output's sum.
-pub fn gemm_acc_with(
-    level: Level,
-    out: &mut [f64],
-    a: &[f64],
-    kdim: usize,
-    m: &[f64],
-    width: usize,
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
-            gemm_acc_portable::<4>(out, a, kdim, m, width)
-        }
-        #[target_feature(enable = "avx512f")]
-        unsafe fn avx512(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
-            gemm_acc_portable::<8>(out, a, kdim, m, width)
-        }
-        match level {
-            Level::Avx512 if std::arch::is_x86_feature_detected!("avx512f") => {
-                // SAFETY: the CPU supports AVX-512F, checked just above.
-                unsafe { avx512(out, a, kdim, m, width) };
-                return;
-            }
-            Level::Avx2 if std::arch::is_x86_feature_detected!("avx2") => {
-                // SAFETY: the CPU supports AVX2, checked just above.
-                unsafe { avx2(out, a, kdim, m, width) };
-                return;
-            }
-            _ => {}
-        }
-    }
-    let _ = level;
-    gemm_acc_portable::<4>(out, a, kdim, m, width)
-}
+/// Rows per block of `gemm_acc`: 4 x 8 sums in registers. (8 rows under AVX-512 was
+/// measured slower on the update's 128-row shards: 14 against 28 GFLOP/s.)
+const ROWS_PER_BLOCK: usize = 4;
 
 #[inline(always)]
-fn gemm_acc_portable<const R: usize>(
-    out: &mut [f64],
-    a: &[f64],
-    kdim: usize,
-    m: &[f64],
-    width: usize,
-) {
+fn gemm_acc_portable(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: usize) {
+    const R: usize = ROWS_PER_BLOCK;
     if width == 0 {
         return;
     }

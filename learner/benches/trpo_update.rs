@@ -1,5 +1,6 @@
 //! One TRPO update (10 CG iterations, line search) of the meta-policy networks on a
-//! batch of 4000 steps: the categorical MLP (2 x 32 tanh) and the categorical GRU (32).
+//! batch of 4000 steps: the categorical MLP (2 x 32 tanh) and the categorical GRU (32);
+//! and of the MLP on a Car-SD-run-like batch of 1,000 steps in two episodes.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use metapolicy_common::networks::categorical_gru::CategoricalGru;
@@ -9,10 +10,10 @@ use metapolicy_common::seed;
 use metapolicy_learner::trpo::{self, TrpoConfig};
 use metapolicy_learner::update_pool::UpdatePool;
 
-/// 4000 steps in 40 episodes of Car-SD-like observations and 2 choices.
-fn batch() -> (EpisodeBatch, Vec<f64>) {
+/// `episodes` x `length` steps of Car-SD-like observations and 2 choices.
+fn batch(episodes: usize, length: usize) -> (EpisodeBatch, Vec<f64>) {
     let mut rng = seed::rng(1);
-    let steps = 4000;
+    let steps = episodes * length;
     let b = EpisodeBatch {
         obs_dim: 4,
         observations: (0..steps * 4)
@@ -22,7 +23,7 @@ fn batch() -> (EpisodeBatch, Vec<f64>) {
             .map(|_| usize::from(seed::uniform(&mut rng, 0.0, 1.0) < 0.5))
             .collect(),
         continuous_actions: Vec::new(),
-        episode_starts: (0..40).map(|e| e * 100).collect(),
+        episode_starts: (0..episodes).map(|e| e * length).collect(),
     };
     let adv = (0..steps)
         .map(|_| seed::standard_normal(&mut rng))
@@ -30,10 +31,14 @@ fn batch() -> (EpisodeBatch, Vec<f64>) {
     (b, adv)
 }
 
-fn bench(c: &mut Criterion, name: &str, net: &dyn PolicyNetwork) {
+fn bench(
+    c: &mut Criterion,
+    name: &str,
+    net: &dyn PolicyNetwork,
+    (b, adv): (EpisodeBatch, Vec<f64>),
+) {
     // As the learner binary does at start (large buffers stay on the heap).
     metapolicy_common::allocator::keep_large_blocks_on_heap();
-    let (b, adv) = batch();
     let params = net.initial_parameters(3);
     let cfg = TrpoConfig::default();
     let mut group = c.benchmark_group("trpo_update");
@@ -55,6 +60,13 @@ fn mlp(c: &mut Criterion) {
         c,
         "categorical_mlp_batch_4000",
         &CategoricalMlp::new(4, &[32, 32], 2),
+        batch(40, 100),
+    );
+    bench(
+        c,
+        "categorical_mlp_batch_1000",
+        &CategoricalMlp::new(4, &[32, 32], 2),
+        batch(2, 500),
     );
 }
 
@@ -63,6 +75,7 @@ fn gru(c: &mut Criterion) {
         c,
         "categorical_gru_batch_4000",
         &CategoricalGru::new(4, 32, 2),
+        batch(40, 100),
     );
 }
 

@@ -4,7 +4,9 @@
 //! computes from them is the same for any number of threads.
 //!
 //! The threads live as long as the pool (one per run), and sleep between maps; a map
-//! borrows its closure only until every thread has finished with it.
+//! borrows its closure only until every thread that took it has finished with it. A
+//! helper that has not woken by the time the caller has done all the items is not
+//! waited for (the map is withdrawn), so a descheduled helper never holds a map up.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -27,14 +29,15 @@ struct Shared {
 
 struct State {
     generation: u64,
+    /// The current map, until the caller withdraws it.
     job: Option<Job>,
-    /// Helpers still running the current map.
-    busy: usize,
+    /// Helpers inside the current map's work loop.
+    running: usize,
     closing: bool,
 }
 
-/// A map's work loop with its lifetime erased: sound because `map` does not return
-/// before every helper has finished calling it (`busy == 0`).
+/// A map's work loop with its lifetime erased: sound because `map` withdraws it and
+/// then waits until no helper runs it (`running == 0`) before returning.
 #[derive(Clone, Copy)]
 struct Job(*const (dyn Fn() + Sync));
 
@@ -52,7 +55,7 @@ impl UpdatePool {
             state: Mutex::new(State {
                 generation: 0,
                 job: None,
-                busy: 0,
+                running: 0,
                 closing: false,
             }),
             posted: Condvar::new(),
@@ -101,19 +104,19 @@ impl UpdatePool {
                 let mut s = lock(&self.shared.state);
                 s.job = Some(Job(job));
                 s.generation += 1;
-                s.busy = self.helpers.len();
             }
             self.shared.posted.notify_all();
             work();
             let mut s = lock(&self.shared.state);
-            while s.busy > 0 {
+            // No helper takes it from now on; those that did are waited for.
+            s.job = None;
+            while s.running > 0 {
                 s = self
                     .shared
                     .finished
                     .wait(s)
                     .unwrap_or_else(|e| e.into_inner());
             }
-            s.job = None;
         }
         assert!(
             !panicked.load(Ordering::Relaxed),
@@ -142,13 +145,16 @@ fn helper(shared: &Shared) {
                 return;
             }
             seen = s.generation;
-            s.job.expect("a posted map has a job")
+            // Withdrawn already: the caller did every item.
+            let Some(job) = s.job else { continue };
+            s.running += 1;
+            job
         };
-        // SAFETY: `map` keeps the closure alive until `busy` reaches 0 below.
+        // SAFETY: `map` keeps the closure alive until `running` is back to 0.
         unsafe { (*job.0)() };
         let mut s = lock(&shared.state);
-        s.busy -= 1;
-        if s.busy == 0 {
+        s.running -= 1;
+        if s.running == 0 {
             shared.finished.notify_all();
         }
     }

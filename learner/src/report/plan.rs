@@ -1,8 +1,9 @@
 //! Which runs a report needs and how they are carried out: every (experiment, seed)
 //! of the suite becomes an [`Experiment`] in memory with its own run directory; runs
 //! an earlier report finished with the same config are reused; the rest run
-//! `--jobs` at once (each TRPO update is single-threaded), their basis policies made
-//! first, one experiment at a time.
+//! `--jobs` at once (each with the cores shared out for its TRPO updates, unless its
+//! config sets `train.update_threads`), their basis policies made first, one
+//! experiment at a time.
 
 use std::collections::HashSet;
 use std::path::Path;
@@ -65,11 +66,13 @@ pub fn plan(suite: &Suite, suite_path: &Path, quick: bool, out: &Path) -> Result
                     .map_err(|err| Error::io(format!("resolving {}", run_dir.display()), err))?,
             );
             let resolved = cfg.to_toml();
-            // A run that served remote workers recorded the address; that does not
-            // change its results, so it is not part of the comparison.
+            // A run that served remote workers recorded the address, and every run
+            // its update threads; neither changes its results, so they are not part
+            // of the comparison.
             let reusable =
                 ExperimentConfig::load(&run_dir.join("config.toml")).is_ok_and(|mut done| {
                     done.service.listen = cfg.service.listen.clone();
+                    done.train.update_threads = cfg.train.update_threads;
                     done.to_toml() == resolved
                 }) && SummaryFile::in_dir(&run_dir).exists();
             plan.push(PlannedRun {
@@ -113,8 +116,13 @@ pub fn execute(
     }
     let next = AtomicUsize::new(0);
     let failure: Mutex<Option<Error>> = Mutex::new(None);
+    let slots = jobs.min(pending.len().max(1));
+    // The cores shared out between the runs at once, so their updates do not
+    // oversubscribe them (the results do not depend on it).
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+    let update_threads = (cores / slots).max(1);
     std::thread::scope(|s| {
-        for slot in 0..jobs.min(pending.len().max(1)) {
+        for slot in 0..slots {
             let (next, failure, pending, basis) = (&next, &failure, &pending, &basis);
             let listen = if slot == 0 { listen } else { None };
             s.spawn(move || {
@@ -125,7 +133,7 @@ pub fn execute(
                         break;
                     }
                     info!(experiment = %r.name, seed = r.seed, "running");
-                    let outcome = run_one(r, &basis[&r.experiment], listen, stop);
+                    let outcome = run_one(r, &basis[&r.experiment], listen, update_threads, stop);
                     if let Err(e) = outcome {
                         // The first failure is the report's error; the others stop.
                         let mut first = failure.lock().unwrap_or_else(|p| p.into_inner());
@@ -154,10 +162,16 @@ fn run_one(
     r: &PlannedRun,
     basis: &crate::run::BasisPolicies,
     listen: Option<&str>,
+    update_threads: usize,
     stop: &Stop,
 ) -> Result<()> {
     let what = || format!("experiment {} seed {}", r.name, r.seed);
-    let experiment = r.run.clone().listening_on(listen.map(String::from))?;
+    let mut experiment = r.run.clone().listening_on(listen.map(String::from))?;
+    experiment
+        .config
+        .train
+        .update_threads
+        .get_or_insert(update_threads);
     let options = RunOptions {
         resume: Resume::No,
         stop: stop.clone(),

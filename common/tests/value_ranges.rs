@@ -131,3 +131,13 @@ fn values_too_large_for_the_learners_statistics_are_refused_when_built() {
     // Within the limits, a large but finite scale is fine.
     assert!(car_sd("goal_reward = 1e6").domain.build().is_ok());
 }
+
+#[test]
+fn a_wall_that_stops_the_car_is_inside_the_ranges_even_when_0_is_not_a_speed() {
+    // RLPy's room: a wall contact does not end the episode, it sets the speed to 0.
+    let text = "seed = 1\n[domain]\nkind = \"rccar\"\nstart = [0.0, 0.0, 0.2, 0.0]\nhorizon = 500\n[domain.car]\nvmin = 0.1\nvmax = 0.3\n";
+    let cfg = ExperimentConfig::from_toml(text, Path::new("/tmp/x.toml")).unwrap();
+    let mut domain = cfg.domain.build().unwrap();
+    assert!(domain.value_ranges().observation_low[2] <= 0.0);
+    run_episodes(&mut *domain, "rccar with vmin > 0");
+}

@@ -61,16 +61,21 @@ impl UpdatePool {
             posted: Condvar::new(),
             finished: Condvar::new(),
         });
-        let helpers = (1..threads.max(1))
-            .map(|i| {
-                let shared = shared.clone();
-                std::thread::Builder::new()
-                    .name(format!("update-{i}"))
-                    .spawn(move || helper(&shared))
-                    .expect("spawning an update thread")
-            })
-            .collect();
-        UpdatePool { shared, helpers }
+        // Built up in place, so that a failed spawn drops (closes and joins) the
+        // helpers already started.
+        let mut pool = UpdatePool {
+            shared,
+            helpers: Vec::new(),
+        };
+        for i in 1..threads.max(1) {
+            let shared = pool.shared.clone();
+            let helper = std::thread::Builder::new()
+                .name(format!("update-{i}"))
+                .spawn(move || helper(&shared))
+                .expect("spawning an update thread");
+            pool.helpers.push(helper);
+        }
+        pool
     }
 
     pub fn threads(&self) -> usize {
@@ -90,7 +95,12 @@ impl UpdatePool {
                 }
                 match catch_unwind(AssertUnwindSafe(|| f(i))) {
                     Ok(v) => *slots[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(v),
-                    Err(_) => panicked.store(true, Ordering::Relaxed),
+                    Err(payload) => {
+                        // Not dropped here: a payload whose drop panics would escape
+                        // the loop, and the loop must not unwind (see `Job`).
+                        std::mem::forget(payload);
+                        panicked.store(true, Ordering::Relaxed);
+                    }
                 }
             }
         };

@@ -235,17 +235,18 @@ impl Domain for CarRoom {
         let r = &self.spec.model.room;
         let c = &self.spec.model.constants;
         let (s, [jx, jy, _]) = (self.spec.start, self.spec.jitter);
-        // A step clamps to the room, but a (jittered) start need not lie in it.
+        // A step clamps to the room, but a (jittered) start need not lie in it; a
+        // wall contact sets the speed to 0 even when 0 is outside [vmin, vmax].
         let observation_low = vec![
             r.xmin.min(s[0] - jx),
             r.ymin.min(s[1] - jy),
-            c.vmin.min(s[2]),
+            c.vmin.min(s[2]).min(0.0),
             -PI,
         ];
         let observation_high = vec![
             r.xmax.max(s[0] + jx),
             r.ymax.max(s[1] + jy),
-            c.vmax.max(s[2]),
+            c.vmax.max(s[2]).max(0.0),
             PI,
         ];
         // Shaping is paid on the state after a step, so inside the room.

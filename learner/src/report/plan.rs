@@ -120,7 +120,7 @@ pub fn execute(
     // The cores shared out between the runs at once, so their updates do not
     // oversubscribe them (the results do not depend on it).
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
-    let update_threads = (cores / slots).max(1);
+    let update_threads = (cores / slots).clamp(1, 256);
     std::thread::scope(|s| {
         for slot in 0..slots {
             let (next, failure, pending, basis) = (&next, &failure, &pending, &basis);

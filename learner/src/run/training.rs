@@ -98,7 +98,8 @@ pub fn train(
             );
             break;
         };
-        totals.rollout_seconds += itr_start.elapsed().as_secs_f64();
+        // Counted once the iteration completes: a stopped one is redone on resume.
+        let rollout_seconds = itr_start.elapsed().as_secs_f64();
 
         // 2.-3. Advantages, baseline refit, one TRPO step.
         let update_start = Instant::now();
@@ -126,6 +127,7 @@ pub fn train(
             );
             break;
         };
+        totals.rollout_seconds += rollout_seconds;
         totals.update_seconds += update_start.elapsed().as_secs_f64();
 
         // 4. Log.

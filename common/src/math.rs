@@ -42,26 +42,49 @@ pub fn atan2(y: f64, x: f64) -> f64 {
     libm::atan2(y, x)
 }
 
+// exp(x) = 2^m * 2^(j/64) * exp(r), with x = (64 m + j) ln2/64 + r, |r| <= ln2/128.
+const EXP_INV_STEP: f64 = 64.0 / std::f64::consts::LN_2;
+// ln2/64 split in two; EXP_STEP_HI ends in 32 zero bits so k * EXP_STEP_HI is exact.
+const EXP_STEP_HI: f64 = 0.010_830_417_275_428_772;
+const EXP_STEP_LO: f64 = 7.420_820_373_486_988e-9;
+const EXP_ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
+
+/// The degree-5 polynomial for exp(r) and the table entry: 2^(j/64) exp(r).
+#[inline(always)]
+fn exp_mantissa(x: f64, kf: f64, j: usize) -> f64 {
+    let r = (x - kf * EXP_STEP_HI) - kf * EXP_STEP_LO;
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0)))));
+    EXP2[j] * p
+}
+
 /// exp(x) for |x| <= 700, within a few ulps of `exp`, inlined and branch-free: the
 /// RBF features call it for every active kernel, where `libm::exp`'s call and special
 /// cases cost more than the rest of the feature computation. Pure arithmetic, so it
-/// gives the same bits everywhere. Uses exp(x) = 2^m * 2^(j/64) * exp(r), with
-/// x = (64 m + j) ln2/64 + r, |r| <= ln2/128, and a degree-5 polynomial for exp(r).
+/// gives the same bits everywhere.
 #[inline]
 pub fn exp_fast(x: f64) -> f64 {
-    const INV_STEP: f64 = 64.0 / std::f64::consts::LN_2;
-    // ln2/64 split in two; STEP_HI ends in 32 zero bits so k * STEP_HI is exact.
-    const STEP_HI: f64 = 0.010_830_417_275_428_772;
-    const STEP_LO: f64 = 7.420_820_373_486_988e-9;
-    const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
-    let kf = (x * INV_STEP + ROUND) - ROUND;
+    let kf = (x * EXP_INV_STEP + EXP_ROUND) - EXP_ROUND;
     let k = kf as i64;
-    let r = (x - kf * STEP_HI) - kf * STEP_LO;
-    let j = (k & 63) as usize;
     let m = k >> 6;
-    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0)))));
     let scale = f64::from_bits(((m + 1023) as u64) << 52);
-    EXP2[j] * p * scale
+    exp_mantissa(x, kf, (k & 63) as usize) * scale
+}
+
+/// `exp_fast` in a form a loop over a slice vectorises, for x >= -709: the integer k
+/// from the rounding constant's bits instead of a float-to-int conversion, and 2^m by
+/// a logical shift (k + 1023 * 64 > 0 there). The same operations on the same
+/// values, so the same bits as `exp_fast` (a test checks, through `tanh_lanes`).
+#[inline(always)]
+fn exp_lanes(x: f64) -> f64 {
+    let y = x * EXP_INV_STEP + EXP_ROUND;
+    let kf = y - EXP_ROUND;
+    let bits = y.to_bits();
+    // k = bits - EXP_ROUND's bits; its low 6 bits are zero, so k & 63 = bits & 63.
+    let biased = bits
+        .wrapping_sub(EXP_ROUND.to_bits())
+        .wrapping_add(1023 * 64);
+    let scale = f64::from_bits((biased >> 6) << 52);
+    exp_mantissa(x, kf, (bits & 63) as usize) * scale
 }
 
 include!("exp2_table.rs");
@@ -76,29 +99,12 @@ pub fn tanh_fast(x: f64) -> f64 {
     ((1.0 - t) / (1.0 + t)).copysign(x)
 }
 
-/// `tanh_fast` with every step in a form a loop over a slice vectorises: the
-/// exponent's integer from the rounding constant's bits instead of a float-to-int
-/// conversion, and 2^m from a logical shift (`-2|x| >= -80`, so k + 1023 * 64 > 0).
-/// The same operations on the same values: the same bits as `tanh_fast` (a test
-/// checks).
+/// `tanh_fast` in a form a loop over a slice vectorises (`exp_lanes`, as -2|x| >=
+/// -80): the same bits as `tanh_fast` (a test checks).
 #[inline(always)]
 pub fn tanh_lanes(x: f64) -> f64 {
-    const INV_STEP: f64 = 64.0 / std::f64::consts::LN_2;
-    const STEP_HI: f64 = 0.010_830_417_275_428_772;
-    const STEP_LO: f64 = 7.420_820_373_486_988e-9;
-    const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
     let a = x.abs().min(40.0);
-    let e = -2.0 * a;
-    let y = e * INV_STEP + ROUND;
-    let kf = y - ROUND;
-    let bits = y.to_bits();
-    // k = bits - ROUND's bits; ROUND's low 6 bits are zero, so k & 63 = bits & 63.
-    let j = (bits & 63) as usize;
-    let biased = bits.wrapping_sub(ROUND.to_bits()).wrapping_add(1023 * 64);
-    let scale = f64::from_bits((biased >> 6) << 52);
-    let r = (e - kf * STEP_HI) - kf * STEP_LO;
-    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0)))));
-    let t = EXP2[j] * p * scale;
+    let t = exp_lanes(-2.0 * a);
     ((1.0 - t) / (1.0 + t)).copysign(x)
 }
 

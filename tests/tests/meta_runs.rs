@@ -14,6 +14,12 @@ fn summary(run_dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(run_dir.join("summary.json")).unwrap()).unwrap()
 }
 
+/// The two runs' progress.csv (less the time columns) and final parameters are equal.
+fn assert_same_results(run: &std::path::Path, reference: &std::path::Path) {
+    assert_eq!(progress_without_time(run), progress_without_time(reference));
+    assert_eq!(final_parameters(run), final_parameters(reference));
+}
+
 /// summary.json without its timings.
 fn summary_without_time(run_dir: &std::path::Path) -> serde_json::Value {
     let mut s = summary(run_dir);
@@ -123,11 +129,7 @@ fn a_run_killed_and_resumed_matches_the_uninterrupted_run() {
         "the run finished before it was killed ({written} rows)"
     );
     run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
-    assert_eq!(
-        progress_without_time(&broken),
-        progress_without_time(&whole)
-    );
-    assert_eq!(final_parameters(&broken), final_parameters(&whole));
+    assert_same_results(&broken, &whole);
     // The summary counts every iteration, not only the resumed process's.
     assert_eq!(summary_without_time(&broken), summary_without_time(&whole));
 }
@@ -156,11 +158,7 @@ fn sigterm_checkpoints_and_exits_zero_and_the_run_resumes() {
     );
     assert!(rows(&stopped) < 40);
     run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
-    assert_eq!(
-        progress_without_time(&stopped),
-        progress_without_time(&whole)
-    );
-    assert_eq!(final_parameters(&stopped), final_parameters(&whole));
+    assert_same_results(&stopped, &whole);
     assert_eq!(summary_without_time(&stopped), summary_without_time(&whole));
 }
 
@@ -427,7 +425,8 @@ fn sigterm_mid_iteration_is_honoured_at_once() {
 /// SIGTERM during a TRPO update (issue 12, case 3) is honoured between two
 /// products, not when the update ends: the iteration is dropped (its baseline refit
 /// too), and the resumed run matches an uninterrupted one. The signal follows the
-/// learner's debug line for the update; wide layers make the update last ~0.5 s.
+/// learner's debug line for the update; wide layers make the update last ~0.6 s
+/// (measured 0.60-0.63 s per update against 0.03 s of rollouts).
 #[test]
 fn sigterm_mid_update_is_honoured_at_once_and_the_run_resumes() {
     let dir = tempfile::tempdir().unwrap();
@@ -460,9 +459,5 @@ fn sigterm_mid_update_is_honoured_at_once_and_the_run_resumes() {
     assert_eq!(rows(&stopped), 1);
     eprintln!("stopped mid-update in {took:?}");
     run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
-    assert_eq!(
-        progress_without_time(&stopped),
-        progress_without_time(&whole)
-    );
-    assert_eq!(final_parameters(&stopped), final_parameters(&whole));
+    assert_same_results(&stopped, &whole);
 }

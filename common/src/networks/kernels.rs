@@ -12,7 +12,7 @@
 //! No output falls into a scalar loop because the matrix is narrow: when fewer than
 //! 8 columns are left, 8 rows (or 8 weight-gradient rows) become the vector lanes
 //! instead (4-5 GFLOP/s for a 32 -> 2 layer, bound by transposing the rows, against
-//! ~0.7 with the scalar tail they replace; 25 for 32 x 32).
+//! ~0.7 measured in issue 13 for the scalar tail they replace; 25 for 32 x 32).
 
 use std::sync::OnceLock;
 

@@ -57,13 +57,21 @@ fn exp_mantissa(x: f64, kf: f64, j: usize) -> f64 {
     EXP2[j] * p
 }
 
-/// exp(x) for |x| <= 700, within a few ulps of `exp`, inlined and branch-free: the
-/// RBF features call it for every active kernel, where `libm::exp`'s call and special
-/// cases cost more than the rest of the feature computation. Pure arithmetic, so it
-/// gives the same bits everywhere.
+/// exp(x) within a few ulps of `exp` for |x| <= 708, inlined: the RBF features call
+/// it for every active kernel, where `libm::exp`'s call and special cases cost more
+/// than the rest of the feature computation. Pure arithmetic, so it gives the same
+/// bits everywhere. Where 2^m would leave the normal range it gives 0 below and
+/// infinity above (a softmax's exp(l - max) with a far-behind logit, a log-std that
+/// drifted), never the wrapped exponent's garbage; NaN stays NaN.
 #[inline]
 pub fn exp_fast(x: f64) -> f64 {
     let kf = (x * EXP_INV_STEP + EXP_ROUND) - EXP_ROUND;
+    if kf < -1022.0 * 64.0 {
+        return 0.0;
+    }
+    if kf >= 1024.0 * 64.0 {
+        return f64::INFINITY;
+    }
     let k = kf as i64;
     let m = k >> 6;
     let scale = f64::from_bits(((m + 1023) as u64) << 52);
@@ -165,6 +173,28 @@ mod tests {
         }
         assert!(worst < 1e-15, "worst relative error {worst}");
         assert_eq!(exp_fast(0.0), 1.0);
+    }
+
+    #[test]
+    fn exp_fast_saturates_outside_the_normal_range() {
+        // Before the range checks these gave a wrapped exponent (e.g. exp(-1000) ~ 1e300).
+        for x in [-709.0, -745.0, -1000.0, -1e300, f64::NEG_INFINITY] {
+            assert_eq!(exp_fast(x), 0.0, "x = {x}");
+        }
+        for x in [710.0, 1000.0, 1e300, f64::INFINITY] {
+            assert_eq!(exp_fast(x), f64::INFINITY, "x = {x}");
+        }
+        assert!(exp_fast(f64::NAN).is_nan());
+        // Continuous at both ends of the range it computes.
+        let mut last = 0.0;
+        for i in 0..4000 {
+            let x = -709.0 + i as f64 * 0.001;
+            let y = exp_fast(x);
+            assert!(y >= last && y < 1e-306, "x = {x}: {y}");
+            last = y;
+        }
+        let top = exp_fast(709.7);
+        assert!(top.is_finite() && top > 1e308, "{top}");
     }
 
     #[test]

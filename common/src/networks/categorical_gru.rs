@@ -65,6 +65,72 @@ fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + exp_fast(-x))
 }
 
+/// The gates of one step from a_x and a_h (3H each) and the state h: writes r, u,
+/// c and h' (H each).
+#[inline]
+fn gates(ax: &[f64], ah: &[f64], h: &[f64], [r, u, c, hn]: [&mut [f64]; 4]) {
+    let n = h.len();
+    for j in 0..n {
+        r[j] = sigmoid(ax[j] + ah[j]);
+        u[j] = sigmoid(ax[n + j] + ah[n + j]);
+        c[j] = tanh(ax[2 * n + j] + r[j] * ah[2 * n + j]);
+        hn[j] = (1.0 - u[j]) * h[j] + u[j] * c[j];
+    }
+}
+
+/// `count` copies of `row`, end to end (a bias for every step).
+fn repeat_rows(row: &[f64], count: usize) -> Vec<f64> {
+    let mut out = Vec::with_capacity(count * row.len());
+    for _ in 0..count {
+        out.extend_from_slice(row);
+    }
+    out
+}
+
+/// A batch's episodes advanced together, one step at a time: sorted longest first, so
+/// the episodes still running at step s are the first `running(s)`, and each step's
+/// recurrence is one matrix product over their rows instead of one vector product
+/// per episode. Each row's sum runs over the same terms in the same order as it did
+/// episode by episode, so the bits do not depend on which episodes share a step.
+struct Lockstep {
+    /// (first step, length, index in the batch) of each episode, longest first.
+    episodes: Vec<(usize, usize, usize)>,
+}
+
+impl Lockstep {
+    fn new(batch: &EpisodeBatch) -> Self {
+        let mut episodes: Vec<_> = batch
+            .episodes()
+            .enumerate()
+            .map(|(e, r)| (r.start, r.len(), e))
+            .collect();
+        // Stable: episodes of equal length keep batch order.
+        episodes.sort_by_key(|&(_, len, _)| std::cmp::Reverse(len));
+        Lockstep { episodes }
+    }
+
+    fn count(&self) -> usize {
+        self.episodes.len()
+    }
+
+    fn longest(&self) -> usize {
+        self.episodes.first().map_or(0, |e| e.1)
+    }
+
+    /// How many episodes have a step s.
+    fn running(&self, s: usize) -> usize {
+        self.episodes.partition_point(|&(_, len, _)| len > s)
+    }
+
+    /// (row, batch step) of step s of each running episode.
+    fn rows(&self, s: usize) -> impl Iterator<Item = (usize, usize)> + '_ {
+        self.episodes[..self.running(s)]
+            .iter()
+            .enumerate()
+            .map(move |(row, &(start, _, _))| (row, start + s))
+    }
+}
+
 impl CategoricalGru {
     pub fn new(obs_dim: usize, hidden: usize, choices: usize) -> Self {
         CategoricalGru {
@@ -95,33 +161,22 @@ impl CategoricalGru {
         }
     }
 
-    /// The input of step t: observation, then the one-hot previous choice.
-    fn input(&self, batch: &EpisodeBatch, t: usize, first: bool, x: &mut [f64]) {
-        x[..self.obs_dim].copy_from_slice(batch.observation(t));
-        x[self.obs_dim..].iter_mut().for_each(|v| *v = 0.0);
-        if !first {
-            x[self.obs_dim + batch.discrete_actions[t - 1]] = 1.0;
+    /// The input of every step: observation, then the one-hot previous choice
+    /// (zeros at an episode's first step). Known before the recurrence runs, which is
+    /// what lets the input products be hoisted out of it.
+    fn inputs(&self, batch: &EpisodeBatch) -> Vec<f64> {
+        let (i, d) = (self.input_size(), self.obs_dim);
+        let mut x = vec![0.0; batch.steps() * i];
+        for ep in batch.episodes() {
+            for t in ep.clone() {
+                let row = &mut x[t * i..(t + 1) * i];
+                row[..d].copy_from_slice(batch.observation(t));
+                if t != ep.start {
+                    row[d + batch.discrete_actions[t - 1]] = 1.0;
+                }
+            }
         }
-    }
-
-    /// One GRU step: returns (h', r, u, c, a_h) given input x and state h.
-    fn cell(&self, p: &Blocks, wxt: &[f64], wht: &[f64], x: &[f64], h: &[f64]) -> [Vec<f64>; 5] {
-        let n = self.hidden;
-        let mut ax = p.b.to_vec();
-        axpy_rows(&mut ax, x, wxt, 3 * n);
-        let mut ah = vec![0.0; 3 * n];
-        axpy_rows(&mut ah, h, wht, 3 * n);
-        let mut r = vec![0.0; n];
-        let mut u = vec![0.0; n];
-        let mut c = vec![0.0; n];
-        let mut hn = vec![0.0; n];
-        for j in 0..n {
-            r[j] = sigmoid(ax[j] + ah[j]);
-            u[j] = sigmoid(ax[n + j] + ah[n + j]);
-            c[j] = tanh(ax[2 * n + j] + r[j] * ah[2 * n + j]);
-            hn[j] = (1.0 - u[j]) * h[j] + u[j] * c[j];
-        }
-        [hn, r, u, c, ah]
+        x
     }
 }
 
@@ -144,35 +199,49 @@ impl PolicyNetwork for CategoricalGru {
         let p = self.blocks(params);
         let (n, k, i) = (self.hidden, self.choices, self.input_size());
         let steps = batch.steps();
-        let wxt = transpose(p.wx, 3 * n, i);
+        let x = self.inputs(batch);
+        // a_x = W_x x + b for all steps at once (the input product, hoisted).
+        let mut ax = repeat_rows(p.b, steps);
+        gemm_acc(&mut ax, &x, i, &transpose(p.wx, 3 * n, i), 3 * n);
         let wht = transpose(p.wh, 3 * n, n);
-        let wot = transpose(p.wo, k, n);
-        let widths = [n, n, n, n, 3 * n, n, i];
-        let mut cache: Cache = widths
-            .iter()
-            .map(|w| Vec::with_capacity(steps * w))
-            .collect();
-        let mut logits = Vec::with_capacity(steps * k);
-        let mut x = vec![0.0; i];
-        for ep in batch.episodes() {
-            let mut h = p.h0.to_vec();
-            for t in ep.clone() {
-                self.input(batch, t, t == ep.start, &mut x);
-                let [hn, r, u, c, ah] = self.cell(&p, &wxt, &wht, &x, &h);
-                let mut out = p.bo.to_vec();
-                axpy_rows(&mut out, &hn, &wot, k);
-                logits.extend_from_slice(&out);
-                cache[0].extend_from_slice(&h);
-                cache[1].extend_from_slice(&r);
-                cache[2].extend_from_slice(&u);
-                cache[3].extend_from_slice(&c);
-                cache[4].extend_from_slice(&ah);
-                cache[5].extend_from_slice(&hn);
-                cache[6].extend_from_slice(&x);
-                h = hn;
+        let mut h_prev = vec![0.0; steps * n];
+        let [mut r, mut u, mut c, mut h_all] = [0; 4].map(|_| vec![0.0; steps * n]);
+        let mut ah_all = vec![0.0; steps * 3 * n];
+        // The recurrence, all episodes in lockstep: a_h = W_h h for the running rows.
+        let lock = Lockstep::new(batch);
+        let mut h = repeat_rows(p.h0, lock.count());
+        let mut ah = vec![0.0; lock.count() * 3 * n];
+        for s in 0..lock.longest() {
+            let running = lock.running(s);
+            let ah = &mut ah[..running * 3 * n];
+            ah.fill(0.0);
+            gemm_acc(ah, &h[..running * n], n, &wht, 3 * n);
+            for (row, t) in lock.rows(s) {
+                let (hr, ahr) = (
+                    &mut h[row * n..(row + 1) * n],
+                    &ah[row * 3 * n..(row + 1) * 3 * n],
+                );
+                let at = t * n..(t + 1) * n;
+                gates(
+                    &ax[t * 3 * n..(t + 1) * 3 * n],
+                    ahr,
+                    hr,
+                    [
+                        &mut r[at.clone()],
+                        &mut u[at.clone()],
+                        &mut c[at.clone()],
+                        &mut h_all[at],
+                    ],
+                );
+                h_prev[t * n..(t + 1) * n].copy_from_slice(hr);
+                ah_all[t * 3 * n..(t + 1) * 3 * n].copy_from_slice(ahr);
+                hr.copy_from_slice(&h_all[t * n..(t + 1) * n]);
             }
         }
-        (logits, cache)
+        // logits = W_o h' + b_o for all steps at once.
+        let mut logits = repeat_rows(p.bo, steps);
+        gemm_acc(&mut logits, &h_all, n, &transpose(p.wo, k, n), k);
+        (logits, vec![h_prev, r, u, c, ah_all, h_all, x])
     }
 
     fn jvp(
@@ -189,22 +258,39 @@ impl PolicyNetwork for CategoricalGru {
         let wht = transpose(p.wh, 3 * n, n);
         // The parts that do not depend on the recurrence, for all steps at once:
         // d a_x = dW_x x + db, and the dW_h h part of d a_h.
-        let mut dax = Vec::with_capacity(steps * 3 * n);
-        for _ in 0..steps {
-            dax.extend_from_slice(d.b);
-        }
+        let mut dax = repeat_rows(d.b, steps);
         gemm_acc(&mut dax, &cache[6], i, &transpose(d.wx, 3 * n, i), 3 * n);
-        let mut dah = vec![0.0; steps * 3 * n];
-        gemm_acc(&mut dah, &cache[0], n, &transpose(d.wh, 3 * n, n), 3 * n);
-        // The recurrence: dh_t feeds d a_h of step t + 1 through W_h.
+        let mut dah_all = vec![0.0; steps * 3 * n];
+        gemm_acc(
+            &mut dah_all,
+            &cache[0],
+            n,
+            &transpose(d.wh, 3 * n, n),
+            3 * n,
+        );
+        // The recurrence, in lockstep: dh_t feeds d a_h of step t + 1 through W_h.
+        let lock = Lockstep::new(batch);
+        let mut dh = repeat_rows(d.h0, lock.count());
+        let mut dah = vec![0.0; lock.count() * 3 * n];
         let mut dhn_all = vec![0.0; steps * n];
-        for ep in batch.episodes() {
-            let mut dh = d.h0.to_vec();
-            for t in ep {
+        for s in 0..lock.longest() {
+            let running = lock.running(s);
+            for (row, t) in lock.rows(s) {
+                dah[row * 3 * n..(row + 1) * 3 * n]
+                    .copy_from_slice(&dah_all[t * 3 * n..(t + 1) * 3 * n]);
+            }
+            gemm_acc(
+                &mut dah[..running * 3 * n],
+                &dh[..running * n],
+                n,
+                &wht,
+                3 * n,
+            );
+            for (row, t) in lock.rows(s) {
                 let StepCache { h, r, u, c, ah } = StepCache::at(cache, t, n);
                 let dax = &dax[t * 3 * n..(t + 1) * 3 * n];
-                let dah = &mut dah[t * 3 * n..(t + 1) * 3 * n];
-                axpy_rows(dah, &dh, &wht, 3 * n);
+                let dah = &dah[row * 3 * n..(row + 1) * 3 * n];
+                let dh = &mut dh[row * n..(row + 1) * n];
                 let dhn = &mut dhn_all[t * n..(t + 1) * n];
                 for j in 0..n {
                     let dr = r[j] * (1.0 - r[j]) * (dax[j] + dah[j]);
@@ -217,10 +303,7 @@ impl PolicyNetwork for CategoricalGru {
             }
         }
         // d logits = dW_o h' + db_o + W_o dh', for all steps at once.
-        let mut out = Vec::with_capacity(steps * k);
-        for _ in 0..steps {
-            out.extend_from_slice(d.bo);
-        }
+        let mut out = repeat_rows(d.bo, steps);
         gemm_acc(&mut out, &cache[5], n, &transpose(d.wo, k, n), k);
         gemm_acc(&mut out, &dhn_all, n, &transpose(p.wo, k, n), k);
         out
@@ -245,21 +328,26 @@ impl PolicyNetwork for CategoricalGru {
         // What the outputs send back to each h', for all steps at once: g W_o.
         let mut gh_out = vec![0.0; steps * n];
         gemm_acc(&mut gh_out, output_grad, k, p.wo, n);
-        // Back-propagation through time, episode by episode; only the recurrence
-        // (g a_h W_h into the previous step) is sequential.
+        // Back-propagation through time, all episodes in lockstep from their last
+        // steps; only the recurrence (g a_h W_h into the previous step) is sequential.
+        // An episode's row is zero until its last step comes up.
+        let lock = Lockstep::new(batch);
         let mut gax_all = vec![0.0; steps * 3 * n];
         let mut gah_all = vec![0.0; steps * 3 * n];
+        let mut gh_next = vec![0.0; lock.count() * n];
+        let mut gh_prev = vec![0.0; lock.count() * n];
+        let mut gah = vec![0.0; lock.count() * 3 * n];
         let mut gh = vec![0.0; n];
-        for ep in batch.episodes() {
-            let mut gh_next = vec![0.0; n];
-            for t in ep.clone().rev() {
+        for s in (0..lock.longest()).rev() {
+            let running = lock.running(s);
+            for (row, t) in lock.rows(s) {
                 let StepCache { h, r, u, c, ah } = StepCache::at(cache, t, n);
                 for j in 0..n {
-                    gh[j] = gh_next[j] + gh_out[t * n + j];
+                    gh[j] = gh_next[row * n + j] + gh_out[t * n + j];
                 }
                 let gax = &mut gax_all[t * 3 * n..(t + 1) * 3 * n];
-                let gah = &mut gah_all[t * 3 * n..(t + 1) * 3 * n];
-                let mut gh_prev = vec![0.0; n];
+                let gah = &mut gah[row * 3 * n..(row + 1) * 3 * n];
+                let gh_prev = &mut gh_prev[row * n..(row + 1) * n];
                 // Through h' = (1 - u) h + u c and the gates.
                 for j in 0..n {
                     let gu = gh[j] * (c[j] - h[j]);
@@ -276,10 +364,27 @@ impl PolicyNetwork for CategoricalGru {
                     gah[n + j] = gau;
                     gah[2 * n + j] = gac * r[j];
                 }
-                axpy_rows(&mut gh_prev, gah, p.wh, n);
-                gh_next = gh_prev;
+                gah_all[t * 3 * n..(t + 1) * 3 * n].copy_from_slice(gah);
             }
-            for (g, v) in grad[offsets[3]..offsets[4]].iter_mut().zip(&gh_next) {
+            gemm_acc(
+                &mut gh_prev[..running * n],
+                &gah[..running * 3 * n],
+                3 * n,
+                p.wh,
+                n,
+            );
+            gh_next[..running * n].copy_from_slice(&gh_prev[..running * n]);
+        }
+        // What reaches each episode's initial state, added in batch order.
+        let mut by_episode = vec![0; lock.count()];
+        for (row, &(_, _, e)) in lock.episodes.iter().enumerate() {
+            by_episode[e] = row;
+        }
+        for row in by_episode {
+            for (g, v) in grad[offsets[3]..offsets[4]]
+                .iter_mut()
+                .zip(&gh_next[row * n..(row + 1) * n])
+            {
                 *g += v;
             }
         }
@@ -365,12 +470,21 @@ impl PolicyNetwork for CategoricalGru {
         // The blocks of the acting parameters: wx, wh and wo hold the transposes.
         let p = self.blocks(acting);
         let (n, k) = (self.hidden, self.choices);
-        let mut x = obs.to_vec();
-        x.extend_from_slice(&memory[n..]);
-        let [hn, ..] = self.cell(&p, p.wx, p.wh, &x, &memory[..n]);
+        let (h, prev_choice) = memory.split_at_mut(n);
+        // The same sums as `forward`'s rows: a_x = b + W_x x, a_h = 0 + W_h h.
+        let mut ax = p.b.to_vec();
+        axpy_rows(&mut ax, obs, &p.wx[..self.obs_dim * 3 * n], 3 * n);
+        axpy_rows(&mut ax, prev_choice, &p.wx[self.obs_dim * 3 * n..], 3 * n);
+        let mut ah = vec![0.0; 3 * n];
+        axpy_rows(&mut ah, h, p.wh, 3 * n);
+        let mut rucn = vec![0.0; 4 * n];
+        let (r, rest) = rucn.split_at_mut(n);
+        let (u, rest) = rest.split_at_mut(n);
+        let (c, hn) = rest.split_at_mut(n);
+        gates(&ax, &ah, h, [r, u, c, hn]);
+        h.copy_from_slice(hn);
         let mut out = p.bo.to_vec();
-        axpy_rows(&mut out, &hn, p.wo, k);
-        memory[..n].copy_from_slice(&hn);
+        axpy_rows(&mut out, hn, p.wo, k);
         out
     }
 

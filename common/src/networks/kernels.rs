@@ -154,28 +154,30 @@ fn gemm_acc_portable(out: &mut [f64], a: &[f64], kdim: usize, m: &[f64], width: 
     }
     let rows = out.len() / width;
     let full = width / L * L;
-    let mut r = 0;
-    while r + R <= rows {
+    let blocked = rows / R * R;
+    for r in (0..blocked).step_by(R) {
         for c in (0..full).step_by(L) {
             gemm_block::<R>(out, a, kdim, m, width, r, c);
         }
-        r += R;
     }
-    while r < rows {
-        for c in (0..full).step_by(L) {
-            gemm_block::<1>(out, a, kdim, m, width, r, c);
-        }
-        r += 1;
-    }
+    let (head, rest) = out.split_at_mut(blocked * width);
+    let a_head = &a[..blocked * kdim];
     match width - full {
         0 => {}
-        1 => gemm_narrow::<1>(out, a, kdim, m, width, full),
-        2 => gemm_narrow::<2>(out, a, kdim, m, width, full),
-        3 => gemm_narrow::<3>(out, a, kdim, m, width, full),
-        4 => gemm_narrow::<4>(out, a, kdim, m, width, full),
-        5 => gemm_narrow::<5>(out, a, kdim, m, width, full),
-        6 => gemm_narrow::<6>(out, a, kdim, m, width, full),
-        _ => gemm_narrow::<7>(out, a, kdim, m, width, full),
+        1 => gemm_narrow::<1>(head, a_head, kdim, m, width, full),
+        2 => gemm_narrow::<2>(head, a_head, kdim, m, width, full),
+        3 => gemm_narrow::<3>(head, a_head, kdim, m, width, full),
+        4 => gemm_narrow::<4>(head, a_head, kdim, m, width, full),
+        5 => gemm_narrow::<5>(head, a_head, kdim, m, width, full),
+        6 => gemm_narrow::<6>(head, a_head, kdim, m, width, full),
+        _ => gemm_narrow::<7>(head, a_head, kdim, m, width, full),
+    }
+    // The last rows (fewer than a block; all of them when a GRU step has one to three
+    // episodes running): one at a time, as `axpy_rows` with its 32 outputs in
+    // registers, where a one-row block would wait on each sum's previous addition.
+    for (r, row) in rest.chunks_exact_mut(width).enumerate() {
+        let r = blocked + r;
+        axpy_rows_portable(row, &a[r * kdim..(r + 1) * kdim], m, width);
     }
 }
 

@@ -57,24 +57,23 @@ pub fn training_episode_seed(run_seed: u64, iteration: u64, episode: u64) -> u64
     seed::derive(run_seed, &[stream::EPISODE, iteration, episode])
 }
 
-/// Simulates one episode of `domain` under `network` with `params` (prepared for
-/// acting once, here, not at every step).
+/// Simulates one episode of `domain` under `network` with its acting parameters
+/// (`PolicyNetwork::acting_parameters`, prepared once per weight version).
 pub fn rollout(
     domain: &mut dyn Domain,
     network: &dyn PolicyNetwork,
-    params: &[f64],
+    acting: &[f64],
     controller: &Controller,
     seed: u64,
 ) -> Result<Trajectory> {
-    let acting = network.acting_parameters(params);
     let mut recorder = Recorder {
         network,
-        acting: &acting,
+        acting,
         controller,
         dist: network.distribution(),
         choice_rng: seed::rng(seed::derive(seed, &[stream::POLICY, 0])),
         basis_rng: seed::rng(seed::derive(seed, &[stream::POLICY, 1])),
-        memory: network.initial_memory(&acting),
+        memory: network.initial_memory(acting),
         basis_memory: match controller {
             Controller::Meta { basis } => basis.iter().map(|p| p.initial_memory()).collect(),
             Controller::Direct => Vec::new(),

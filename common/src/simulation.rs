@@ -24,6 +24,15 @@ pub struct Simulation {
     basis: Arc<Vec<Box<dyn Policy>>>,
     policy: PolicyKind,
     run_seed: u64,
+    /// The weights the last training episode ran, prepared.
+    prepared: Option<PreparedWeights>,
+}
+
+/// A weight vector and its acting form (the network's weights transposed for single
+/// steps), made once and shared by the episodes that run it.
+pub struct PreparedWeights {
+    params: Arc<Vec<f64>>,
+    acting: Vec<f64>,
 }
 
 impl Simulation {
@@ -54,6 +63,7 @@ impl Simulation {
             basis: Arc::new(basis),
             policy: cfg.train.policy,
             run_seed: cfg.seed,
+            prepared: None,
         })
     }
 
@@ -66,22 +76,35 @@ impl Simulation {
             basis: self.basis.clone(),
             policy: self.policy,
             run_seed: self.run_seed,
+            prepared: None,
         }
     }
 
-    /// Training episode `episode` of `iteration` with the weights `params`.
+    /// Training episode `episode` of `iteration` with the weights `params`: prepared
+    /// for acting once per weight version (the `Arc` every episode of an iteration
+    /// shares), not once per episode.
     pub fn training_episode(
         &mut self,
-        params: &[f64],
+        params: &Arc<Vec<f64>>,
         iteration: u64,
         episode: u64,
     ) -> Result<Trajectory> {
+        let current = self
+            .prepared
+            .as_ref()
+            .is_some_and(|w| Arc::ptr_eq(&w.params, params));
+        if !current {
+            self.prepared = Some(self.prepare(params.clone())?);
+        }
+        let weights = self.prepared.take().expect("prepared just above");
         let seed = training_episode_seed(self.run_seed, iteration, episode);
-        self.episode(params, seed)
+        let trajectory = self.episode(&weights, seed);
+        self.prepared = Some(weights);
+        trajectory
     }
 
-    /// One episode from `seed` with the weights `params`.
-    pub fn episode(&mut self, params: &[f64], seed: u64) -> Result<Trajectory> {
+    /// `params` in the form the network acts from, checked against its size.
+    pub fn prepare(&self, params: Arc<Vec<f64>>) -> Result<PreparedWeights> {
         let expected = self.network.parameter_count();
         if params.len() != expected {
             return Err(Error::ParameterCount {
@@ -89,6 +112,12 @@ impl Simulation {
                 expected,
             });
         }
+        let acting = self.network.acting_parameters(&params);
+        Ok(PreparedWeights { params, acting })
+    }
+
+    /// One episode from `seed` with prepared weights.
+    pub fn episode(&mut self, weights: &PreparedWeights, seed: u64) -> Result<Trajectory> {
         let controller = match self.policy {
             PolicyKind::Meta => Controller::Meta { basis: &self.basis },
             PolicyKind::New => Controller::Direct,
@@ -96,7 +125,7 @@ impl Simulation {
         rollout(
             self.domain.as_mut(),
             self.network.as_ref(),
-            params,
+            &weights.acting,
             &controller,
             seed,
         )

@@ -2,6 +2,8 @@
 //! (sampling), over `FINAL_EVALUATION_EPISODES` fresh seeded episodes on every core,
 //! and the fixed composition baselines on the same episodes.
 
+use std::sync::Arc;
+
 use metapolicy_common::config::{ExperimentConfig, PolicyKind};
 use metapolicy_common::evaluation::{
     EvaluationSummary, available_threads, evaluation_episode_seed, run_parallel,
@@ -28,10 +30,11 @@ pub fn evaluate_policy(
     params: &[f64],
 ) -> Result<(EvaluationSummary, Vec<Trajectory>)> {
     let base = seed::derive(cfg.seed, &[stream::EVALUATION]);
+    let weights = simulation.prepare(Arc::new(params.to_vec()))?;
     let trajectories = run_parallel(FINAL_EVALUATION_EPISODES, available_threads(), |i| {
         simulation
             .fork()
-            .episode(params, evaluation_episode_seed(base, i))
+            .episode(&weights, evaluation_episode_seed(base, i))
     })?;
     let results: Vec<EpisodeResult> = trajectories
         .iter()

@@ -61,10 +61,30 @@ fn rbf_policy() -> RbfQPolicy {
     .unwrap()
 }
 
-fn rbf_q_greedy(c: &mut Criterion) {
-    let policy = rbf_policy();
+/// States as an rbf-q basis policy meets them inside a rollout: consecutive steps of
+/// Car-SD episodes under random actions (neighbouring queries share kernels, which
+/// stay in the L1 cache).
+fn episode_states() -> Vec<[f64; 4]> {
+    let mut domain = CarSdConfig::default().build();
+    let mut rng = seed::rng(6);
+    let mut states = Vec::with_capacity(1024);
+    domain.reset(1);
+    while states.len() < 1024 {
+        let o = domain.observation();
+        states.push([o[0], o[1], o[2], o[3]]);
+        let a = (seed::uniform(&mut rng, 0.0, 9.0) as usize).min(8);
+        let out = domain.step(&Action::Discrete(a)).unwrap();
+        if out.done() {
+            domain.reset(states.len() as u64);
+        }
+    }
+    states
+}
+
+/// States drawn uniformly over the room: every query misses the L1 cache.
+fn random_states() -> Vec<[f64; 4]> {
     let mut rng = seed::rng(5);
-    let states: Vec<[f64; 4]> = (0..1024)
+    (0..1024)
         .map(|_| {
             [
                 seed::uniform(&mut rng, -3.5, 3.5),
@@ -73,14 +93,25 @@ fn rbf_q_greedy(c: &mut Criterion) {
                 seed::uniform(&mut rng, -std::f64::consts::PI, std::f64::consts::PI),
             ]
         })
-        .collect();
-    let mut i = 0usize;
-    c.bench_function("rbf_q_greedy_action", |b| {
-        b.iter(|| {
-            i += 1;
-            black_box(policy.greedy(black_box(&states[i & 1023])))
-        })
-    });
+        .collect()
+}
+
+fn rbf_q_greedy(c: &mut Criterion) {
+    let policy = rbf_policy();
+    let mut group = c.benchmark_group("rbf_q_greedy_action");
+    for (name, states) in [
+        ("along_episodes", episode_states()),
+        ("random_states", random_states()),
+    ] {
+        let mut i = 0usize;
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                i += 1;
+                black_box(policy.greedy(black_box(&states[i & 1023])))
+            })
+        });
+    }
+    group.finish();
 }
 
 fn q_lambda_training(c: &mut Criterion) {

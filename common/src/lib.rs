@@ -11,6 +11,7 @@
 pub mod allocator;
 pub mod composition;
 pub mod config;
+pub mod cpu;
 pub mod domains;
 pub mod episode;
 pub mod error;

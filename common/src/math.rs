@@ -78,10 +78,10 @@ pub fn exp_fast(x: f64) -> f64 {
     exp_mantissa(x, kf, (k & 63) as usize) * scale
 }
 
-/// `exp_fast` in a form a loop over a slice vectorises, for x >= -709: the integer k
-/// from the rounding constant's bits instead of a float-to-int conversion, and 2^m by
-/// a logical shift (k + 1023 * 64 > 0 there). The same operations on the same
-/// values, so the same bits as `exp_fast` (a test checks, through `tanh_lanes`).
+/// `exp_fast` in a form a loop over a slice vectorises, for -709 <= x <= 709: the
+/// integer k from the rounding constant's bits instead of a float-to-int conversion,
+/// and 2^m by a logical shift (k + 1023 * 64 >= 0 there). The same operations on the
+/// same values, so the same bits as `exp_fast` (a test checks).
 #[inline(always)]
 fn exp_lanes(x: f64) -> f64 {
     let y = x * EXP_INV_STEP + EXP_ROUND;
@@ -173,6 +173,16 @@ mod tests {
         }
         assert!(worst < 1e-15, "worst relative error {worst}");
         assert_eq!(exp_fast(0.0), 1.0);
+    }
+
+    #[test]
+    fn exp_lanes_gives_exp_fasts_bits() {
+        let mut rng = crate::seed::rng(4);
+        let ends = [-709.0, -708.5, -708.4, 0.0, -0.0, 1e-300, 709.0];
+        let random = (0..200_000).map(|_| crate::seed::uniform(&mut rng, -709.0, 709.0));
+        for x in ends.into_iter().chain(random) {
+            assert_eq!(exp_lanes(x).to_bits(), exp_fast(x).to_bits(), "x = {x}");
+        }
     }
 
     #[test]

@@ -97,6 +97,15 @@ fn out_of_range_values_name_the_key() {
         e.contains("basis.trpo.step_size") && e.contains("-0.1"),
         "{e}"
     );
+    for bad in ["0.0", "1.5", "-0.2", "nan"] {
+        let e = config_error(&format!(
+            "[domain]\nkind = \"car-sd\"\n[trpo]\nfvp_subsample = {bad}\n"
+        ));
+        assert!(
+            e.contains("trpo.fvp_subsample") && e.contains("(0, 1]"),
+            "{e}"
+        );
+    }
     let e = config_error("[domain]\nkind = \"hybrid\"\n[basis]\nkind = \"trpo\"\n");
     assert!(e.contains("basis.kind") && e.contains("LQR"), "{e}");
     let e = config_error("[domain]\nkind = \"car-barrier\"\nbarrier = [0.1, -0.1, -1.0, 1.0]\n");

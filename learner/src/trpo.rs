@@ -86,6 +86,17 @@ impl Shards {
         Shards { parts, steps }
     }
 
+    /// Which shards the Fisher-vector products average over for `fraction` of the
+    /// batch: round(fraction x shards), at least one, evenly spaced from the first.
+    pub fn fisher_subset(&self, fraction: f64) -> Vec<usize> {
+        let count = self.parts.len();
+        if fraction >= 1.0 || count == 0 {
+            return (0..count).collect();
+        }
+        let chosen = ((fraction * count as f64).round() as usize).clamp(1, count);
+        (0..chosen).map(|i| i * count / chosen).collect()
+    }
+
     /// The whole batch as one shard (for the per-batch formulas below).
     fn whole(batch: &EpisodeBatch, advantages: &[f64]) -> Shards {
         Shards {
@@ -400,11 +411,15 @@ fn update_on(
         accepted: false,
         backtracks: cfg.max_backtracks,
     };
-    // (3)-(4): x = H^-1 g.
+    // (3)-(4): x = H^-1 g, H averaged over the shards `fisher` (all of them unless
+    // `fvp_subsample` < 1).
+    let fisher = shards.fisher_subset(cfg.fvp_subsample);
+    let fisher_steps: usize = fisher.iter().map(|&s| parts[s].0.steps()).sum();
     let fvp = |v: &[f64]| {
-        let mut hv = sum_in_order(pool.map(parts.len(), |s| {
+        let mut hv = sum_in_order(pool.map(fisher.len(), |i| {
+            let s = fisher[i];
             let ((b, _), (d, cache)) = (&parts[s], &old[s]);
-            fisher_vector_part(net, theta_old, b, cache, d, v, n)
+            fisher_vector_part(net, theta_old, b, cache, d, v, fisher_steps)
         }));
         for (h, &vi) in hv.iter_mut().zip(v) {
             *h += cfg.cg_damping * vi;
@@ -453,4 +468,29 @@ fn update_on(
     }
     // Nothing accepted: the parameters stay where they were.
     Some(rejected(loss_before))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shards(count: usize) -> Shards {
+        Shards {
+            parts: (0..count)
+                .map(|_| (EpisodeBatch::default(), Vec::new()))
+                .collect(),
+            steps: 0,
+        }
+    }
+
+    #[test]
+    fn the_fisher_subset_is_evenly_spaced_and_never_empty() {
+        assert_eq!(shards(8).fisher_subset(1.0), (0..8).collect::<Vec<_>>());
+        assert_eq!(shards(8).fisher_subset(0.25), vec![0, 4]);
+        assert_eq!(shards(8).fisher_subset(0.5), vec![0, 2, 4, 6]);
+        assert_eq!(shards(10).fisher_subset(0.3), vec![0, 3, 6]);
+        assert_eq!(shards(8).fisher_subset(1e-9), vec![0]);
+        assert_eq!(shards(1).fisher_subset(0.1), vec![0]);
+        assert!(shards(0).fisher_subset(0.5).is_empty());
+    }
 }

@@ -354,3 +354,68 @@ fn the_update_gives_the_same_bits_for_any_number_of_threads() {
         }
     }
 }
+
+#[test]
+fn a_fisher_subsample_is_thread_independent_and_keeps_the_full_batch_trust_region() {
+    let pools: Vec<UpdatePool> = [1, 2, 3].into_iter().map(UpdatePool::new).collect();
+    let mut starts = vec![0];
+    for len in [90, 300, 7, 250, 129, 128, 64, 200, 3, 329] {
+        starts.push(starts.last().unwrap() + len);
+    }
+    starts.pop();
+    let steps = 1_500;
+    let mut accepted = 0;
+    for (name, net, _) in networks() {
+        let b = match name {
+            "Gaussian MLP" => batch_of(2, Err(2), 7, steps, starts.clone()),
+            _ => batch_of(4, Ok(3), 8, steps, starts.clone()),
+        };
+        let shards = trpo::Shards::split(&b, &vec![0.0; steps], net.is_recurrent());
+        let subset = shards.fisher_subset(0.3);
+        assert!(
+            !subset.is_empty() && subset.len() < shards.parts.len(),
+            "{name}: {subset:?} of {}",
+            shards.parts.len()
+        );
+        let theta = params(net.as_ref(), 500);
+        let adv = direction(steps, 501);
+        let run = |cfg: &TrpoConfig, pool: &UpdatePool| {
+            let mut p = theta.clone();
+            let stats = trpo::update(net.as_ref(), &mut p, &b, &adv, cfg, pool, &|| false)
+                .expect("never stopped");
+            (p, stats)
+        };
+        let sub = TrpoConfig {
+            fvp_subsample: 0.3,
+            step_size: 0.01,
+            ..Default::default()
+        };
+        let runs: Vec<_> = pools.iter().map(|pool| run(&sub, pool)).collect();
+        for (r, pool) in runs.iter().zip(&pools).skip(1) {
+            assert_eq!(
+                r,
+                &runs[0],
+                "{name}: {} threads differ from 1",
+                pool.threads()
+            );
+        }
+        let full = run(
+            &TrpoConfig {
+                step_size: 0.01,
+                ..Default::default()
+            },
+            &pools[0],
+        );
+        assert_ne!(full.0, runs[0].0, "{name}: the subsample changed nothing");
+        let (p, stats) = &runs[0];
+        if stats.accepted {
+            accepted += 1;
+            // The line search checks the KL on the whole batch, whatever H saw.
+            let (old_dist, _) = net.forward(&theta, &b);
+            let (new_dist, _) = net.forward(p, &b);
+            let kl = trpo::mean_kl(net.as_ref(), &old_dist, &new_dist);
+            assert!(kl <= 0.01, "{name}: KL {kl}");
+        }
+    }
+    assert!(accepted >= 2, "only {accepted} subsampled steps accepted");
+}

@@ -168,6 +168,11 @@ pub struct TrpoConfig {
     pub cg_damping: f64,
     pub backtrack_ratio: f64,
     pub max_backtracks: usize,
+    /// The fraction of the batch the Fisher-vector products of (3)-(5) average over
+    /// (rllab's `subsample_factor`, SB3's `sub_sampling_factor`): evenly spaced
+    /// shards, fixed by the batch. 1 (the default) uses all of it; the gradient and
+    /// the line search always use the whole batch.
+    pub fvp_subsample: f64,
 }
 
 impl Default for TrpoConfig {
@@ -178,6 +183,7 @@ impl Default for TrpoConfig {
             cg_damping: 1e-5,
             backtrack_ratio: 0.8,
             max_backtracks: 15,
+            fvp_subsample: 1.0,
         }
     }
 }

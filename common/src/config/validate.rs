@@ -136,6 +136,13 @@ impl ExperimentConfig {
                 format!("must be >= 0, got {}", self.trpo.cg_damping),
             ));
         }
+        let f = self.trpo.fvp_subsample;
+        if !(f > 0.0 && f <= 1.0) {
+            return Err(Error::invalid(
+                "trpo.fvp_subsample",
+                format!("must lie in (0, 1] (a fraction of the batch), got {f}"),
+            ));
+        }
         if let Some(addr) = &self.service.listen
             && addr.parse::<std::net::SocketAddr>().is_err()
         {

@@ -187,7 +187,8 @@ mod tests {
 
     #[test]
     fn exp_fast_saturates_outside_the_normal_range() {
-        // Before the range checks these gave a wrapped exponent (e.g. exp(-1000) ~ 1e300).
+        // Before the range checks these gave a wrapped exponent's garbage (exp(-1000)
+        // about -1.3e182, exp(-709.5) -inf, exp(710.5) -0).
         for x in [-709.0, -745.0, -1000.0, -1e300, f64::NEG_INFINITY] {
             assert_eq!(exp_fast(x), 0.0, "x = {x}");
         }

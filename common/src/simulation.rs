@@ -118,6 +118,14 @@ impl Simulation {
 
     /// One episode from `seed` with prepared weights.
     pub fn episode(&mut self, weights: &PreparedWeights, seed: u64) -> Result<Trajectory> {
+        // Weights another simulation prepared, for another network, are refused.
+        let expected = self.network.parameter_count();
+        if weights.acting.len() != expected {
+            return Err(Error::ParameterCount {
+                got: weights.acting.len(),
+                expected,
+            });
+        }
         let controller = match self.policy {
             PolicyKind::Meta => Controller::Meta { basis: &self.basis },
             PolicyKind::New => Controller::Direct,

@@ -1,6 +1,6 @@
 //! The RBF features behind every `rbf-q` basis policy: the kernel grid finds exactly
 //! the kernels within the cutoff (against a scan of all of them, with the heading
-//! wrapped), with exp_fast's values (the features compute them in lanes).
+//! wrapped), with exp_fast's values.
 
 use metapolicy_common::math::{PI, exp_fast};
 use metapolicy_common::policies::rbf_q::RbfFeatures;

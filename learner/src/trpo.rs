@@ -16,7 +16,8 @@
 //! (whole episodes for a recurrent network, runs of steps otherwise): each shard's
 //! sum on some thread of the [`UpdatePool`], the shards' sums added in shard order.
 //! The split depends on the batch alone, so the bits do not depend on the number of
-//! update threads (or of rollout workers).
+//! update threads (or of rollout workers). With `fvp_subsample` < 1, H in (3)-(5) is
+//! the mean over a fixed, evenly spaced subset of the shards ([`Shards::fisher_subset`]).
 
 use metapolicy_common::math::exp;
 use metapolicy_common::networks::distributions::ActionRef;
@@ -359,7 +360,8 @@ pub fn update(
 }
 
 /// As [`update`] with the whole batch as one shard: the single-threaded reference
-/// the tests compare with.
+/// the tests compare with (a subsample of one shard is the whole batch, so this
+/// reference always uses the full Fisher matrix).
 pub fn update_unsharded(
     net: &dyn PolicyNetwork,
     params: &mut [f64],

@@ -168,10 +168,12 @@ pub struct TrpoConfig {
     pub cg_damping: f64,
     pub backtrack_ratio: f64,
     pub max_backtracks: usize,
-    /// The fraction of the batch the Fisher-vector products of (3)-(5) average over
-    /// (rllab's `subsample_factor`, SB3's `sub_sampling_factor`): evenly spaced
-    /// shards, fixed by the batch. 1 (the default) uses all of it; the gradient and
-    /// the line search always use the whole batch.
+    /// The share of the batch's shards (runs of 128 steps, or whole episodes for a
+    /// GRU) the Fisher-vector products of (3)-(5) average over (rllab's
+    /// `subsample_factor`, SB3's `sub_sampling_factor`): round(share x shards), at
+    /// least one, evenly spaced and fixed by the batch, so a batch of one shard is
+    /// never subsampled. 1 (the default) uses all of them; the gradient and the line
+    /// search always use the whole batch.
     pub fvp_subsample: f64,
 }
 

@@ -140,7 +140,7 @@ impl ExperimentConfig {
         if !(f > 0.0 && f <= 1.0) {
             return Err(Error::invalid(
                 "trpo.fvp_subsample",
-                format!("must lie in (0, 1] (a fraction of the batch), got {f}"),
+                format!("must lie in (0, 1] (a share of the batch's shards), got {f}"),
             ));
         }
         if let Some(addr) = &self.service.listen

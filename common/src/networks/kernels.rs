@@ -166,7 +166,13 @@ fn gemm_narrow<const T: usize>(
     c: usize,
 ) {
     let rows = out.len() / width;
-    let mut at = vec![0.0f64; kdim * L];
+    // Only when there are lanes to fill (a GRU step with fewer than 8 episodes
+    // running allocates nothing here).
+    let mut at = if rows >= L {
+        vec![0.0f64; kdim * L]
+    } else {
+        Vec::new()
+    };
     let mut r = 0;
     while r + L <= rows {
         transpose_rows(&a[r * kdim..(r + L) * kdim], kdim, &mut at);

@@ -16,6 +16,7 @@ use std::time::Instant;
 
 use metapolicy_common::config::{
     BasisConfig, BasisKind, CompareConfig, ExperimentConfig, PolicyKind, ServiceConfig,
+    TrainConfig, TrpoConfig,
 };
 use metapolicy_common::domains::{BasisMap, Domain, LqrTarget};
 use metapolicy_common::evaluation::evaluate;
@@ -78,26 +79,42 @@ fn train_rbf_q(cfg: &ExperimentConfig, target: &BasisMap, stop: &Stop) -> Result
     measure_on_own_map(cfg, file, trained, domain.as_ref(), target.salt)
 }
 
-/// Trains a new policy by TRPO on the target's map (one local worker, so two train
-/// at once on two cores).
-fn train_trpo(cfg: &ExperimentConfig, target: &BasisMap, out: &Path, stop: &Stop) -> Result<Made> {
+/// The new-policy run that trains basis policy `target`.
+fn trpo_basis_run(cfg: &ExperimentConfig, target: &BasisMap) -> ExperimentConfig {
     let t = &cfg.basis.trpo;
-    let mut run = ExperimentConfig {
+    ExperimentConfig {
         // A TOML integer is an i64, and the run's config is written as TOML.
         seed: seed::derive(t.seed, &[stream::TRAINING, target.salt]) & i64::MAX as u64,
         domain: target.map.with_exploring_starts(t.exploring_starts),
         basis: BasisConfig::default(),
         compare: CompareConfig::default(),
         service: ServiceConfig::default(),
+        train: TrainConfig {
+            policy: PolicyKind::New,
+            network: t.network,
+            iterations: t.iterations,
+            batch_size: t.batch_size,
+            local_workers: 1,
+            // Speed only: any number of threads gives the same bits.
+            update_threads: cfg.train.update_threads,
+            ..TrainConfig::default()
+        },
+        trpo: TrpoConfig {
+            step_size: t.step_size,
+            ..TrpoConfig::default()
+        },
         ..cfg.clone()
-    };
-    run.train.policy = PolicyKind::New;
-    run.train.network = t.network;
-    run.train.iterations = t.iterations;
-    run.train.batch_size = t.batch_size;
-    run.train.local_workers = 1;
-    run.train.map_at.clear();
-    run.trpo.step_size = t.step_size;
+    }
+}
+
+/// Trains a new policy by TRPO on the target's map (one local worker, so two train
+/// at once on two cores). Everything that shapes the policy comes from `[domain]` and
+/// `[basis]`, the basis cache's key, and TRPO's defaults, never from the experiment's
+/// own `[train]` or `[trpo]` (a meta run's `fvp_subsample` must not reach a cached
+/// basis policy that another experiment then loads).
+fn train_trpo(cfg: &ExperimentConfig, target: &BasisMap, out: &Path, stop: &Stop) -> Result<Made> {
+    let t = &cfg.basis.trpo;
+    let mut run = trpo_basis_run(cfg, target);
     let name = format!("training-{}", target.name);
     let dir = std::path::absolute(out.join(&name))
         .map_err(|e| Error::io(format!("resolving {}", out.display()), e))?;
@@ -222,4 +239,38 @@ fn make_lqr(cfg: &ExperimentConfig, target: &BasisMap, lqr: &LqrTarget) -> Resul
         policy: Box::new(policy),
         report,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_trpo_basis_run_takes_nothing_from_the_experiments_train_or_trpo() {
+        let text = |extra: &str| {
+            format!(
+                "[domain]\nkind = \"car-sd\"\n[domain.noise]\nkind = \"gaussian\"\nprobability = 0.5\nstd = [0.2, 0.2, 0.03, 0.3142]\n[basis]\nkind = \"trpo\"\n{extra}"
+            )
+        };
+        let parse = |t: &str| ExperimentConfig::from_toml(t, Path::new("x.toml")).unwrap();
+        let plain = parse(&text(""));
+        let tuned = parse(&text(
+            "[train]\ndiscount = 0.9\ngae_lambda = 0.5\nhidden_sizes = [8]\nupdate_threads = 1\n[trpo]\nfvp_subsample = 0.25\ncg_damping = 0.1\nstep_size = 0.05\n",
+        ));
+        let recipe = plain.domain.basis_recipe().unwrap();
+        for target in &recipe.policies {
+            let (a, b) = (
+                trpo_basis_run(&plain, target),
+                trpo_basis_run(&tuned, target),
+            );
+            assert_eq!(a.trpo, b.trpo, "{}", target.name);
+            assert_eq!(a.trpo.step_size, plain.basis.trpo.step_size);
+            assert_eq!(b.train.update_threads, Some(1));
+            let speed_only = TrainConfig {
+                update_threads: None,
+                ..b.train.clone()
+            };
+            assert_eq!(a.train, speed_only, "{}", target.name);
+        }
+    }
 }

@@ -15,7 +15,7 @@
 //! `jvp` runs forward mode through time; `vjp` is back-propagation through each
 //! whole episode.
 
-use super::kernels::{axpy_rows, gemm_acc, gemm_tn_acc, transpose};
+use super::kernels::{axpy_rows, gemm_acc, gemm_tn_acc, repeat_rows, transpose};
 use super::{Cache, Distribution, EpisodeBatch, PolicyNetwork};
 use crate::math::{exp_fast, tanh_fast as tanh};
 use crate::seed::{self, stream};
@@ -76,15 +76,6 @@ fn gates(ax: &[f64], ah: &[f64], h: &[f64], [r, u, c, hn]: [&mut [f64]; 4]) {
         c[j] = tanh(ax[2 * n + j] + r[j] * ah[2 * n + j]);
         hn[j] = (1.0 - u[j]) * h[j] + u[j] * c[j];
     }
-}
-
-/// `count` copies of `row`, end to end (a bias for every step).
-fn repeat_rows(row: &[f64], count: usize) -> Vec<f64> {
-    let mut out = Vec::with_capacity(count * row.len());
-    for _ in 0..count {
-        out.extend_from_slice(row);
-    }
-    out
 }
 
 /// A batch's episodes advanced together, one step at a time: sorted longest first, so

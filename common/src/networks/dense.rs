@@ -6,7 +6,7 @@
 //! The products run on [`super::kernels`], which never reassociate a sum: results
 //! do not depend on the CPU.
 
-use super::kernels::{axpy_rows, gemm_acc, gemm_tn_acc, tanh_in_place, transpose};
+use super::kernels::{axpy_rows, gemm_acc, gemm_tn_acc, repeat_rows, tanh_in_place, transpose};
 use crate::seed::{self, stream};
 
 /// Shapes and parameter offsets of a dense network.
@@ -120,10 +120,7 @@ impl Dense {
             let x = if l == 0 { input } else { &acts[l - 1] };
             let (dw, db) = self.layer(dp, l);
             // dz = x dW' + db + dx W'
-            let mut dz = Vec::with_capacity(rows * o);
-            for _ in 0..rows {
-                dz.extend_from_slice(db);
-            }
+            let mut dz = repeat_rows(db, rows);
             gemm_acc(&mut dz, &x[..rows * i], i, &transpose(dw, o, i), o);
             if let Some(dx) = &d {
                 let (w, _) = self.layer(params, l);
@@ -187,10 +184,7 @@ fn affine(params: &[f64], net: &Dense, l: usize, x: &[f64], rows: usize) -> Vec<
     let (i, o) = (net.sizes[l], net.sizes[l + 1]);
     let (w, b) = net.layer(params, l);
     let wt = transpose(w, o, i);
-    let mut z = Vec::with_capacity(rows * o);
-    for _ in 0..rows {
-        z.extend_from_slice(b);
-    }
+    let mut z = repeat_rows(b, rows);
     gemm_acc(&mut z, &x[..rows * i], i, &wt, o);
     z
 }

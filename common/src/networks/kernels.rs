@@ -154,6 +154,37 @@ fn transpose_rows(a: &[f64], kdim: usize, at: &mut [f64]) {
     }
 }
 
+/// The register tile both narrow paths share: out[(first + i) * stride + c + t] +=
+/// lanes[i] * tail[t] for each (lanes, tail) of `terms` in order, for the 8 lanes i
+/// and the T < 8 columns t.
+#[inline(always)]
+fn lane_tile<'a, const T: usize>(
+    out: &mut [f64],
+    stride: usize,
+    first: usize,
+    c: usize,
+    terms: impl Iterator<Item = (&'a [f64; L], &'a [f64; T])>,
+) {
+    let mut acc = [[0.0f64; L]; T];
+    for (t, lanes) in acc.iter_mut().enumerate() {
+        for (i, x) in lanes.iter_mut().enumerate() {
+            *x = out[(first + i) * stride + c + t];
+        }
+    }
+    for (coeffs, tail) in terms {
+        for (lanes, &tv) in acc.iter_mut().zip(tail) {
+            for i in 0..L {
+                lanes[i] += coeffs[i] * tv;
+            }
+        }
+    }
+    for (t, lanes) in acc.iter().enumerate() {
+        for (i, &x) in lanes.iter().enumerate() {
+            out[(first + i) * stride + c + t] = x;
+        }
+    }
+}
+
 /// The last T < 8 columns of `gemm_acc`, from column `c`: 8 rows are the lanes (their
 /// coefficients transposed into a small buffer), the T columns the registers.
 #[inline(always)]
@@ -176,28 +207,15 @@ fn gemm_narrow<const T: usize>(
     let mut r = 0;
     while r + L <= rows {
         transpose_rows(&a[r * kdim..(r + L) * kdim], kdim, &mut at);
-        let mut acc = [[0.0f64; L]; T];
-        for (j, lanes) in acc.iter_mut().enumerate() {
-            for (i, x) in lanes.iter_mut().enumerate() {
-                *x = out[(r + i) * width + c + j];
-            }
-        }
-        for k in 0..kdim {
-            let coeffs: &[f64; L] = at[k * L..(k + 1) * L].try_into().expect("a lane block");
-            let mk: &[f64; T] = m[k * width + c..k * width + c + T]
-                .try_into()
-                .expect("the tail");
-            for (lanes, &mv) in acc.iter_mut().zip(mk) {
-                for i in 0..L {
-                    lanes[i] += coeffs[i] * mv;
-                }
-            }
-        }
-        for (j, lanes) in acc.iter().enumerate() {
-            for (i, &x) in lanes.iter().enumerate() {
-                out[(r + i) * width + c + j] = x;
-            }
-        }
+        let terms = (0..kdim).map(|k| {
+            (
+                at[k * L..(k + 1) * L].try_into().expect("a lane block"),
+                m[k * width + c..k * width + c + T]
+                    .try_into()
+                    .expect("the tail"),
+            )
+        });
+        lane_tile::<T>(out, width, r, c, terms);
         r += L;
     }
     for r in r..rows {
@@ -302,30 +320,17 @@ fn tn_narrow<const T: usize>(
 ) {
     let mut j = 0;
     while j + L <= adim {
-        let mut acc = [[0.0f64; L]; T];
-        for (cc, lanes) in acc.iter_mut().enumerate() {
-            for (jj, x) in lanes.iter_mut().enumerate() {
-                *x = out[(j + jj) * bdim + c + cc];
-            }
-        }
-        for r in r0..r1 {
-            let av: &[f64; L] = a[r * adim + j..r * adim + j + L]
-                .try_into()
-                .expect("a lane block");
-            let bv: &[f64; T] = b[r * bdim + c..r * bdim + c + T]
-                .try_into()
-                .expect("the tail");
-            for (lanes, &bc) in acc.iter_mut().zip(bv) {
-                for x in 0..L {
-                    lanes[x] += av[x] * bc;
-                }
-            }
-        }
-        for (cc, lanes) in acc.iter().enumerate() {
-            for (jj, &x) in lanes.iter().enumerate() {
-                out[(j + jj) * bdim + c + cc] = x;
-            }
-        }
+        let terms = (r0..r1).map(|r| {
+            (
+                a[r * adim + j..r * adim + j + L]
+                    .try_into()
+                    .expect("a lane block"),
+                b[r * bdim + c..r * bdim + c + T]
+                    .try_into()
+                    .expect("the tail"),
+            )
+        });
+        lane_tile::<T>(out, bdim, j, c, terms);
         j += L;
     }
     for j in j..adim {
@@ -361,4 +366,14 @@ pub fn transpose(m: &[f64], rows: usize, cols: usize) -> Vec<f64> {
         }
     }
     t
+}
+
+/// `count` copies of `row`, end to end: a bias for every row of a batch, which the
+/// products above then add to.
+pub fn repeat_rows(row: &[f64], count: usize) -> Vec<f64> {
+    let mut out = Vec::with_capacity(count * row.len());
+    for _ in 0..count {
+        out.extend_from_slice(row);
+    }
+    out
 }

@@ -97,8 +97,9 @@ pub trait PolicyNetwork: Send + Sync {
     }
 
     /// The parameters in the form [`step`](Self::step) reads them (the weight
-    /// matrices transposed, so no step transposes them again): made once per episode
-    /// or policy, not per step. Same length as `params`.
+    /// matrices transposed, so no step transposes them again): made once per weight
+    /// version (a rollout thread) or per policy (a basis policy file), never per step.
+    /// Same length as `params`.
     fn acting_parameters(&self, params: &[f64]) -> Vec<f64>;
     /// The per-episode state of a single-step rollout (empty for feed-forward nets),
     /// from the acting parameters.

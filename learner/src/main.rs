@@ -116,9 +116,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
             _,
         ) => {
             let stop = Stop::on_signals();
-            let jobs = jobs.unwrap_or_else(|| {
-                std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
-            });
+            let jobs = jobs.unwrap_or_else(metapolicy_common::evaluation::available_threads);
             let options = ReportOptions {
                 quick,
                 jobs,

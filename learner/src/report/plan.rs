@@ -119,7 +119,7 @@ pub fn execute(
     let slots = jobs.min(pending.len().max(1));
     // The cores shared out between the runs at once, so their updates do not
     // oversubscribe them (the results do not depend on it).
-    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+    let cores = metapolicy_common::evaluation::available_threads();
     let update_threads = (cores / slots).clamp(1, 256);
     std::thread::scope(|s| {
         for slot in 0..slots {

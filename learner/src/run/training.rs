@@ -61,9 +61,10 @@ pub fn train(
         rollout_seconds: state.rollout_seconds,
         update_seconds: state.update_seconds,
     };
-    let pool = UpdatePool::new(t.update_threads.unwrap_or_else(|| {
-        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
-    }));
+    let pool = UpdatePool::new(
+        t.update_threads
+            .unwrap_or_else(metapolicy_common::evaluation::available_threads),
+    );
     let bar = ProgressBar::new(t.iterations, state.iteration);
     let mut progress = files.progress.appender()?;
     while state.iteration < t.iterations {

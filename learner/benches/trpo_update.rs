@@ -7,8 +7,8 @@ use metapolicy_common::networks::categorical_gru::CategoricalGru;
 use metapolicy_common::networks::categorical_mlp::CategoricalMlp;
 use metapolicy_common::networks::{EpisodeBatch, PolicyNetwork};
 use metapolicy_common::seed;
+use metapolicy_learner::compute_pool::ComputePool;
 use metapolicy_learner::trpo::{self, TrpoConfig};
-use metapolicy_learner::update_pool::UpdatePool;
 
 /// `episodes` x `length` steps of Car-SD-like observations and 2 choices.
 fn batch(episodes: usize, length: usize) -> (EpisodeBatch, Vec<f64>) {
@@ -44,7 +44,7 @@ fn bench(
     let mut group = c.benchmark_group("trpo_update");
     group.sample_size(10);
     for threads in [1, 2] {
-        let pool = UpdatePool::new(threads);
+        let pool = ComputePool::new(threads).expect("spawning the pool");
         group.bench_function(format!("{name}_threads_{threads}"), |bench| {
             bench.iter(|| {
                 let mut p = params.clone();

@@ -17,6 +17,7 @@
 pub mod advantages;
 pub mod basis;
 pub mod compare;
+pub mod compute_pool;
 pub mod error;
 pub mod experiment;
 pub mod linear_baseline;
@@ -25,8 +26,8 @@ pub mod report;
 pub mod run;
 pub mod scheduler;
 pub mod service;
+pub mod shards;
 pub mod stop;
 pub mod trpo;
-pub mod update_pool;
 
 pub use error::{Error, Result};

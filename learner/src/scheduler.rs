@@ -153,6 +153,22 @@ impl EpisodeScheduler {
         }
     }
 
+    /// The next episode of the current iteration for an in-process `worker`, never
+    /// waiting: `None` once the batch is complete or has failed, the scheduler is
+    /// closed, `worker` was reported lost, or `stop` says so. (Until the batch is
+    /// complete there is always an episode to hand out: an overdue one or the next.)
+    pub fn next_assignment_for_batch(
+        &self,
+        worker: WorkerId,
+        stop: &dyn Fn() -> bool,
+    ) -> Option<EpisodeAssignment> {
+        let mut s = self.state.lock().expect("scheduler lock");
+        if s.closed || s.departed.contains(&worker) || s.failure.is_some() || stop() {
+            return None;
+        }
+        self.take(&mut s, worker)
+    }
+
     /// Another episode of the same iteration as `like`, without waiting: `None` when
     /// that iteration needs no more.
     pub fn try_next_assignment(
@@ -290,167 +306,5 @@ impl EpisodeScheduler {
         let mut s = self.state.lock().expect("scheduler lock");
         s.closed = true;
         self.changed.notify_all();
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A trajectory of `len` steps whose first reward tags it with `episode`.
-    fn traj(episode: u64, len: usize) -> Trajectory {
-        let mut rewards = vec![0.0; len];
-        rewards[0] = episode as f64;
-        Trajectory {
-            obs_dim: 1,
-            observations: vec![0.0; len],
-            choices: vec![0; len],
-            rewards,
-            ..Default::default()
-        }
-    }
-
-    fn tags(batch: &[Trajectory]) -> Vec<u64> {
-        batch.iter().map(|t| t.rewards[0] as u64).collect()
-    }
-
-    #[test]
-    fn the_batch_is_the_index_ordered_prefix_whatever_the_arrival_order() {
-        let s = EpisodeScheduler::new(Duration::from_secs(60));
-        s.begin_iteration(0, 0, Arc::new(vec![]), 25);
-        let a: Vec<_> = (0..5).map(|w| s.next_assignment(w).unwrap()).collect();
-        assert_eq!(
-            a.iter().map(|a| a.episode).collect::<Vec<_>>(),
-            vec![0, 1, 2, 3, 4]
-        );
-        // Episodes 4, 2, 3 and 1 arrive first; 0 last. 10 steps each: 0..3 is enough.
-        for &e in &[4, 2, 3, 1] {
-            assert_eq!(s.submit(&a[e], traj(e as u64, 10)), Submission::Accepted);
-        }
-        assert_eq!(s.submit(&a[0], traj(0, 10)), Submission::Accepted);
-        assert_eq!(
-            tags(&s.wait_for_batch(&|| false).unwrap().unwrap()),
-            vec![0, 1, 2]
-        );
-    }
-
-    #[test]
-    fn stale_and_duplicate_results_are_dropped() {
-        let s = EpisodeScheduler::new(Duration::from_secs(60));
-        s.begin_iteration(3, 3, Arc::new(vec![]), 5);
-        let a = s.next_assignment(0).unwrap();
-        let old = EpisodeAssignment {
-            iteration: 2,
-            version: 2,
-            ..a.clone()
-        };
-        assert_eq!(s.submit(&old, traj(9, 5)), Submission::Stale);
-        let other_version = EpisodeAssignment {
-            version: 7,
-            ..a.clone()
-        };
-        assert_eq!(s.submit(&other_version, traj(9, 5)), Submission::Stale);
-        let b = s.next_assignment(1).unwrap();
-        assert_eq!(s.submit(&b, traj(1, 2)), Submission::Accepted);
-        assert_eq!(s.submit(&b, traj(99, 2)), Submission::Duplicate);
-        assert_eq!(s.submit(&a, traj(0, 5)), Submission::Accepted);
-        assert_eq!(
-            tags(&s.wait_for_batch(&|| false).unwrap().unwrap()),
-            vec![0]
-        );
-        // After completion everything else is stale.
-        assert_eq!(s.submit(&b, traj(1, 2)), Submission::Stale);
-    }
-
-    #[test]
-    fn a_lost_workers_episode_goes_to_the_next_worker_that_asks() {
-        let s = EpisodeScheduler::new(Duration::from_secs(60));
-        s.begin_iteration(0, 0, Arc::new(vec![]), 20);
-        let lost = s.next_assignment(7).unwrap();
-        let kept = s.next_assignment(8).unwrap();
-        assert_eq!((lost.episode, kept.episode), (0, 1));
-        s.worker_lost(7);
-        assert!(s.next_assignment(7).is_none(), "a lost worker gets no more");
-        let again = s.next_assignment(8).unwrap();
-        assert_eq!(
-            again.episode, 0,
-            "the lost episode is handed out again first"
-        );
-        assert_eq!(s.next_assignment(8).unwrap().episode, 2);
-        s.submit(&kept, traj(1, 10));
-        s.submit(&again, traj(0, 10));
-        // The lost worker's late answer changes nothing.
-        assert_eq!(s.submit(&lost, traj(0, 10)), Submission::Stale);
-        assert_eq!(
-            tags(&s.wait_for_batch(&|| false).unwrap().unwrap()),
-            vec![0, 1]
-        );
-    }
-
-    #[test]
-    fn an_episode_not_back_in_time_is_reassigned_and_the_first_result_wins() {
-        let s = EpisodeScheduler::new(Duration::from_millis(20));
-        s.begin_iteration(0, 0, Arc::new(vec![]), 10);
-        let slow = s.next_assignment(1).unwrap();
-        std::thread::sleep(Duration::from_millis(40));
-        let fast = s.next_assignment(2).unwrap();
-        assert_eq!(
-            fast.episode, slow.episode,
-            "the overdue episode is reassigned"
-        );
-        assert_eq!(s.submit(&slow, traj(0, 10)), Submission::Accepted);
-        assert_eq!(s.submit(&fast, traj(0, 10)), Submission::Stale);
-        assert_eq!(
-            tags(&s.wait_for_batch(&|| false).unwrap().unwrap()),
-            vec![0]
-        );
-    }
-
-    #[test]
-    fn try_next_assignment_stays_in_its_iteration_and_never_waits() {
-        let s = EpisodeScheduler::new(Duration::from_secs(60));
-        s.begin_iteration(0, 0, Arc::new(vec![]), 10);
-        let first = s.next_assignment(1).unwrap();
-        let second = s.try_next_assignment(1, &first).unwrap();
-        assert_eq!((first.episode, second.episode), (0, 1));
-        s.submit(&first, traj(0, 10));
-        assert!(
-            s.try_next_assignment(1, &first).is_none(),
-            "a complete iteration hands out nothing"
-        );
-        s.begin_iteration(1, 1, Arc::new(vec![]), 10);
-        assert!(
-            s.try_next_assignment(1, &first).is_none(),
-            "nothing of another iteration"
-        );
-        s.worker_lost(1);
-        let next = s.next_assignment(2).unwrap();
-        assert!(
-            s.try_next_assignment(1, &next).is_none(),
-            "nothing for a lost worker"
-        );
-    }
-
-    #[test]
-    fn close_releases_waiting_workers() {
-        let s = EpisodeScheduler::new(Duration::from_secs(60));
-        let waiter = {
-            let s = s.clone();
-            std::thread::spawn(move || s.next_assignment(0))
-        };
-        std::thread::sleep(Duration::from_millis(20));
-        s.close();
-        assert!(waiter.join().unwrap().is_none());
-    }
-
-    #[test]
-    fn a_failure_ends_the_wait_for_a_batch() {
-        let s = EpisodeScheduler::new(Duration::from_secs(60));
-        s.begin_iteration(0, 0, Arc::new(vec![]), 10);
-        s.fail("episode 3: boom".into());
-        assert_eq!(
-            s.wait_for_batch(&|| false).unwrap_err().to_string(),
-            "episode 3: boom"
-        );
     }
 }

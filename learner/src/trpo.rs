@@ -14,7 +14,7 @@
 //!
 //! Every mean over the batch is computed on a fixed split of it into [`Shards`]
 //! (whole episodes for a recurrent network, runs of steps otherwise): each shard's
-//! sum on some thread of the [`UpdatePool`], the shards' sums added in shard order.
+//! sum on some thread of the [`ComputePool`], the shards' sums added in shard order.
 //! The split depends on the batch alone, so the bits do not depend on the number of
 //! update threads (or of rollout workers). With `fvp_subsample` < 1, H in (3)-(5) is
 //! the mean over a fixed, evenly spaced subset of the shards ([`Shards::fisher_subset`]).
@@ -23,7 +23,9 @@ use metapolicy_common::math::exp;
 use metapolicy_common::networks::distributions::ActionRef;
 use metapolicy_common::networks::{Cache, EpisodeBatch, PolicyNetwork};
 
-use crate::update_pool::UpdatePool;
+use crate::compute_pool::ComputePool;
+use crate::shards::action_dim;
+pub use crate::shards::{SHARD_STEPS, Shards};
 
 pub use metapolicy_common::config::TrpoConfig;
 
@@ -46,92 +48,6 @@ pub fn action(batch: &EpisodeBatch, t: usize, dim: usize) -> ActionRef<'_> {
         ActionRef::Continuous(&batch.continuous_actions[t * dim..(t + 1) * dim])
     } else {
         ActionRef::Discrete(batch.discrete_actions[t])
-    }
-}
-
-fn action_dim(batch: &EpisodeBatch) -> usize {
-    batch.continuous_actions.len() / batch.steps().max(1)
-}
-
-/// Steps per shard (a recurrent network's shards end at the next episode end).
-pub const SHARD_STEPS: usize = 128;
-
-/// A batch cut into shards, each with its advantages, in batch order.
-pub struct Shards {
-    pub parts: Vec<(EpisodeBatch, Vec<f64>)>,
-    /// Steps in the whole batch: every mean divides by this.
-    pub steps: usize,
-}
-
-impl Shards {
-    /// The fixed split of `batch`: runs of `SHARD_STEPS` steps, or for a recurrent
-    /// network whole episodes gathered until a shard has at least that many.
-    pub fn split(batch: &EpisodeBatch, advantages: &[f64], recurrent: bool) -> Shards {
-        let steps = batch.steps();
-        let mut cuts = vec![0];
-        if recurrent {
-            for ep in batch.episodes() {
-                if ep.end - cuts.last().unwrap() >= SHARD_STEPS || ep.end == steps {
-                    cuts.push(ep.end);
-                }
-            }
-        } else {
-            cuts.extend((SHARD_STEPS..steps).step_by(SHARD_STEPS));
-            cuts.push(steps);
-        }
-        cuts.dedup();
-        let parts = cuts
-            .windows(2)
-            .map(|w| (slice(batch, w[0]..w[1]), advantages[w[0]..w[1]].to_vec()))
-            .collect();
-        Shards { parts, steps }
-    }
-
-    /// Which shards the Fisher-vector products average over for `fraction` of the
-    /// batch: round(fraction x shards), at least one, evenly spaced from the first.
-    pub fn fisher_subset(&self, fraction: f64) -> Vec<usize> {
-        let count = self.parts.len();
-        if fraction >= 1.0 || count == 0 {
-            return (0..count).collect();
-        }
-        let chosen = ((fraction * count as f64).round() as usize).clamp(1, count);
-        (0..chosen).map(|i| i * count / chosen).collect()
-    }
-
-    /// The whole batch as one shard (for the per-batch formulas below).
-    fn whole(batch: &EpisodeBatch, advantages: &[f64]) -> Shards {
-        Shards {
-            parts: vec![(batch.clone(), advantages.to_vec())],
-            steps: batch.steps(),
-        }
-    }
-}
-
-/// Steps `range` of `batch` as a batch of its own; an episode cut at the range's start
-/// starts there (only a feed-forward network's batches are cut mid-episode).
-fn slice(batch: &EpisodeBatch, range: std::ops::Range<usize>) -> EpisodeBatch {
-    let (d, dim) = (batch.obs_dim, action_dim(batch));
-    let mut episode_starts = vec![0];
-    episode_starts.extend(
-        batch
-            .episode_starts
-            .iter()
-            .filter(|&&s| s > range.start && s < range.end)
-            .map(|&s| s - range.start),
-    );
-    EpisodeBatch {
-        obs_dim: d,
-        observations: batch.observations[range.start * d..range.end * d].to_vec(),
-        discrete_actions: batch
-            .discrete_actions
-            .get(range.clone())
-            .map_or_else(Vec::new, <[usize]>::to_vec),
-        continuous_actions: if batch.continuous_actions.is_empty() {
-            Vec::new()
-        } else {
-            batch.continuous_actions[range.start * dim..range.end * dim].to_vec()
-        },
-        episode_starts,
     }
 }
 
@@ -212,7 +128,7 @@ fn fisher_vector_part(
     params: &[f64],
     batch: &EpisodeBatch,
     cache: &Cache,
-    dist_params: &[f64],
+    metric: &[f64],
     v: &[f64],
     n: usize,
 ) -> Vec<f64> {
@@ -221,14 +137,23 @@ fn fisher_vector_part(
     let jv = net.jvp(params, batch, cache, v);
     let mut fjv = vec![0.0; batch.steps() * p];
     for t in 0..batch.steps() {
-        dist.fisher_apply(
-            &dist_params[t * p..(t + 1) * p],
-            &jv[t * p..(t + 1) * p],
-            &mut fjv[t * p..(t + 1) * p],
-        );
+        let step = t * p..(t + 1) * p;
+        dist.apply_fisher(&metric[step.clone()], &jv[step.clone()], &mut fjv[step]);
     }
     fjv.iter_mut().for_each(|x| *x /= n as f64);
     net.vjp(params, batch, cache, &fjv)
+}
+
+/// The Fisher metric of every step of `dist_params` (see
+/// [`metapolicy_common::networks::distributions::Distribution::fisher_metric`]).
+fn fisher_metrics(net: &dyn PolicyNetwork, dist_params: &[f64]) -> Vec<f64> {
+    let dist = net.distribution();
+    let p = dist.parameter_count();
+    let mut m = vec![0.0; dist_params.len()];
+    for (d, o) in dist_params.chunks_exact(p).zip(m.chunks_exact_mut(p)) {
+        dist.fisher_metric(d, o);
+    }
+    m
 }
 
 /// (1): the surrogate loss at `new_dist` given the old distribution parameters.
@@ -297,7 +222,8 @@ pub fn fisher_vector_product(
     v: &[f64],
     damping: f64,
 ) -> Vec<f64> {
-    let mut hv = fisher_vector_part(net, params, batch, cache, dist_params, v, batch.steps());
+    let metric = fisher_metrics(net, dist_params);
+    let mut hv = fisher_vector_part(net, params, batch, cache, &metric, v, batch.steps());
     for (h, &vi) in hv.iter_mut().zip(v) {
         *h += damping * vi;
     }
@@ -352,7 +278,7 @@ pub fn update(
     batch: &EpisodeBatch,
     advantages: &[f64],
     cfg: &TrpoConfig,
-    pool: &UpdatePool,
+    pool: &ComputePool,
     stop: &dyn Fn() -> bool,
 ) -> Option<UpdateStats> {
     let shards = Shards::split(batch, advantages, net.is_recurrent());
@@ -370,7 +296,15 @@ pub fn update_unsharded(
     cfg: &TrpoConfig,
 ) -> UpdateStats {
     let shards = Shards::whole(batch, advantages);
-    update_on(net, params, &shards, cfg, &UpdatePool::new(1), &|| false).expect("never stopped")
+    update_on(
+        net,
+        params,
+        &shards,
+        cfg,
+        &ComputePool::new(1).expect("one thread spawns none"),
+        &|| false,
+    )
+    .expect("never stopped")
 }
 
 fn update_on(
@@ -378,18 +312,23 @@ fn update_on(
     params: &mut [f64],
     shards: &Shards,
     cfg: &TrpoConfig,
-    pool: &UpdatePool,
+    pool: &ComputePool,
     stop: &dyn Fn() -> bool,
 ) -> Option<UpdateStats> {
     let (parts, n) = (&shards.parts, shards.steps);
     let dist = net.distribution();
     let p = dist.parameter_count();
     let theta_old: &[f64] = params;
-    let old: Vec<(Vec<f64>, Cache)> =
-        pool.map(parts.len(), |s| net.forward(theta_old, &parts[s].0));
+    // The old distribution of every shard, its forward pass's cache and its Fisher
+    // metric: all at theta_old, so made once for the gradient and every product.
+    let old: Vec<(Vec<f64>, Cache, Vec<f64>)> = pool.map(parts.len(), |s| {
+        let (d, cache) = net.forward(theta_old, &parts[s].0);
+        let metric = fisher_metrics(net, &d);
+        (d, cache, metric)
+    });
     let entropy = old
         .iter()
-        .map(|(d, _)| {
+        .map(|(d, _, _)| {
             (0..d.len() / p)
                 .map(|t| dist.entropy(&d[t * p..(t + 1) * p]))
                 .sum::<f64>()
@@ -398,7 +337,7 @@ fn update_on(
         / n.max(1) as f64;
     // (1) and its gradient at theta_old.
     let sums = pool.map(parts.len(), |s| {
-        let ((b, adv), (d, cache)) = (&parts[s], &old[s]);
+        let ((b, adv), (d, cache, _)) = (&parts[s], &old[s]);
         let loss = surrogate_sum(net, b, d, d, adv);
         let grad = surrogate_gradient_part(net, theta_old, b, cache, d, d, adv, n);
         (loss, grad)
@@ -420,8 +359,8 @@ fn update_on(
     let fvp = |v: &[f64]| {
         let mut hv = sum_in_order(pool.map(fisher.len(), |i| {
             let s = fisher[i];
-            let ((b, _), (d, cache)) = (&parts[s], &old[s]);
-            fisher_vector_part(net, theta_old, b, cache, d, v, fisher_steps)
+            let ((b, _), (_, cache, metric)) = (&parts[s], &old[s]);
+            fisher_vector_part(net, theta_old, b, cache, metric, v, fisher_steps)
         }));
         for (h, &vi) in hv.iter_mut().zip(v) {
             *h += cfg.cg_damping * vi;
@@ -447,7 +386,7 @@ fn update_on(
             candidate[i] = old_params[i] - frac * x[i];
         }
         let sums = pool.map(parts.len(), |s| {
-            let ((b, adv), (d, _)) = (&parts[s], &old[s]);
+            let ((b, adv), (d, _, _)) = (&parts[s], &old[s]);
             let (new_dist, _) = net.forward(&candidate, b);
             (
                 surrogate_sum(net, b, d, &new_dist, adv),

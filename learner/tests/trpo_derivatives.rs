@@ -8,8 +8,8 @@ use metapolicy_common::networks::categorical_mlp::CategoricalMlp;
 use metapolicy_common::networks::gaussian_mlp::GaussianMlp;
 use metapolicy_common::networks::{EpisodeBatch, PolicyNetwork};
 use metapolicy_common::seed;
+use metapolicy_learner::compute_pool::ComputePool;
 use metapolicy_learner::trpo::{self, TrpoConfig};
-use metapolicy_learner::update_pool::UpdatePool;
 
 /// Three episodes (5, 7 and 4 steps) of random observations and actions.
 fn batch(obs_dim: usize, actions: Result<usize, usize>, s: u64) -> EpisodeBatch {
@@ -241,7 +241,7 @@ fn accepted_steps_respect_the_trust_region_and_rejected_ones_change_nothing() {
                 &b,
                 &adv,
                 &cfg,
-                &UpdatePool::new(1),
+                &ComputePool::new(1).unwrap(),
                 &|| false,
             )
             .expect("never stopped");
@@ -282,7 +282,7 @@ fn a_stop_at_any_point_abandons_the_update_and_leaves_the_parameters() {
         // How many times an uninterrupted update asks.
         let asked = std::cell::Cell::new(0usize);
         let mut full = theta.clone();
-        let pool = UpdatePool::new(2);
+        let pool = ComputePool::new(2).unwrap();
         let finished = trpo::update(net.as_ref(), &mut full, &b, &adv, &cfg, &pool, &|| {
             asked.set(asked.get() + 1);
             false
@@ -305,7 +305,10 @@ fn a_stop_at_any_point_abandons_the_update_and_leaves_the_parameters() {
 
 #[test]
 fn the_update_gives_the_same_bits_for_any_number_of_threads() {
-    let pools: Vec<UpdatePool> = [1, 2, 3, 8].into_iter().map(UpdatePool::new).collect();
+    let pools: Vec<ComputePool> = [1, 2, 3, 8]
+        .into_iter()
+        .map(|n| ComputePool::new(n).unwrap())
+        .collect();
     // Episodes of 1 to 300 steps, 1,500 steps in all: many shards, some cut mid-episode.
     let mut starts = vec![0];
     for len in [1, 300, 7, 250, 129, 128, 64, 200, 3, 180] {
@@ -357,7 +360,10 @@ fn the_update_gives_the_same_bits_for_any_number_of_threads() {
 
 #[test]
 fn a_fisher_subsample_is_thread_independent_and_keeps_the_full_batch_trust_region() {
-    let pools: Vec<UpdatePool> = [1, 2, 3].into_iter().map(UpdatePool::new).collect();
+    let pools: Vec<ComputePool> = [1, 2, 3]
+        .into_iter()
+        .map(|n| ComputePool::new(n).unwrap())
+        .collect();
     let mut starts = vec![0];
     for len in [90, 300, 7, 250, 129, 128, 64, 200, 3, 329] {
         starts.push(starts.last().unwrap() + len);
@@ -379,7 +385,7 @@ fn a_fisher_subsample_is_thread_independent_and_keeps_the_full_batch_trust_regio
         );
         let theta = params(net.as_ref(), 500);
         let adv = direction(steps, 501);
-        let run = |cfg: &TrpoConfig, pool: &UpdatePool| {
+        let run = |cfg: &TrpoConfig, pool: &ComputePool| {
             let mut p = theta.clone();
             let stats = trpo::update(net.as_ref(), &mut p, &b, &adv, cfg, pool, &|| false)
                 .expect("never stopped");

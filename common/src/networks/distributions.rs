@@ -127,21 +127,35 @@ impl Distribution {
         }
     }
 
-    /// F u, the Fisher matrix of the distribution at `p` in its own parameters
-    /// (the Hessian of KL(p || .) at p), applied to `u`.
-    pub fn fisher_apply(&self, p: &[f64], u: &[f64], out: &mut [f64]) {
+    /// What F, the Fisher matrix of the distribution at `p` in its own parameters
+    /// (the Hessian of KL(p || .) at p), needs of `p`, written into `out` (as long as
+    /// `p`): the probabilities (categorical) or 1/sigma^2 and 2 (Gaussian). Made once
+    /// per TRPO update, since every Fisher-vector product is at theta_old.
+    pub fn fisher_metric(&self, p: &[f64], out: &mut [f64]) {
         match *self {
-            Distribution::Categorical { .. } => {
-                softmax(p, out);
-                let pu: f64 = out.iter().zip(u).map(|(a, b)| a * b).sum();
-                for (o, &ui) in out.iter_mut().zip(u) {
-                    *o *= ui - pu;
-                }
-            }
+            Distribution::Categorical { .. } => softmax(p, out),
             Distribution::DiagGaussian { dim } => {
                 for i in 0..dim {
-                    out[i] = u[i] * exp_fast(-2.0 * p[dim + i]);
-                    out[dim + i] = 2.0 * u[dim + i];
+                    out[i] = exp_fast(-2.0 * p[dim + i]);
+                    out[dim + i] = 2.0;
+                }
+            }
+        }
+    }
+
+    /// F u, with F given by its `fisher_metric` `m`: diag(pi) u - pi (pi . u)
+    /// (categorical), or u scaled by the metric (Gaussian).
+    pub fn apply_fisher(&self, m: &[f64], u: &[f64], out: &mut [f64]) {
+        match *self {
+            Distribution::Categorical { .. } => {
+                let pu: f64 = m.iter().zip(u).map(|(a, b)| a * b).sum();
+                for ((o, &mi), &ui) in out.iter_mut().zip(m).zip(u) {
+                    *o = mi * (ui - pu);
+                }
+            }
+            Distribution::DiagGaussian { .. } => {
+                for ((o, &mi), &ui) in out.iter_mut().zip(m).zip(u) {
+                    *o = ui * mi;
                 }
             }
         }

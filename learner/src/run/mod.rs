@@ -2,7 +2,8 @@
 //!
 //! 1. Write the resolved config into the run directory.
 //! 2. Build the simulation over the basis policies; start the rollout service (if
-//!    configured) and the local workers on the episode scheduler.
+//!    configured); make the local workers and the compute pool they share with the
+//!    update.
 //! 3. Train ([`training`]): per iteration a batch, GAE, a TRPO step, a progress row
 //!    ([`progress`]), a checkpoint every N iterations ([`checkpoint`]).
 //! 4. At the end: evaluate the final policy and the composition baselines
@@ -34,8 +35,9 @@ use tracing::info;
 use self::checkpoint::{Checkpoint, CheckpointFile, RunShape};
 use self::progress::ProgressFile;
 use self::summary::{RunSummary, SummaryFile};
-use self::training::LoopFiles;
+use self::training::{LoopFiles, Sampler};
 use self::workers::LocalWorkers;
+use crate::compute_pool::ComputePool;
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
 use crate::linear_baseline::LinearFeatureBaseline;
@@ -146,19 +148,25 @@ pub fn run(
     let scheduler =
         EpisodeScheduler::new(Duration::from_secs_f64(cfg.service.episode_timeout_seconds));
     let server = service::start(cfg, &scheduler, &simulation, &basis.files, &options.stop)?;
-    let workers = match LocalWorkers::start(cfg.train.local_workers, &scheduler, &simulation) {
-        Ok(w) => w,
-        Err(e) => {
-            scheduler.close();
-            if let Some(server) = server {
-                server.stop(Goodbye {
-                    reason: "the learner stopped on an error".into(),
-                    finished: false,
-                });
+    let local_workers = LocalWorkers::new(cfg.train.local_workers, &simulation);
+    let update_threads = cfg
+        .train
+        .update_threads
+        .unwrap_or_else(metapolicy_common::evaluation::available_threads);
+    let pool =
+        match ComputePool::with_width(update_threads.max(local_workers.count()), update_threads) {
+            Ok(p) => p,
+            Err(e) => {
+                scheduler.close();
+                if let Some(server) = server {
+                    server.stop(Goodbye {
+                        reason: "the learner stopped on an error".into(),
+                        finished: false,
+                    });
+                }
+                return Err(Error::io("spawning the compute threads", e));
             }
-            return Err(e);
-        }
-    };
+        };
     let title = format!("{} (seed {})", experiment.name, cfg.seed);
     let snapshot = |iteration: usize, params: &[f64]| -> Result<()> {
         if cfg.train.policy != PolicyKind::Meta {
@@ -172,16 +180,20 @@ pub fn run(
         checkpoint: &checkpoint,
         snapshot: &snapshot,
     };
+    let sampler = Sampler {
+        scheduler: &scheduler,
+        local_workers: &local_workers,
+    };
     let result = training::train(
         cfg,
-        &scheduler,
+        &sampler,
+        &pool,
         simulation.network(),
         &mut state,
         &files,
         &options.stop,
     );
     scheduler.close();
-    workers.join();
     let finished = result.is_ok() && state.iteration == cfg.train.iterations;
     if let Some(server) = server {
         let reason = match &result {

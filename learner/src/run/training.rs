@@ -18,13 +18,14 @@ use tracing::{debug, info};
 
 use super::checkpoint::{Checkpoint, CheckpointFile};
 use super::progress::{ProgressAppender, ProgressFile, ProgressRow};
+use super::workers::LocalWorkers;
 use crate::advantages::{center_and_scale, discount_cumsum, explained_variance, gae};
+use crate::compute_pool::ComputePool;
 use crate::error::Result;
 use crate::linear_baseline::LinearFeatureBaseline;
 use crate::scheduler::EpisodeScheduler;
 use crate::stop::Stop;
 use crate::trpo;
-use crate::update_pool::UpdatePool;
 
 /// How long the run took, over all its processes (the rest of its summary comes
 /// from progress.csv).
@@ -44,11 +45,19 @@ pub struct LoopFiles<'a> {
     pub snapshot: &'a dyn Fn(usize, &[f64]) -> Result<()>,
 }
 
+/// Where the loop's batches come from: the scheduler, fed by the local workers (run
+/// on the pool) and any remote ones.
+pub struct Sampler<'a> {
+    pub scheduler: &'a EpisodeScheduler,
+    pub local_workers: &'a LocalWorkers,
+}
+
 /// Runs iterations `state.iteration..train.iterations` (or until `stop`), updating
-/// `state` in place.
+/// `state` in place. Rollouts and updates take turns on `pool`.
 pub fn train(
     cfg: &ExperimentConfig,
-    scheduler: &EpisodeScheduler,
+    sampler: &Sampler,
+    pool: &ComputePool,
     network: &dyn PolicyNetwork,
     state: &mut Checkpoint,
     files: &LoopFiles,
@@ -61,10 +70,6 @@ pub fn train(
         rollout_seconds: state.rollout_seconds,
         update_seconds: state.update_seconds,
     };
-    let pool = UpdatePool::new(
-        t.update_threads
-            .unwrap_or_else(metapolicy_common::evaluation::available_threads),
-    );
     let bar = ProgressBar::new(t.iterations, state.iteration);
     let mut progress = files.progress.appender()?;
     while state.iteration < t.iterations {
@@ -83,12 +88,14 @@ pub fn train(
 
         // 1. Sample a batch with this iteration's weights; the weights version is the
         //    iteration, so results of another one are dropped.
+        let scheduler = sampler.scheduler;
         scheduler.begin_iteration(
             it as u64,
             it as u64,
             Arc::new(state.params.clone()),
             t.batch_size,
         );
+        sampler.local_workers.sample(pool, scheduler, stop);
         let Some(trajectories) = scheduler.wait_for_batch(&|| stop.requested())? else {
             // A signal mid-rollouts: this iteration is dropped (a resumed run redoes
             // it, with the same episodes), the state before it is checkpointed.
@@ -115,7 +122,7 @@ pub fn train(
             &samples.batch,
             &advantages,
             &cfg.trpo,
-            &pool,
+            pool,
             &|| stop.requested(),
         ) else {
             // A signal mid-update: dropped like one mid-rollouts, with the baseline

@@ -1,54 +1,57 @@
-//! The learner's local rollout workers: threads that take episodes from the episode
-//! scheduler, simulate them with the experiment's [`Simulation`] (the same type a
-//! remote worker uses) and hand the trajectories back.
+//! The learner's local rollout workers: each takes episodes from the episode
+//! scheduler, simulates them with its own [`Simulation`] (the same type a remote
+//! worker uses) and hands the trajectories back. They own no threads: each
+//! iteration's rollouts run as one map over the run's [`ComputePool`], the threads
+//! that then run the update, so rollouts and updates take turns on the same cores.
 
-use std::sync::Arc;
-use std::thread::JoinHandle;
+use std::sync::Mutex;
 
 use metapolicy_common::simulation::Simulation;
 
+use crate::compute_pool::ComputePool;
 use crate::scheduler::EpisodeScheduler;
+use crate::stop::Stop;
 
-/// Running local workers; [`LocalWorkers::join`] waits for them after the scheduler
-/// is closed.
+/// The local workers (ids 0..count) and their simulations.
 pub struct LocalWorkers {
-    threads: Vec<JoinHandle<()>>,
+    /// One per worker; locked only by the thread running that worker (the lock
+    /// makes a worker's simulation shareable with the pool's closure).
+    simulations: Vec<Mutex<Simulation>>,
 }
 
 impl LocalWorkers {
-    /// Starts `count` workers (ids 0..count) on `scheduler`.
-    pub fn start(
-        count: usize,
-        scheduler: &Arc<EpisodeScheduler>,
-        simulation: &Simulation,
-    ) -> crate::error::Result<LocalWorkers> {
-        let threads = (0..count)
-            .map(|w| {
-                let scheduler = scheduler.clone();
-                let mut simulation = simulation.fork();
-                std::thread::Builder::new()
-                    .name(format!("local-worker-{w}"))
-                    .spawn(move || {
-                        while let Some(a) = scheduler.next_assignment(w as u64) {
-                            match simulation.training_episode(&a.params, a.iteration, a.episode) {
-                                Ok(t) => {
-                                    scheduler.submit(&a, t);
-                                }
-                                Err(e) => scheduler
-                                    .fail(format!("local worker {w}, episode {}: {e}", a.episode)),
-                            }
-                        }
-                    })
-                    .map_err(|e| crate::error::Error::io("spawning a local worker", e))
-            })
-            .collect::<crate::error::Result<_>>()?;
-        Ok(LocalWorkers { threads })
+    /// `count` workers, each with a fork of `simulation`.
+    pub fn new(count: usize, simulation: &Simulation) -> LocalWorkers {
+        LocalWorkers {
+            simulations: (0..count).map(|_| Mutex::new(simulation.fork())).collect(),
+        }
     }
 
-    /// Waits for every worker to end (the scheduler must be closed first).
-    pub fn join(self) {
-        for t in self.threads {
-            let _ = t.join();
-        }
+    pub fn count(&self) -> usize {
+        self.simulations.len()
+    }
+
+    /// Runs every worker on `pool` (one thread each, as far as the pool has them)
+    /// until the current iteration needs no more episodes: its batch is complete, an
+    /// episode failed, the scheduler closed, or `stop` was asked for. The caller then
+    /// collects the batch from the scheduler, which says which of these it was.
+    pub fn sample(&self, pool: &ComputePool, scheduler: &EpisodeScheduler, stop: &Stop) {
+        let count = self.count();
+        pool.map_on(count, count, |w| {
+            let mut simulation = self.simulations[w]
+                .lock()
+                .unwrap_or_else(|e| e.into_inner());
+            while let Some(a) = scheduler.next_assignment_for_batch(w as u64, &|| stop.requested())
+            {
+                match simulation.training_episode(&a.params, a.iteration, a.episode) {
+                    Ok(t) => {
+                        scheduler.submit(&a, t);
+                    }
+                    Err(e) => {
+                        scheduler.fail(format!("local worker {w}, episode {}: {e}", a.episode))
+                    }
+                }
+            }
+        });
     }
 }

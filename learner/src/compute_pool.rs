@@ -13,7 +13,7 @@
 //! for a moment (`SPIN`) before it sleeps: the update posts ~15 maps a few
 //! microseconds apart, and waking a sleeping thread costs more than one of them. A
 //! map borrows its closure only until every thread that took it has finished with
-//! it; a helper that has not woken by the time the caller has done all the items is
+//! it; a map posted from inside an item runs there, on that thread alone; a helper that has not woken by the time the caller has done all the items is
 //! not waited for (the map is withdrawn), so a descheduled helper never holds a map
 //! up.
 
@@ -151,7 +151,7 @@ impl ComputePool {
             .min(self.threads())
             .saturating_sub(1)
             .min(n.saturating_sub(1));
-        if helpers == 0 {
+        if helpers == 0 || IN_MAP.get() {
             work();
         } else {
             let job: &(dyn Fn() + Sync) = &work;
@@ -167,7 +167,7 @@ impl ComputePool {
                     .store(s.generation, Ordering::Release);
             }
             self.shared.posted.notify_all();
-            work();
+            in_map(work);
             // No helper takes it from now on; those that did are waited for.
             lock(&self.shared.state).job = None;
             let spin_until = Instant::now() + SPIN;
@@ -198,10 +198,26 @@ impl ComputePool {
     }
 }
 
+thread_local! {
+    /// Set while this thread runs a map's items: a map posted from inside one runs
+    /// on its caller alone (a helper waiting for its own map would wait for itself).
+    static IN_MAP: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` with `IN_MAP` set, restoring it after.
+fn in_map(f: impl FnOnce()) {
+    let outer = IN_MAP.replace(true);
+    f();
+    IN_MAP.set(outer);
+}
+
 fn helper(shared: &Shared) {
     let mut seen = 0;
+    // Whether to watch for the next map before sleeping: not after a map with no
+    // seat left (a pool wider than the update sleeps through the update's maps).
+    let mut spin = true;
     loop {
-        let spin_until = Instant::now() + SPIN;
+        let spin_until = Instant::now() + if spin { SPIN } else { Duration::ZERO };
         while shared.generation.load(Ordering::Acquire) == seen && Instant::now() < spin_until {
             std::hint::spin_loop();
         }
@@ -215,15 +231,21 @@ fn helper(shared: &Shared) {
             }
             seen = s.generation;
             // Withdrawn already (the caller did every item), or enough threads on it.
-            let Some(job) = s.job.filter(|_| s.seats > 0) else {
+            let Some(job) = s.job else {
+                spin = true;
                 continue;
             };
+            if s.seats == 0 {
+                spin = false;
+                continue;
+            }
+            spin = true;
             s.seats -= 1;
             shared.running.fetch_add(1, Ordering::AcqRel);
             job
         };
         // SAFETY: `map` keeps the closure alive until `running` is back to 0.
-        unsafe { (*job.0)() };
+        in_map(|| unsafe { (*job.0)() });
         if shared.running.fetch_sub(1, Ordering::AcqRel) == 1 {
             // Under the lock, so that a caller about to wait cannot miss it.
             let _s = lock(&shared.state);
@@ -301,6 +323,16 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_map_inside_an_item_runs_on_that_thread() {
+        let pool = ComputePool::new(2).unwrap();
+        let sums = pool.map(8, |i| {
+            std::thread::sleep(std::time::Duration::from_micros(100));
+            pool.map(4, |j| i * 10 + j).into_iter().sum::<usize>()
+        });
+        assert_eq!(sums, (0..8).map(|i| 40 * i + 6).collect::<Vec<_>>());
     }
 
     #[test]

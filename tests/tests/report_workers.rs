@@ -16,7 +16,9 @@ fn suite(dir: &Path) -> std::path::PathBuf {
         ("short", "iterations = 25\nlocal_workers = 1"),
         (
             "wide",
-            "iterations = 8\nbatch_size = 3000\nlocal_workers = 1",
+            // Long enough that the worker, back after the first run, finds a
+            // run in progress (runs are ~0.1 s on a fast machine).
+            "iterations = 30\nbatch_size = 3000\nlocal_workers = 1",
         ),
     ] {
         car_sd_meta_config(dir, name, 0, train, &scratch);

@@ -80,9 +80,10 @@ pub fn run(options: &ConnectOptions) -> Result<()> {
                     if finished && options.once {
                         return Ok(());
                     }
-                    // Only a session that lasted resets the backoff: a learner that
-                    // closes every session at once is not hammered.
-                    if started.elapsed() >= SESSION_THAT_COUNTS {
+                    // Only a session that lasted, or a run that finished (the next
+                    // one, of a report, starts at once), resets the backoff: a
+                    // learner that closes every session at once is not hammered.
+                    if finished || started.elapsed() >= SESSION_THAT_COUNTS {
                         backoff = Duration::from_millis(200);
                     }
                 }

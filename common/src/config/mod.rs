@@ -125,7 +125,9 @@ pub struct TrainConfig {
     pub gae_lambda: f64,
     /// In-process rollout workers (0: remote workers only).
     pub local_workers: usize,
-    /// Threads of the TRPO update (absent: one per core). Results do not depend on it.
+    /// Threads of the TRPO update (absent: one per core). The run's compute pool, on
+    /// which the local workers' rollouts and the update take turns, has the larger of
+    /// this and `local_workers` threads. Results depend on neither.
     pub update_threads: Option<usize>,
     /// Write a checkpoint every this many iterations (and at the end).
     pub checkpoint_every: usize,

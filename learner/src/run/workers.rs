@@ -43,13 +43,23 @@ impl LocalWorkers {
                 .unwrap_or_else(|e| e.into_inner());
             while let Some(a) = scheduler.next_assignment_for_batch(w as u64, &|| stop.requested())
             {
-                match simulation.training_episode(&a.params, a.iteration, a.episode) {
-                    Ok(t) => {
+                // A panic is a bug, but it ends the batch with an error naming the
+                // episode, like a failed one, instead of unwinding through the pool.
+                let episode = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    simulation.training_episode(&a.params, a.iteration, a.episode)
+                }));
+                match episode {
+                    Ok(Ok(t)) => {
                         scheduler.submit(&a, t);
                     }
-                    Err(e) => {
+                    Ok(Err(e)) => {
                         scheduler.fail(format!("local worker {w}, episode {}: {e}", a.episode))
                     }
+                    Err(_) => scheduler.fail(format!(
+                        "local worker {w}, episode {}: the simulation panicked (a bug; the \
+                         log above has its message)",
+                        a.episode
+                    )),
                 }
             }
         });

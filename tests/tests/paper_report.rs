@@ -1,13 +1,17 @@
 //! `learner report --quick` on configs/paper/all.toml, as CI runs it: the report is
-//! written, every claim gets a verdict, the Car-SD ordering holds, and report.json
+//! written, every claim gets a three-valued verdict (or "not measured in quick mode"
+//! where the short runs cannot say), the Car-SD ordering holds, and report.json
 //! (less its wall-clock seconds) has the recorded bits: recorded before the
 //! learner's redesign (issue 11), re-recorded when the TRPO update began summing over
-//! fixed shards of the batch (issue 13; the order of the sums changed).
+//! fixed shards of the batch (issue 13; the order of the sums changed) and when the
+//! verdicts became three-valued with Wilson intervals for rates (issue 14: every
+//! return as before; a seed that never reaches a level now counts at its budget, and
+//! success means are pooled over the episodes).
 
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0x7e6c_bd6c_b624_c99b;
+const REPORT_JSON_HASH: u64 = 0x1c0a_ed8e_7583_5d07;
 
 #[test]
 fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
@@ -115,4 +119,57 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
             .all(|c| c["measured"].as_str().is_some_and(|m| !m.is_empty())),
         "{claims:?}"
     );
+    // Three-valued verdicts (and "not measured" with its reason); a claim decided
+    // seed by seed says how many seeds agree.
+    for c in claims {
+        let verdict = c["verdict"].as_str().unwrap_or_default();
+        assert!(
+            ["holds", "does_not_hold", "inconclusive", "not_measured"].contains(&verdict),
+            "{c}"
+        );
+        if verdict == "not_measured" {
+            assert!(c["reason"].as_str().is_some_and(|r| !r.is_empty()), "{c}");
+        }
+        if let Some(k) = c["seeds_agreeing"].as_u64() {
+            assert!(k <= c["seeds"].as_u64().unwrap(), "{c}");
+        }
+    }
+    // What 24-iteration runs cannot reach (the paper's iterations 41-50) and what
+    // needs the experiments' budgets are "not measured in quick mode", not verdicts.
+    let claim = |prefix: &str| {
+        claims
+            .iter()
+            .find(|c| c["claim"].as_str().unwrap().starts_with(prefix))
+            .unwrap_or_else(|| panic!("no claim {prefix}: {claims:?}"))
+    };
+    for prefix in [
+        "Sensing noise: the new policy (GRU and MLP) after",
+        "Sensing noise: the meta-policy (GRU and MLP) converges",
+        "Hybrid Control: with up to 16 controllers",
+    ] {
+        let c = claim(prefix);
+        assert_eq!(c["verdict"], "not_measured", "{c}");
+        assert!(
+            c["reason"].as_str().unwrap().starts_with("in quick mode"),
+            "{c}"
+        );
+    }
+    assert!(md.contains("not measured in quick mode"), "{md}");
+    // Two seeds cannot make the Car-SD ratio's interval clear of the bound; UCB1's
+    // per-seed rule holds on both.
+    assert_eq!(
+        claim("Car-SD: the meta-policy's return is >=")["verdict"],
+        "inconclusive"
+    );
+    assert_eq!(claim("UCB1 best-in-set")["verdict"], "holds");
+    // Success rates carry Wilson intervals, inside 0-100%.
+    for (name, row) in tables.as_object().unwrap() {
+        if let Some(rate) = row.get("success_rate").filter(|r| r.get("lower").is_some()) {
+            let (lo, hi) = (
+                rate["lower"].as_f64().unwrap(),
+                rate["upper"].as_f64().unwrap(),
+            );
+            assert!((0.0..=hi).contains(&lo) && hi <= 1.0, "{name}: {rate}");
+        }
+    }
 }

@@ -18,6 +18,7 @@ pub mod render;
 mod sections;
 pub mod stats;
 pub mod suite;
+pub mod verdict;
 
 use std::path::Path;
 use std::time::Instant;
@@ -94,7 +95,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
         made,
         reused: plan.len() - made,
     };
-    let mut report = Report::new(out);
+    let mut report = Report::new(out, options.quick);
     report.md.push_str(&header.markdown());
     report.md.push_str(DEFINITIONS);
     sections::write_all(&mut report, &suite, &results)?;

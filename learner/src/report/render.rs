@@ -9,16 +9,42 @@ use serde::Serialize;
 use serde_json::{Value, json};
 
 use super::stats::RunResult;
+use super::verdict::{Finding, Outcome};
 use crate::error::{Error, Result};
 use crate::plots::SeedCurve;
 
-/// A claim of the paper and what we measured.
+/// A claim of the paper, what the seeds say of it, and what we measured.
 #[derive(Debug, Serialize)]
 pub struct Verdict {
     pub claim: String,
-    /// `None` when the runs cannot decide it.
-    pub holds: Option<bool>,
+    /// `verdict` (holds, does_not_hold, inconclusive, not_measured) and, when not
+    /// measured, `reason`.
+    #[serde(flatten)]
+    pub outcome: Outcome,
+    /// Seeds whose numbers agree with the claim, of `seeds` (claims decided seed by
+    /// seed).
+    pub seeds_agreeing: Option<usize>,
+    pub seeds: Option<usize>,
     pub measured: String,
+}
+
+impl Verdict {
+    /// The claims table's verdict cell.
+    fn cell(&self) -> String {
+        let seeds = match (self.seeds_agreeing, self.seeds) {
+            (Some(k), Some(n)) => format!(" ({k}/{n} seeds)"),
+            _ => String::new(),
+        };
+        match &self.outcome {
+            Outcome::Holds => format!("holds{seeds}"),
+            Outcome::DoesNotHold => format!("**does not hold**{seeds}"),
+            Outcome::Inconclusive => format!("inconclusive{seeds}"),
+            Outcome::NotMeasured(reason) if reason.starts_with("in quick mode") => {
+                format!("not measured {reason}")
+            }
+            Outcome::NotMeasured(reason) => format!("not measured: {reason}"),
+        }
+    }
 }
 
 /// The report being written.
@@ -26,26 +52,53 @@ pub struct Report {
     pub md: String,
     pub verdicts: Vec<Verdict>,
     pub tables: serde_json::Map<String, Value>,
+    /// A quick report: claims its short runs cannot reach are "not measured in
+    /// quick mode".
+    pub quick: bool,
     out: PathBuf,
 }
 
 impl Report {
-    pub fn new(out: &Path) -> Report {
+    pub fn new(out: &Path, quick: bool) -> Report {
         Report {
             md: String::new(),
             verdicts: Vec::new(),
             tables: serde_json::Map::new(),
+            quick,
             out: out.to_path_buf(),
         }
     }
 
     /// Records a claim's verdict.
-    pub fn verdict(&mut self, claim: impl Into<String>, holds: Option<bool>, measured: String) {
+    pub fn verdict(&mut self, claim: impl Into<String>, finding: Finding, measured: String) {
+        let agreeing = finding.seeds_agreeing();
         self.verdicts.push(Verdict {
             claim: claim.into(),
-            holds,
+            outcome: finding.outcome,
+            seeds_agreeing: agreeing.map(|(k, _)| k),
+            seeds: agreeing.map(|(_, n)| n),
             measured,
         });
+    }
+
+    /// In quick mode, a claim about convergence at an experiment's budget: its runs
+    /// have only a fraction of that budget, so it is not measured.
+    pub fn needs_the_budget(&self) -> Option<Finding> {
+        self.quick.then(|| {
+            Finding::not_measured(
+                "in quick mode (its runs have a fraction of the iterations the claim is about)",
+            )
+        })
+    }
+
+    /// Why a claim that needs `needed` iterations cannot be measured on runs of
+    /// `ran`: in quick mode, "not measured in quick mode".
+    pub fn too_short(&self, needed: usize, ran: usize) -> Finding {
+        Finding::not_measured(if self.quick {
+            format!("in quick mode (its runs stop at iteration {ran}; the claim needs {needed})")
+        } else {
+            format!("the runs stop at iteration {ran}; the claim needs {needed}")
+        })
     }
 
     pub fn table(&mut self, name: impl Into<String>, value: Value) {
@@ -68,13 +121,12 @@ impl Report {
         self.md
             .push_str("## Claims\n\n| claim | verdict | measured |\n|---|---|---|\n");
         for v in &self.verdicts {
-            let verdict = match v.holds {
-                Some(true) => "holds",
-                Some(false) => "**does not hold**",
-                None => "not measured",
-            };
-            self.md
-                .push_str(&format!("| {} | {verdict} | {} |\n", v.claim, v.measured));
+            self.md.push_str(&format!(
+                "| {} | {} | {} |\n",
+                v.claim,
+                v.cell(),
+                v.measured
+            ));
         }
         write_atomically(&self.out.join("report.md"), self.md.as_bytes())?;
         let json = json!({
@@ -127,7 +179,9 @@ pub const DEFINITIONS: &str = "## Definitions (used for every method)\n\n\
 - **Return**: undiscounted return of an episode; a method's return is the mean over the 200 seeded evaluation episodes of its final policy (the same episodes for the meta-policy and the fixed baselines of a seed).\n\
 - **Iterations / env steps to reach R**: the first TRPO iteration whose training batch's average return is >= R, and the environment steps used up to and including it (the exploration it took).\n\
 - **Converged**: reached 90% of the way from the first iteration's batch return to the final level (mean batch return of the last 10 iterations).\n\
-- **±**: 95% confidence interval of the mean over seeds (Student's t); the bands in plots are the seeds' range.\n\n";
+- **±**: 95% confidence interval of the mean over seeds (Student's t); the bands in plots are the seeds' range. A run that never reaches a level counts at its budget (censored: the true count is higher), and the row says how many did.\n\
+- **Success rates**: pooled over all seeds' evaluation episodes, with a Wilson 95% interval in brackets (it never leaves 0-100%; its unit is the episode, so seed-to-seed spread shows in the claims' seed counts instead).\n\
+- **Verdicts**: *holds* when the seeds' 95% interval lies on the claim's side (for a comparison: of the seed-by-seed difference), or when >= 80% of the seeds meet a per-seed claim; *does not hold* when the interval lies on the other side (or <= 20% of the seeds meet it); *inconclusive* otherwise; *not measured* when the runs cannot measure it, with the reason. A \"holds\" that rests on censored seeds is only inconclusive.\n\n";
 
 /// Mean and range over seeds of the batch return per iteration.
 pub fn seed_curve(label: &str, runs: &[RunResult]) -> SeedCurve {

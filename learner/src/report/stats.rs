@@ -7,8 +7,11 @@
 //! - *final level*: the mean batch return of the last 10 iterations;
 //! - *converged at*: iterations to reach 90% of the way from the first iteration's
 //!   batch return to the final level;
-//! - across seeds: the mean and a 95% confidence interval (Student's t), and least
-//!   squares fits of iterations-to-reach against the number of policies.
+//! - across seeds: the mean and a 95% confidence interval (Student's t, its exact
+//!   quantile), and least squares fits of iterations-to-reach against the number of
+//!   policies; a run that never reaches a level counts at its budget (censored);
+//! - success rates: pooled over the seeds' evaluation episodes, with a Wilson 95%
+//!   interval ([`Rate`]).
 
 use serde::Serialize;
 
@@ -41,12 +44,40 @@ impl RunResult {
             .map_or(f64::NAN, |e| e.success_rate)
     }
 
+    /// (final success rate, evaluation episodes), for a [`Rate`].
+    pub fn final_success_of(&self) -> (f64, usize) {
+        (
+            self.final_success(),
+            self.summary.evaluation.as_ref().map_or(0, |e| e.episodes),
+        )
+    }
+
     /// (iterations, env steps) to reach a batch return of `level`.
     pub fn to_reach(&self, level: f64) -> Option<(f64, f64)> {
         self.progress
             .iter()
             .find(|p| p.average_return >= level)
             .map(|p| (p.iteration as f64 + 1.0, p.env_steps as f64))
+    }
+
+    /// Iterations to reach `level`, or the run's budget (its iterations) when it
+    /// never did: (value, censored). A censored value is a lower bound.
+    pub fn iterations_to_reach_censored(&self, level: f64) -> (f64, bool) {
+        match self.to_reach(level) {
+            Some((i, _)) => (i, false),
+            None => (self.progress.len() as f64, true),
+        }
+    }
+
+    /// Env steps to reach `level`, or all the run's steps when it never did.
+    pub fn steps_to_reach_censored(&self, level: f64) -> (f64, bool) {
+        match self.to_reach(level) {
+            Some((_, s)) => (s, false),
+            None => (
+                self.progress.last().map_or(0.0, |p| p.env_steps as f64),
+                true,
+            ),
+        }
     }
 
     /// The mean batch return of the last 10 iterations.
@@ -132,12 +163,88 @@ impl Estimate {
     }
 }
 
-/// Student's t, two-sided 95%, for `dof` degrees of freedom (1.96 beyond 10).
-fn student_t_95(dof: usize) -> f64 {
-    const T: [f64; 10] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
-    ];
-    T.get(dof.wrapping_sub(1)).copied().unwrap_or(1.96)
+/// Student's t, two-sided 95% (its 0.975 quantile), for `dof` >= 1 degrees of
+/// freedom.
+pub fn student_t_95(dof: usize) -> f64 {
+    use statrs::distribution::{ContinuousCDF, StudentsT};
+    StudentsT::new(0.0, 1.0, dof.max(1) as f64).map_or(f64::NAN, |t| t.inverse_cdf(0.975))
+}
+
+/// The normal distribution's 0.975 quantile (Wilson intervals).
+const Z_95: f64 = 1.959_963_984_540_054;
+
+/// A success rate over all the seeds' evaluation episodes, with its Wilson 95%
+/// interval: never past 0-100%, and honest at 0 or 1 (where a t interval over
+/// seeds collapses to nothing). Episodes, not seeds, are its unit, so it does not
+/// show seed-to-seed spread: claims about seeds say how many seeds agree.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Rate {
+    pub mean: f64,
+    pub lower: f64,
+    pub upper: f64,
+    pub successes: u64,
+    pub episodes: u64,
+}
+
+impl Rate {
+    /// From each seed's (success rate, evaluation episodes); non-finite rates are
+    /// missing seeds.
+    pub fn of(seeds: &[(f64, usize)]) -> Rate {
+        let (mut k, mut n) = (0u64, 0u64);
+        for &(rate, episodes) in seeds.iter().filter(|(r, _)| r.is_finite()) {
+            k += (rate * episodes as f64).round() as u64;
+            n += episodes as u64;
+        }
+        let (lower, upper) = wilson(k, n);
+        Rate {
+            mean: if n == 0 {
+                f64::NAN
+            } else {
+                k as f64 / n as f64
+            },
+            lower,
+            upper,
+            successes: k,
+            episodes: n,
+        }
+    }
+
+    /// `90.0 % [86.4, 92.7]`, or a dash for no episodes.
+    pub fn show(&self) -> String {
+        if self.episodes == 0 {
+            "—".into()
+        } else {
+            format!(
+                "{:.1} % [{:.1}, {:.1}]",
+                100.0 * self.mean,
+                100.0 * self.lower,
+                100.0 * self.upper
+            )
+        }
+    }
+}
+
+/// The Wilson score interval of k successes in n trials at 95%.
+pub fn wilson(k: u64, n: u64) -> (f64, f64) {
+    if n == 0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let (n, p) = (n as f64, k as f64 / n as f64);
+    let z2 = Z_95 * Z_95;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let half = Z_95 * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / (1.0 + z2 / n);
+    // At 0 or n successes one end is exactly 0 or 1 (rounding would miss it).
+    let lower = if k == 0 {
+        0.0
+    } else {
+        (centre - half).max(0.0)
+    };
+    let upper = if k as f64 == n {
+        1.0
+    } else {
+        (centre + half).min(1.0)
+    };
+    (lower, upper)
 }
 
 /// Least squares y = a + b x: (slope b, R^2); `None` for fewer than 3 points or no
@@ -159,6 +266,29 @@ pub fn linear_fit(points: &[(f64, f64)]) -> Option<(f64, f64)> {
     }
     let slope = sxy / sxx;
     Some((slope, sxy * sxy / (sxx * syy)))
+}
+
+/// The least-squares slope of y on x with its 95% interval (t with n - 2 degrees
+/// of freedom): `None` for fewer than 3 points or no spread in x.
+pub fn slope_interval(points: &[(f64, f64)]) -> Option<(f64, f64)> {
+    let n = points.len();
+    if n < 3 {
+        return None;
+    }
+    let nf = n as f64;
+    let mx = points.iter().map(|p| p.0).sum::<f64>() / nf;
+    let my = points.iter().map(|p| p.1).sum::<f64>() / nf;
+    let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    if sxx == 0.0 {
+        return None;
+    }
+    let slope = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>() / sxx;
+    let sse: f64 = points
+        .iter()
+        .map(|p| (p.1 - my - slope * (p.0 - mx)).powi(2))
+        .sum();
+    let se = (sse / (nf - 2.0) / sxx).sqrt();
+    Some((slope, student_t_95(n - 2) * se))
 }
 
 #[cfg(test)]
@@ -212,23 +342,64 @@ mod tests {
         // 1, 2, 3: mean 2, sample sd 1, t(2 dof) = 4.303: 4.303 / sqrt(3) = 2.4843...
         let e = Estimate::of(&[1.0, 2.0, 3.0]);
         assert_eq!(e.mean, 2.0);
-        assert!((e.ci95 - 4.303 / 3f64.sqrt()).abs() < 1e-12, "{e:?}");
+        assert!((e.ci95 - 4.303 / 3f64.sqrt()).abs() < 1e-3, "{e:?}");
         assert_eq!(e.n, 3);
         assert_eq!(e.show(), "2.00 ± 2.48");
         // Two seeds, 10 and 14: sd = 2 sqrt(2), t(1) = 12.706: 12.706 * 2 = 25.412.
         let e = Estimate::of(&[10.0, 14.0]);
-        assert!((e.ci95 - 25.412).abs() < 1e-9, "{e:?}");
+        assert!((e.ci95 - 25.412).abs() < 1e-2, "{e:?}");
         // Non-finite values are missing seeds; one seed has no interval.
         let e = Estimate::of(&[5.0, f64::NAN]);
         assert_eq!((e.mean, e.n), (5.0, 1));
         assert!(e.ci95.is_nan());
         assert_eq!(e.show(), "5.00 (1 seed)");
         assert_eq!(Estimate::of(&[]).show(), "—");
-        // Beyond 11 seeds the normal quantile.
+        // 12 seeds: t(11) = 2.201, not the normal 1.96.
         let twelve: Vec<f64> = (0..12).map(f64::from).collect();
         let e = Estimate::of(&twelve);
         let sd = (twelve.iter().map(|x| (x - 5.5).powi(2)).sum::<f64>() / 11.0).sqrt();
-        assert!((e.ci95 - 1.96 * sd / 12f64.sqrt()).abs() < 1e-12);
+        assert!((e.ci95 - student_t_95(11) * sd / 12f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn t_quantiles_match_the_tables() {
+        // Two-sided 95% quantiles from the standard tables (3 decimals).
+        for (dof, t) in [
+            (1, 12.706),
+            (2, 4.303),
+            (4, 2.776),
+            (9, 2.262),
+            (11, 2.201),
+            (30, 2.042),
+            (120, 1.980),
+        ] {
+            assert!(
+                (student_t_95(dof) - t).abs() < 5e-4,
+                "t({dof}) = {}",
+                student_t_95(dof)
+            );
+        }
+    }
+
+    #[test]
+    fn wilson_intervals_stay_within_0_and_1() {
+        // 0 of 200: [0, 1.9%]; 200 of 200: [98.1%, 100%]; 9 of 10 by hand:
+        // centre (0.9 + 1.9208/10) / 1.38415 = 0.78900, half 0.17115.
+        let (lo, hi) = wilson(0, 200);
+        assert_eq!(lo, 0.0);
+        assert!((hi - 0.01884).abs() < 1e-4, "{hi}");
+        let (lo, hi) = wilson(200, 200);
+        assert!((lo - 0.98116).abs() < 1e-4 && hi == 1.0, "{lo} {hi}");
+        let (lo, hi) = wilson(9, 10);
+        assert!(
+            (lo - 0.59585).abs() < 1e-4 && (hi - 0.98212).abs() < 1e-4,
+            "{lo} {hi}"
+        );
+        // Two seeds at 100% and 80% of 200 episodes each: 360 of 400.
+        let r = Rate::of(&[(1.0, 200), (0.8, 200), (f64::NAN, 200)]);
+        assert_eq!((r.successes, r.episodes), (360, 400));
+        assert!(r.lower > 0.86 && r.upper < 0.93 && r.upper <= 1.0, "{r:?}");
+        assert_eq!(Rate::of(&[]).show(), "—");
     }
 
     #[test]
@@ -240,6 +411,15 @@ mod tests {
         let (slope, r2) = linear_fit(&[(0.0, 0.0), (1.0, 2.0), (2.0, 1.0)]).unwrap();
         assert!((slope - 0.5).abs() < 1e-12 && (r2 - 0.25).abs() < 1e-12);
         assert_eq!(linear_fit(&[(0.0, 1.0), (1.0, 2.0)]), None);
+        // Exact line: zero width. (0,0), (1,2), (2,1), (3,3): slope 0.8, residuals
+        // -0.2, 1.0, -0.8, 0.4: SSE 1.8, se sqrt(0.9 / 5) = 0.42426, t(2) 4.303.
+        let (b, ci) = slope_interval(&[(0.0, 1.0), (1.0, 3.0), (2.0, 5.0)]).unwrap();
+        assert!((b - 2.0).abs() < 1e-12 && ci.abs() < 1e-9, "{b} {ci}");
+        let (b, ci) = slope_interval(&[(0.0, 0.0), (1.0, 2.0), (2.0, 1.0), (3.0, 3.0)]).unwrap();
+        assert!(
+            (b - 0.8).abs() < 1e-12 && (ci - 4.303 * 0.424_264).abs() < 1e-3,
+            "{b} {ci}"
+        );
         assert_eq!(linear_fit(&[(0.0, 1.0), (1.0, 1.0), (2.0, 1.0)]), None);
     }
 
@@ -250,6 +430,10 @@ mod tests {
         assert_eq!(r.to_reach(9.0), Some((3.0, 3000.0)));
         assert_eq!(r.to_reach(-5.0), Some((1.0, 1000.0)));
         assert_eq!(r.to_reach(13.0), None);
+        // Never reached: censored at the budget (5 iterations, 5000 steps).
+        assert_eq!(r.iterations_to_reach_censored(13.0), (5.0, true));
+        assert_eq!(r.steps_to_reach_censored(13.0), (5000.0, true));
+        assert_eq!(r.iterations_to_reach_censored(9.0), (3.0, false));
     }
 
     #[test]

@@ -10,20 +10,30 @@ use crate::compare::Baselines;
 use crate::error::Result;
 use crate::plots::{Level, comparison_curves};
 use crate::report::render::{Report, seed_curve};
-use crate::report::stats::{Estimate, RunResult};
+use crate::report::stats::{Estimate, Rate, RunResult};
 use crate::report::suite::CarSdSection;
+use crate::report::verdict::Finding;
 use metapolicy_common::evaluation::EvaluationSummary;
 
-/// (returns, success rates) of one baseline over the meta runs that have it.
+/// One seed's (success rate, evaluation episodes).
+type SeedRate = (f64, usize);
+
+/// (returns, (success rate, episodes)) of one baseline over the meta runs that have
+/// it, seed by seed.
 fn baseline(
     runs: &[RunResult],
     pick: impl Fn(&Baselines) -> Option<&EvaluationSummary>,
-) -> (Vec<f64>, Vec<f64>) {
+) -> (Vec<f64>, Vec<SeedRate>) {
     runs.iter()
         .filter_map(|r| r.summary.baselines.as_ref())
         .filter_map(pick)
-        .map(|e| (e.average_return, e.success_rate))
+        .map(|e| (e.average_return, (e.success_rate, e.episodes)))
         .unzip()
+}
+
+/// The rates alone, one per seed.
+fn rates(seeds: &[SeedRate]) -> Vec<f64> {
+    seeds.iter().map(|s| s.0).collect()
 }
 
 pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Result<()> {
@@ -35,22 +45,19 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
     let returns = |runs: &[RunResult]| {
         Estimate::of(&runs.iter().map(RunResult::final_return).collect::<Vec<_>>())
     };
-    let successes = |runs: &[RunResult]| {
-        Estimate::of(
-            &runs
-                .iter()
-                .map(RunResult::final_success)
-                .collect::<Vec<_>>(),
-        )
+    let successes = |runs: &[RunResult]| -> Vec<SeedRate> {
+        runs.iter().map(RunResult::final_success_of).collect()
     };
-    let (meta_return, meta_success) = (returns(meta), successes(meta));
+    let meta_returns: Vec<f64> = meta.iter().map(RunResult::final_return).collect();
+    let meta_successes = successes(meta);
+    let meta_return = returns(meta);
     // Each basis policy alone; the best is the better by mean return.
     let basis_names: Vec<String> = meta
         .first()
         .and_then(|r| r.summary.baselines.as_ref())
         .map(|b| b.basis_alone.iter().map(|a| a.name.clone()).collect())
         .unwrap_or_default();
-    let basis: Vec<(String, Vec<f64>, Vec<f64>)> = basis_names
+    let basis: Vec<(String, Vec<f64>, Vec<SeedRate>)> = basis_names
         .into_iter()
         .enumerate()
         .map(|(i, name)| {
@@ -68,11 +75,11 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
     let new_iterations = new.and_then(|n| n.first()).map_or(0, |r| r.progress.len());
 
     report.md.push_str("## Car-SD: meta-policy vs the baselines (paper Fig. 4)\n\n| method | paper's return | our return | our success rate |\n|---|---|---|---|\n");
-    let mut row = |name: &str, paper: String, r: Estimate, s: Estimate| {
+    let mut row = |name: &str, paper: String, r: Estimate, s: Rate| {
         report.md.push_str(&format!(
             "| {name} | {paper} | {} | {} |\n",
             r.show(),
-            s.percent().show() + " %"
+            s.show()
         ));
         report.table(
             name,
@@ -89,40 +96,40 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
             &format!("basis policy {name} alone"),
             paper_value,
             Estimate::of(r),
-            Estimate::of(s),
+            Rate::of(s),
         );
     }
     row(
         "voting",
         format!("{:.2}", paper.voting),
         Estimate::of(&voting.0),
-        Estimate::of(&voting.1),
+        Rate::of(&voting.1),
     );
     row(
         "transition estimator",
         format!("{:.2}", paper.transition_estimator),
         Estimate::of(&estimator.0),
-        Estimate::of(&estimator.1),
+        Rate::of(&estimator.1),
     );
     row(
         "UCB1 best-in-set (its choice)",
         String::new(),
         Estimate::of(&ucb.0),
-        Estimate::of(&ucb.1),
+        Rate::of(&ucb.1),
     );
     if let Some(n) = new {
         row(
             &format!("new policy, {new_iterations} iterations"),
             format!("{:.2} ({} iterations)", paper.new, paper.new_iterations),
             returns(n),
-            successes(n),
+            Rate::of(&successes(n)),
         );
     }
     row(
         &format!("meta-policy (MLP), {meta_iterations} iterations"),
         format!("{:.2} ({} iterations)", paper.meta, paper.meta_iterations),
         meta_return,
-        meta_success,
+        Rate::of(&meta_successes),
     );
 
     // The learning curves, with the fixed baselines as levels.
@@ -159,22 +166,24 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
         .md
         .push_str("\n![Car-SD learning curves](car_sd_curves.svg)\n\n");
 
-    // Claim 1: the meta-policy's return is a multiple of the next best composition's.
-    let best_return = best.map_or(f64::NAN, |b| Estimate::of(&b.1).mean);
+    // Claim 1: the meta-policy's return is a multiple of the next best composition's,
+    // seed by seed (meta_i - r x next_i > 0).
+    let best_returns = best.map(|b| b.1.clone()).unwrap_or_default();
     let compositions = [
-        ("voting", Estimate::of(&voting.0).mean),
-        ("transition estimator", Estimate::of(&estimator.0).mean),
-        ("best basis alone", best_return),
-        ("UCB1 choice", Estimate::of(&ucb.0).mean),
+        ("voting", &voting.0),
+        ("transition estimator", &estimator.0),
+        ("best basis alone", &best_returns),
+        ("UCB1 choice", &ucb.0),
     ];
-    let (next_name, next) = compositions
+    let (next_name, next_values) = compositions
         .iter()
-        .filter(|c| c.1.is_finite())
-        .max_by(|a, b| a.1.total_cmp(&b.1))
-        .copied()
-        .unwrap_or(("none", f64::NAN));
+        .filter(|c| Estimate::of(c.1).mean.is_finite())
+        .max_by(|a, b| Estimate::of(a.1).mean.total_cmp(&Estimate::of(b.1).mean))
+        .map_or(("none", Vec::new()), |c| (c.0, c.1.clone()));
+    let next = Estimate::of(&next_values).mean;
     let ratio = meta_return.mean / next;
     let min_ratio = spec.claims.min_ratio;
+    let scaled: Vec<f64> = next_values.iter().map(|v| min_ratio * v).collect();
     report.verdict(
         format!(
             "Car-SD: the meta-policy's return is >= {min_ratio}x the next best composition's (paper: {:.2} / {:.2} = {:.2}x)",
@@ -182,73 +191,87 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
             paper.voting,
             paper.meta / paper.voting
         ),
-        (next > 0.0).then_some(ratio >= min_ratio),
         if next > 0.0 {
-            format!("{:.2} / {next:.2} ({next_name}) = {ratio:.2}x", meta_return.mean)
+            Finding::greater(&meta_returns, &scaled)
         } else {
+            Finding::not_measured(format!(
+                "the next best composition ({next_name}) returns {next:.2} <= 0, so there is no ratio"
+            ))
+        },
+        if next > 0.0 {
             format!(
-                "the next best composition ({next_name}) returns {next:.2} <= 0: no ratio; the meta-policy returns {:.2}",
-                meta_return.mean
+                "{} / {} ({next_name}) = {ratio:.2}x",
+                meta_return.show(),
+                Estimate::of(&next_values).show()
             )
+        } else {
+            format!("the meta-policy returns {}", meta_return.show())
         },
     );
     // Claim 2: meta > voting > best basis (the paper's Fig. 4), in return and in
-    // success rate.
-    let best_success = best.map_or(f64::NAN, |b| Estimate::of(&b.2).mean);
+    // success rate, each step seed by seed.
+    let best_rates = best.map(|b| rates(&b.2)).unwrap_or_default();
     let orderings = [
         (
             "return",
-            [meta_return.mean, Estimate::of(&voting.0).mean, best_return],
+            [meta_returns.clone(), voting.0.clone(), best_returns.clone()],
             1.0,
             "",
         ),
         (
             "success rate",
-            [
-                meta_success.mean,
-                Estimate::of(&voting.1).mean,
-                best_success,
-            ],
+            [rates(&meta_successes), rates(&voting.1), best_rates],
             100.0,
             "%",
         ),
     ];
     for (what, [m, v, b], scale, unit) in orderings {
+        let mean = |x: &[f64]| scale * Estimate::of(x).mean;
         report.verdict(
             format!("Car-SD: meta-policy > voting > best basis policy alone, in {what}"),
-            Some(m > v && v > b),
+            Finding::all(&[Finding::greater(&m, &v), Finding::greater(&v, &b)]),
             format!(
-                "{:.2}{unit} > {:.2}{unit} > {:.2}{unit}",
-                m * scale,
-                v * scale,
-                b * scale
+                "{:.2}{unit} > {:.2}{unit} > {:.2}{unit} (means)",
+                mean(&m),
+                mean(&v),
+                mean(&b)
             ),
         );
     }
-    // Claim 3: the new policy's final reward with much less exploration.
+    // Claim 3: the new policy's final reward with much less exploration: each meta
+    // seed's steps to reach it against the new policy's mean; a seed that never
+    // reaches it counts at its budget (censored).
     if let Some(n) = new {
         let target = Estimate::of(&n.iter().map(RunResult::final_level).collect::<Vec<_>>()).mean;
-        let steps = |runs: &[RunResult]| -> Vec<f64> {
-            runs.iter()
-                .map(|r| r.to_reach(target).map_or(f64::NAN, |(_, s)| s))
-                .collect()
+        let steps = |runs: &[RunResult]| -> (Vec<f64>, usize) {
+            let v: Vec<(f64, bool)> = runs
+                .iter()
+                .map(|r| r.steps_to_reach_censored(target))
+                .collect();
+            (
+                v.iter().map(|x| x.0).collect(),
+                v.iter().filter(|x| x.1).count(),
+            )
         };
-        let (m, nw) = (Estimate::of(&steps(meta)), Estimate::of(&steps(n)));
-        let reached = meta.iter().filter(|r| r.to_reach(target).is_some()).count();
-        let saving = 1.0 - m.mean / nw.mean;
+        let ((m, m_censored), (nw, nw_censored)) = (steps(meta), steps(n));
+        let nw_mean = Estimate::of(&nw).mean;
+        let savings: Vec<f64> = m.iter().map(|s| 1.0 - s / nw_mean).collect();
         let bound = spec.claims.exploration_saving;
         report.verdict(
             format!(
                 "Car-SD: the meta-policy reaches the new policy's final reward with >= {:.0}% less exploration (env steps)",
                 100.0 * bound
             ),
-            (m.mean.is_finite() && nw.mean.is_finite()).then_some(saving >= bound),
+            Finding::at_least(&savings, bound).unless_censored(m_censored + nw_censored),
             format!(
-                "new policy's final level {target:.2}: meta-policy {:.0} steps ({reached}/{} seeds reach it), new policy {:.0} steps: {:.0}% less",
-                m.mean,
+                "new policy's final level {target:.2}: meta-policy {} steps ({}/{} seeds reach it), new policy {} steps ({}/{}): {:.0}% less",
+                Estimate::of(&m).show(),
+                meta.len() - m_censored,
                 meta.len(),
-                nw.mean,
-                100.0 * saving
+                Estimate::of(&nw).show(),
+                n.len() - nw_censored,
+                n.len(),
+                100.0 * Estimate::of(&savings).mean
             ),
         );
         let conv = |runs: &[RunResult]| {

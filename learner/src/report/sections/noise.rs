@@ -11,8 +11,9 @@ use super::Results;
 use crate::error::Result;
 use crate::plots::comparison_curves;
 use crate::report::render::{Report, seed_curve};
-use crate::report::stats::{Estimate, RunResult};
+use crate::report::stats::{Estimate, Rate, RunResult};
 use crate::report::suite::{NoiseLevel, NoiseSection};
+use crate::report::verdict::Finding;
 
 pub fn write(report: &mut Report, spec: &NoiseSection, results: &Results) -> Result<()> {
     // Levels: those that have all four methods, smallest first.
@@ -37,12 +38,22 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
 | noise | method | iterations | return (final policy) | success | converged at iteration | batch return, iterations {}-{} | batch return, last 10 iterations |\n|---|---|---|---|---|---|---|---|",
         window.0, window.1
     );
+    /// One method at one level: estimates over seeds and the seeds' values.
     struct Row {
         final_return: Estimate,
-        success: Estimate,
+        success: Rate,
         converged: Estimate,
         by_paper_convergence: Estimate,
         last_10: Estimate,
+        /// Per seed.
+        returns: Vec<f64>,
+        successes: Vec<f64>,
+        /// Converged at, or the budget when a seed never did (censored).
+        converged_at: Vec<(f64, bool)>,
+        window: Vec<f64>,
+        last_10s: Vec<f64>,
+        /// Iterations its runs made.
+        iterations: usize,
     }
     let mut rows: Vec<Vec<Row>> = Vec::new();
     let mut plots = Vec::new();
@@ -55,19 +66,46 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
             let e = |f: &dyn Fn(&RunResult) -> f64| {
                 Estimate::of(&runs.iter().map(f).collect::<Vec<_>>())
             };
+            let iterations = runs.iter().map(|r| r.progress.len()).min().unwrap_or(0);
             let row = Row {
                 final_return: e(&RunResult::final_return),
-                success: e(&RunResult::final_success),
+                success: Rate::of(
+                    &runs
+                        .iter()
+                        .map(RunResult::final_success_of)
+                        .collect::<Vec<_>>(),
+                ),
                 converged: e(&|r| r.converged_at().unwrap_or(f64::NAN)),
-                by_paper_convergence: e(&|r| r.batch_return_over(window.0, window.1)),
+                // Only runs that reached the window's end have a value there.
+                by_paper_convergence: e(&|r| {
+                    if r.progress.len() >= window.1 {
+                        r.batch_return_over(window.0, window.1)
+                    } else {
+                        f64::NAN
+                    }
+                }),
                 last_10: e(&RunResult::final_level),
+                returns: runs.iter().map(RunResult::final_return).collect(),
+                successes: runs.iter().map(RunResult::final_success).collect(),
+                converged_at: runs
+                    .iter()
+                    .map(|r| {
+                        r.converged_at()
+                            .map_or((r.progress.len() as f64, true), |c| (c, false))
+                    })
+                    .collect(),
+                window: runs
+                    .iter()
+                    .map(|r| r.batch_return_over(window.0, window.1))
+                    .collect(),
+                last_10s: runs.iter().map(RunResult::final_level).collect(),
+                iterations,
             };
-            let iterations = runs.iter().map(|r| r.progress.len()).max().unwrap_or(0);
             let _ = writeln!(
                 report.md,
-                "| {pct}% | {label} | {iterations} | {} | {:.1}% | {} | {} | {} |",
+                "| {pct}% | {label} | {iterations} | {} | {} | {} | {} | {} |",
                 row.final_return.show(),
-                100.0 * row.success.mean,
+                row.success.show(),
                 row.converged.show(),
                 row.by_paper_convergence.show(),
                 row.last_10.show()
@@ -143,83 +181,144 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
             .join("; ")
     };
 
-    // 1. The meta-policy converges in about `at` iterations, to a policy that succeeds.
-    let fast = rows.iter().all(|r| {
-        [meta_gru, meta_mlp]
-            .iter()
-            .all(|&m| r[m].converged.mean <= spec.converged_by as f64 && r[m].success.mean >= 0.9)
-    });
-    report.verdict(
-        format!("Sensing noise: the meta-policy (GRU and MLP) converges in ~{at} iterations (converged at <= {}, final success >= 90%) at every magnitude", spec.converged_by),
-        Some(fast),
-        show_levels(&|r| {
-            format!(
-                "GRU at {:.0} ({:.0}%), MLP at {:.0} ({:.0}%)",
-                r[meta_gru].converged.mean,
-                100.0 * r[meta_gru].success.mean,
-                r[meta_mlp].converged.mean,
-                100.0 * r[meta_mlp].success.mean
-            )
-        }),
-    );
-    // 2. After many more iterations the new policy is still below the meta-policy at `at`.
-    let behind = rows.iter().all(|r| {
-        let meta_by_paper_convergence = r[meta_gru]
-            .by_paper_convergence
-            .mean
-            .min(r[meta_mlp].by_paper_convergence.mean);
-        r[new_gru].last_10.mean < meta_by_paper_convergence
-            && r[new_mlp].last_10.mean < meta_by_paper_convergence
-    });
-    report.verdict(
-        format!("Sensing noise: the new policy (GRU and MLP) after {new_iterations} iterations is still below the meta-policy after {at} (batch return of its last 10 iterations < the meta-policies' over iterations {}-{})", window.0, window.1),
-        Some(behind),
-        show_levels(&|r| {
-            format!(
-                "new {:.1} / {:.1} vs meta {:.1} / {:.1} (GRU / MLP)",
-                r[new_gru].last_10.mean,
-                r[new_mlp].last_10.mean,
-                r[meta_gru].by_paper_convergence.mean,
-                r[meta_mlp].by_paper_convergence.mean
-            )
-        }),
-    );
-    // 3. The paper's surprise: the memory-less meta-policy converges faster.
-    let mlp_faster = rows
-        .iter()
-        .all(|r| r[meta_mlp].converged.mean < r[meta_gru].converged.mean);
-    report.verdict(
-        "Sensing noise: a memory-less (MLP) meta-policy converges faster than a GRU one at every magnitude",
-        Some(mlp_faster),
-        show_levels(&|r| {
-            format!(
-                "MLP at {:.0} vs GRU at {:.0}",
-                r[meta_mlp].converged.mean, r[meta_gru].converged.mean
-            )
-        }),
-    );
-    // 4 and 5: what grows with the noise, from the smallest magnitude to the largest.
-    let (low, high) = (&rows[0], &rows[rows.len() - 1]);
-    let gru_gain = |r: &[Row]| r[new_gru].final_return.mean - r[new_mlp].final_return.mean;
-    report.verdict(
-        "Sensing noise: a history-dependent (GRU) new policy gains on a memory-less one as the noise grows (its return lead is larger, and positive, at the largest magnitude)",
-        (levels.len() > 1).then(|| gru_gain(high) > gru_gain(low) && gru_gain(high) > 0.0),
-        show_levels(&|r| format!("GRU - MLP return {:+.1}", gru_gain(r))),
-    );
-    let meta_lead = |r: &[Row]| {
-        r[meta_gru]
-            .final_return
-            .mean
-            .max(r[meta_mlp].final_return.mean)
-            - r[new_gru]
-                .final_return
-                .mean
-                .max(r[new_mlp].final_return.mean)
+    // 1. The meta-policy converges in about `at` iterations, to a policy that succeeds:
+    //    seed by seed, at every level, for both meta-policies.
+    let converges = |r: &Row| -> Finding {
+        Finding::per_seed(
+            r.converged_at
+                .iter()
+                .zip(&r.successes)
+                .map(|(c, s)| !c.1 && c.0 <= spec.converged_by as f64 && *s >= 0.9)
+                .collect(),
+        )
     };
     report.verdict(
-        "Sensing noise: the meta-policy's lead over the new policy grows with the noise (best meta minus best new return: larger at the largest magnitude than at the smallest, and positive there)",
-        (levels.len() > 1).then(|| meta_lead(high) > meta_lead(low) && meta_lead(high) > 0.0),
-        show_levels(&|r| format!("lead {:+.1}", meta_lead(r))),
+        format!("Sensing noise: the meta-policy (GRU and MLP) converges in ~{at} iterations (converged at <= {}, final success >= 90%) at every magnitude", spec.converged_by),
+        report.needs_the_budget().unwrap_or_else(|| Finding::all(
+            &rows
+                .iter()
+                .flat_map(|r| [converges(&r[meta_gru]), converges(&r[meta_mlp])])
+                .collect::<Vec<_>>(),
+        )),
+        show_levels(&|r| {
+            format!(
+                "GRU at {} ({}), MLP at {} ({})",
+                r[meta_gru].converged.show(),
+                r[meta_gru].success.show(),
+                r[meta_mlp].converged.show(),
+                r[meta_mlp].success.show()
+            )
+        }),
+    );
+    // 2. After many more iterations the new policy is still below the meta-policy at
+    //    `at`: each new policy's last 10 iterations against each meta-policy's window,
+    //    seed by seed. Runs that stop before the window cannot say.
+    let shortest = rows
+        .iter()
+        .flat_map(|r| [r[meta_gru].iterations, r[meta_mlp].iterations])
+        .min()
+        .unwrap_or(0);
+    let behind = if shortest < window.1 {
+        report.too_short(window.1, shortest)
+    } else {
+        Finding::all(
+            &rows
+                .iter()
+                .flat_map(|r| {
+                    [meta_gru, meta_mlp].into_iter().flat_map(move |m| {
+                        [new_gru, new_mlp]
+                            .into_iter()
+                            .map(move |n| Finding::greater(&r[m].window, &r[n].last_10s))
+                    })
+                })
+                .collect::<Vec<_>>(),
+        )
+    };
+    report.verdict(
+        format!("Sensing noise: the new policy (GRU and MLP) after {new_iterations} iterations is still below the meta-policy after {at} (batch return of its last 10 iterations < the meta-policies' over iterations {}-{})", window.0, window.1),
+        behind,
+        show_levels(&|r| {
+            format!(
+                "new {} / {} vs meta {} / {} (GRU / MLP)",
+                r[new_gru].last_10.show(),
+                r[new_mlp].last_10.show(),
+                r[meta_gru].by_paper_convergence.show(),
+                r[meta_mlp].by_paper_convergence.show()
+            )
+        }),
+    );
+    // 3. The paper's surprise: the memory-less meta-policy converges faster (fewer
+    //    iterations, seed by seed; a seed that never converged counts at its budget).
+    let censored = rows
+        .iter()
+        .flat_map(|r| [&r[meta_gru], &r[meta_mlp]])
+        .map(|r| r.converged_at.iter().filter(|c| c.1).count())
+        .sum();
+    let iterations = |r: &Row| r.converged_at.iter().map(|c| c.0).collect::<Vec<_>>();
+    report.verdict(
+        "Sensing noise: a memory-less (MLP) meta-policy converges faster than a GRU one at every magnitude",
+        report.needs_the_budget().unwrap_or_else(|| Finding::all(
+            &rows
+                .iter()
+                .map(|r| Finding::greater(&iterations(&r[meta_gru]), &iterations(&r[meta_mlp])))
+                .collect::<Vec<_>>(),
+        )
+        .unless_censored(censored)),
+        show_levels(&|r| {
+            format!(
+                "MLP at {} vs GRU at {}",
+                r[meta_mlp].converged.show(),
+                r[meta_gru].converged.show()
+            )
+        }),
+    );
+    // 4 and 5: what grows with the noise, from the smallest magnitude to the largest,
+    //    seed by seed.
+    let (low, high) = (&rows[0], &rows[rows.len() - 1]);
+    let per_seed = |r: &[Row], f: &dyn Fn(usize) -> f64| -> Vec<f64> {
+        (0..r[0].returns.len()).map(f).collect()
+    };
+    let gru_gain = |r: &[Row]| per_seed(r, &|i| r[new_gru].returns[i] - r[new_mlp].returns[i]);
+    let quick = report.quick;
+    let one_level = || {
+        Finding::not_measured(if quick {
+            "in quick mode (one noise level ran)".to_string()
+        } else {
+            "one noise level ran".to_string()
+        })
+    };
+    let grows = |f: &dyn Fn(&[Row]) -> Vec<f64>| {
+        let zeros = vec![0.0; f(high).len()];
+        Finding::all(&[
+            Finding::greater(&f(high), &f(low)),
+            Finding::greater(&f(high), &zeros),
+        ])
+    };
+    let finding = if levels.len() > 1 {
+        grows(&gru_gain)
+    } else {
+        one_level()
+    };
+    report.verdict(
+        "Sensing noise: a history-dependent (GRU) new policy gains on a memory-less one as the noise grows (its return lead is larger, and positive, at the largest magnitude)",
+        finding,
+        show_levels(&|r| format!("GRU - MLP return {}", Estimate::of(&gru_gain(r)).show())),
+    );
+    let meta_lead = |r: &[Row]| {
+        per_seed(r, &|i| {
+            r[meta_gru].returns[i].max(r[meta_mlp].returns[i])
+                - r[new_gru].returns[i].max(r[new_mlp].returns[i])
+        })
+    };
+    let finding = if levels.len() > 1 {
+        grows(&meta_lead)
+    } else {
+        one_level()
+    };
+    report.verdict(
+        "Sensing noise: the meta-policy's lead over the new policy grows with the noise (best meta minus best new return, seed by seed: larger at the largest magnitude than at the smallest, and positive there)",
+        finding,
+        show_levels(&|r| format!("lead {}", Estimate::of(&meta_lead(r)).show())),
     );
     Ok(())
 }

@@ -7,8 +7,9 @@ use serde_json::json;
 
 use super::Results;
 use crate::report::render::Report;
-use crate::report::stats::{Estimate, RunResult};
+use crate::report::stats::{Estimate, Rate, RunResult};
 use crate::report::suite::ShapingSection;
+use crate::report::verdict::Finding;
 
 pub fn write(report: &mut Report, spec: &ShapingSection, results: &Results) {
     let rows: Vec<(&str, &[RunResult], &[RunResult])> = spec
@@ -23,7 +24,7 @@ pub fn write(report: &mut Report, spec: &ShapingSection, results: &Results) {
         report.md,
         "## Car-SD: reward shaping\n\nThe same iterations for both; the meta-policy composes the basis policies of the linear-cost runs.\n\n| per-step cost | meta-policy return | new policy return | meta-policy success | new policy success |\n|---|---|---|---|---|"
     );
-    let mut all = true;
+    let mut findings = Vec::new();
     let mut measured = Vec::new();
     for (kind, meta, new) in rows {
         let e = |runs: &[RunResult], f: fn(&RunResult) -> f64| {
@@ -33,24 +34,34 @@ pub fn write(report: &mut Report, spec: &ShapingSection, results: &Results) {
             e(meta, RunResult::final_return),
             e(new, RunResult::final_return),
         );
-        let (ms, ns) = (
-            e(meta, RunResult::final_success),
-            e(new, RunResult::final_success),
-        );
+        let rate = |runs: &[RunResult]| {
+            Rate::of(
+                &runs
+                    .iter()
+                    .map(RunResult::final_success_of)
+                    .collect::<Vec<_>>(),
+            )
+        };
+        let (ms, ns) = (rate(meta), rate(new));
         let _ = writeln!(
             report.md,
-            "| {kind} | {} | {} | {:.1}% | {:.1}% |",
+            "| {kind} | {} | {} | {} | {} |",
             mr.show(),
             nr.show(),
-            100.0 * ms.mean,
-            100.0 * ns.mean
+            ms.show(),
+            ns.show()
         );
-        all &= ms.mean > ns.mean && mr.mean > nr.mean;
-        measured.push(format!(
-            "{kind}: {:.1}% vs {:.1}%",
-            100.0 * ms.mean,
-            100.0 * ns.mean
+        let values =
+            |runs: &[RunResult], f: fn(&RunResult) -> f64| runs.iter().map(f).collect::<Vec<_>>();
+        findings.push(Finding::greater(
+            &values(meta, RunResult::final_return),
+            &values(new, RunResult::final_return),
         ));
+        findings.push(Finding::greater(
+            &values(meta, RunResult::final_success),
+            &values(new, RunResult::final_success),
+        ));
+        measured.push(format!("{kind}: {} vs {}", ms.show(), ns.show()));
         report.table(
             format!("shaping {kind}"),
             json!({ "meta_return": mr, "new_return": nr, "meta_success": ms, "new_success": ns }),
@@ -59,7 +70,92 @@ pub fn write(report: &mut Report, spec: &ShapingSection, results: &Results) {
     report.md.push('\n');
     report.verdict(
         "Car-SD reward shaping: under every per-step cost the meta-policy beats the new policy trained as long (return and success)",
-        Some(all),
+        Finding::all(&findings),
         format!("success rates, meta vs new: {}", measured.join("; ")),
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::suite::ShapingCost;
+    use crate::report::verdict::Outcome;
+    use crate::run::summary::RunSummary;
+    use metapolicy_common::evaluation::EvaluationSummary;
+
+    /// A finished run whose final policy returned `ret` and succeeded at `success`.
+    fn run(seed: u64, ret: f64, success: f64) -> RunResult {
+        RunResult {
+            seed,
+            summary: RunSummary {
+                iterations: 10,
+                final_average_return: ret,
+                final_success_rate: success,
+                first_iteration_at_90_percent_success: None,
+                env_steps: 10_000,
+                seconds: 0.0,
+                rollout_seconds: 0.0,
+                update_seconds: 0.0,
+                evaluation: Some(EvaluationSummary {
+                    episodes: 200,
+                    success_rate: success,
+                    average_return: ret,
+                    std_return: 0.0,
+                    average_steps: 100.0,
+                }),
+                baselines: None,
+            },
+            progress: Vec::new(),
+            basis: None,
+        }
+    }
+
+    fn verdict_on(meta: Vec<RunResult>, new: Vec<RunResult>) -> (Outcome, String) {
+        let dir = tempfile::tempdir().unwrap();
+        let mut report = Report::new(dir.path(), true);
+        let spec = ShapingSection {
+            costs: vec![ShapingCost {
+                cost: "linear".into(),
+                meta: "meta".into(),
+                new: "new".into(),
+            }],
+        };
+        let results = Results(vec![("meta".into(), meta), ("new".into(), new)]);
+        write(&mut report, &spec, &results);
+        let v = &report.verdicts[0];
+        (
+            v.outcome.clone(),
+            format!("{:?}/{:?}", v.seeds_agreeing, v.seeds),
+        )
+    }
+
+    #[test]
+    fn a_case_built_to_hold_holds_and_one_built_to_be_undecided_is_inconclusive() {
+        // Five seeds, the meta-policy far ahead on each: holds, 5/5 seeds.
+        let meta = (0..5).map(|s| run(s, 90.0 + s as f64, 0.95)).collect();
+        let new = (0..5).map(|s| run(s, 10.0 - s as f64, 0.05)).collect();
+        let (outcome, seeds) = verdict_on(meta, new);
+        assert_eq!(outcome, Outcome::Holds);
+        assert_eq!(seeds, "Some(5)/Some(5)");
+        // Ahead on average (mean 58 against 50) but behind on two seeds of five:
+        // the seed-by-seed interval covers 0, so it is inconclusive, not "holds".
+        let meta = [90.0, 20.0, 95.0, 30.0, 55.0];
+        let new = [50.0, 50.0, 50.0, 50.0, 50.0];
+        let (outcome, seeds) = verdict_on(
+            meta.iter()
+                .enumerate()
+                .map(|(s, &r)| run(s as u64, r, r / 100.0))
+                .collect(),
+            new.iter()
+                .enumerate()
+                .map(|(s, &r)| run(s as u64, r, r / 100.0))
+                .collect(),
+        );
+        assert_eq!(outcome, Outcome::Inconclusive);
+        assert_eq!(seeds, "Some(3)/Some(5)");
+        // Behind on every seed: does not hold.
+        let meta = (0..5).map(|s| run(s, 10.0 + s as f64, 0.05)).collect();
+        let new = (0..5).map(|s| run(s, 90.0, 0.95)).collect();
+        assert_eq!(verdict_on(meta, new).0, Outcome::DoesNotHold);
+    }
 }

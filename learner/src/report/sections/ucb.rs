@@ -7,6 +7,7 @@ use super::Results;
 use crate::report::render::Report;
 use crate::report::stats::Estimate;
 use crate::report::suite::UcbSection;
+use crate::report::verdict::Finding;
 
 pub fn write(report: &mut Report, spec: &UcbSection, results: &Results) {
     let Some(runs) = results.get(&spec.experiment) else {
@@ -42,7 +43,12 @@ pub fn write(report: &mut Report, spec: &UcbSection, results: &Results) {
             "UCB1 best-in-set with {d} distractors applies the correct policy within ~{} steps (<= {})",
             spec.paper_steps, spec.steps_bound
         ),
-        Some(correct == settled.len() && steps.mean <= spec.steps_bound as f64),
+        Finding::per_seed(
+            settled
+                .iter()
+                .map(|s| s.1 == 0 && s.0 <= spec.steps_bound as f64)
+                .collect(),
+        ),
         format!(
             "settled on the viable policy in {correct}/{} seeds after {:.0} steps on average",
             settled.len(),

@@ -4,14 +4,15 @@
 //! (less its wall-clock seconds) has the recorded bits: recorded before the
 //! learner's redesign (issue 11), re-recorded when the TRPO update began summing over
 //! fixed shards of the batch (issue 13; the order of the sums changed) and when the
-//! verdicts became three-valued with Wilson intervals for rates (issue 14: every
-//! return as before; a seed that never reaches a level now counts at its budget, and
-//! success means are pooled over the episodes).
+//! verdicts became three-valued with Wilson intervals for rates (issue 14: a seed
+//! that never reaches a level now counts at its budget, success means are pooled over
+//! the episodes) and the paper's budgets were restored (Car-Barrier 500 iterations,
+//! Hybrid 1,500, the noise meta-policies 150: quick mode runs 30% of each).
 
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0x1c0a_ed8e_7583_5d07;
+const REPORT_JSON_HASH: u64 = 0x1456_f7e9_6519_732d;
 
 #[test]
 fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
@@ -155,13 +156,19 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
         );
     }
     assert!(md.contains("not measured in quick mode"), "{md}");
-    // Two seeds cannot make the Car-SD ratio's interval clear of the bound; UCB1's
-    // per-seed rule holds on both.
+    // Two seeds cannot make the Car-SD ratio's interval clear of the bound, and are
+    // too few for UCB1's per-seed rule (4 of 5), though both seeds meet it.
     assert_eq!(
         claim("Car-SD: the meta-policy's return is >=")["verdict"],
         "inconclusive"
     );
-    assert_eq!(claim("UCB1 best-in-set")["verdict"], "holds");
+    let ucb = claim("UCB1 best-in-set");
+    assert_eq!(ucb["verdict"], "inconclusive", "{ucb}");
+    assert_eq!(
+        (ucb["seeds_agreeing"].as_u64(), ucb["seeds"].as_u64()),
+        (Some(2), Some(2)),
+        "{ucb}"
+    );
     // Success rates carry Wilson intervals, inside 0-100%.
     for (name, row) in tables.as_object().unwrap() {
         if let Some(rate) = row.get("success_rate").filter(|r| r.get("lower").is_some()) {

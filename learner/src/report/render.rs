@@ -21,10 +21,11 @@ pub struct Verdict {
     /// measured, `reason`.
     #[serde(flatten)]
     pub outcome: Outcome,
-    /// Seeds whose numbers agree with the claim, of `seeds` (claims decided seed by
-    /// seed).
+    /// Seeds (or runs, per `counted_over`) whose numbers agree with the claim, of
+    /// `seeds` (claims decided seed by seed).
     pub seeds_agreeing: Option<usize>,
     pub seeds: Option<usize>,
+    pub counted_over: &'static str,
     pub measured: String,
 }
 
@@ -32,7 +33,7 @@ impl Verdict {
     /// The claims table's verdict cell.
     fn cell(&self) -> String {
         let seeds = match (self.seeds_agreeing, self.seeds) {
-            (Some(k), Some(n)) => format!(" ({k}/{n} seeds)"),
+            (Some(k), Some(n)) => format!(" ({k}/{n} {})", self.counted_over),
             _ => String::new(),
         };
         match &self.outcome {
@@ -72,11 +73,13 @@ impl Report {
     /// Records a claim's verdict.
     pub fn verdict(&mut self, claim: impl Into<String>, finding: Finding, measured: String) {
         let agreeing = finding.seeds_agreeing();
+        let counted_over = finding.unit;
         self.verdicts.push(Verdict {
             claim: claim.into(),
             outcome: finding.outcome,
             seeds_agreeing: agreeing.map(|(k, _)| k),
             seeds: agreeing.map(|(_, n)| n),
+            counted_over,
             measured,
         });
     }
@@ -181,7 +184,7 @@ pub const DEFINITIONS: &str = "## Definitions (used for every method)\n\n\
 - **Converged**: reached 90% of the way from the first iteration's batch return to the final level (mean batch return of the last 10 iterations).\n\
 - **±**: 95% confidence interval of the mean over seeds (Student's t); the bands in plots are the seeds' range. A run that never reaches a level counts at its budget (censored: the true count is higher), and the row says how many did.\n\
 - **Success rates**: pooled over all seeds' evaluation episodes, with a Wilson 95% interval in brackets (it never leaves 0-100%; its unit is the episode, so seed-to-seed spread shows in the claims' seed counts instead).\n\
-- **Verdicts**: *holds* when the seeds' 95% interval lies on the claim's side (for a comparison: of the seed-by-seed difference), or when >= 80% of the seeds meet a per-seed claim; *does not hold* when the interval lies on the other side (or <= 20% of the seeds meet it); *inconclusive* otherwise; *not measured* when the runs cannot measure it, with the reason. A \"holds\" that rests on censored seeds is only inconclusive.\n\n";
+- **Verdicts**: *holds* when the seeds' 95% interval lies on the claim's side (for a comparison: of the seed-by-seed difference), or when >= 4 of 5 seeds (80%, of at least 5) meet a per-seed claim; *does not hold* when the interval lies on the other side (or <= 20% of the seeds meet it); *inconclusive* otherwise; *not measured* when the runs cannot measure it, with the reason. A claim over several experiments holds when each part holds and does not hold when any part does not; its count is then over all the parts' runs. A verdict that censored values lean towards (a censored count is truly higher) is only inconclusive.\n\n";
 
 /// Mean and range over seeds of the batch return per iteration.
 pub fn seed_curve(label: &str, runs: &[RunResult]) -> SeedCurve {

@@ -115,7 +115,7 @@ pub struct Estimate {
 }
 
 impl Estimate {
-    /// Over the finite `values` (a run that never reached a level counts as missing).
+    /// Over the finite `values` (NaN: a seed without a value).
     pub fn of(values: &[f64]) -> Estimate {
         let v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
         let n = v.len();

@@ -26,13 +26,16 @@ pub enum Outcome {
 /// agree for "holds", <= 1 of 5 for "does not hold".
 pub const SEED_RULE: (usize, usize) = (4, 5);
 
-/// A claim's outcome and each seed's agreement with it.
+/// A claim's outcome and each seed's (or run's) agreement with it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Finding {
     pub outcome: Outcome,
-    /// Per seed, in seed order: whether its numbers agree with the claim (empty when
-    /// the claim is not one seed's at a time).
+    /// Per seed, in seed order (or per run, for a claim over several experiments'
+    /// runs: see `every`): whether its numbers agree with the claim (empty when the
+    /// claim is not one seed's at a time).
     pub seeds: Vec<bool>,
+    /// What `seeds` counts: "seeds" or "runs".
+    pub unit: &'static str,
 }
 
 impl Finding {
@@ -42,7 +45,12 @@ impl Finding {
         let e = Estimate::of(values);
         Finding {
             outcome: by_interval(&e, bound),
-            seeds: values.iter().map(|v| *v >= bound).collect(),
+            seeds: values
+                .iter()
+                .filter(|v| v.is_finite())
+                .map(|v| *v >= bound)
+                .collect(),
+            unit: "seeds",
         }
     }
 
@@ -52,18 +60,32 @@ impl Finding {
         Finding::at_least(&flipped, -bound)
     }
 
-    /// `a` is larger than `b`. Seed by seed (the difference a_i - b_i, paired: a
-    /// seed's methods meet the same evaluation episodes) when both have a value
-    /// for the same seeds; else the two means with their intervals combined.
+    /// `a` is larger than `b`, seed by seed: the difference a_i - b_i, paired (a
+    /// seed's methods meet the same evaluation episodes). `a` and `b` are indexed
+    /// by seed, NaN where a seed has no value; a seed missing from either is left
+    /// out. Of different lengths, the means are compared as `greater_unpaired`.
     pub fn greater(a: &[f64], b: &[f64]) -> Finding {
-        if a.len() == b.len() {
-            let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
-            let e = Estimate::of(&d);
-            return Finding {
-                outcome: strictly_above(&e, 0.0),
-                seeds: d.iter().map(|v| *v > 0.0).collect(),
-            };
+        if a.len() != b.len() {
+            return Finding::greater_unpaired(a, b);
         }
+        let d: Vec<f64> = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| x - y)
+            .filter(|d| d.is_finite())
+            .collect();
+        let e = Estimate::of(&d);
+        Finding {
+            outcome: strictly_above(&e, 0.0),
+            seeds: d.iter().map(|v| *v > 0.0).collect(),
+            unit: "seeds",
+        }
+    }
+
+    /// The mean of `a` is larger than the mean of `b`, for samples that are not
+    /// paired: the half-widths of the two t intervals combined in quadrature (never
+    /// narrower than Welch's interval, so it errs towards "inconclusive").
+    pub fn greater_unpaired(a: &[f64], b: &[f64]) -> Finding {
         let (ea, eb) = (Estimate::of(a), Estimate::of(b));
         let e = Estimate {
             mean: ea.mean - eb.mean,
@@ -73,17 +95,20 @@ impl Finding {
         Finding {
             outcome: strictly_above(&e, 0.0),
             seeds: Vec::new(),
+            unit: "seeds",
         }
     }
 
     /// A claim each seed either meets or not (`agree`): holds when at least
     /// `SEED_RULE` of the seeds meet it, does not hold when at most 1 - `SEED_RULE`
-    /// do.
+    /// do; fewer seeds than the rule's 5 decide nothing (inconclusive).
     pub fn per_seed(agree: Vec<bool>) -> Finding {
         let n = agree.len();
         let k = agree.iter().filter(|a| **a).count();
         let outcome = if n == 0 {
             Outcome::NotMeasured("no seed ran".into())
+        } else if n < SEED_RULE.1 {
+            Outcome::Inconclusive
         } else if k * SEED_RULE.1 >= n * SEED_RULE.0 {
             Outcome::Holds
         } else if k * SEED_RULE.1 <= n * (SEED_RULE.1 - SEED_RULE.0) {
@@ -94,14 +119,39 @@ impl Finding {
         Finding {
             outcome,
             seeds: agree,
+            unit: "seeds",
         }
     }
 
-    /// All of `parts` at once: holds when each holds, does not hold when any does
-    /// not, not measured when any is not (and none fails), inconclusive otherwise. A
-    /// seed agrees when it agrees with every part.
+    /// All of `parts` at once, each about the same seeds: holds when each holds,
+    /// does not hold when any does not, not measured when any is not (and none
+    /// fails), inconclusive otherwise. A seed agrees when it agrees with every part.
     pub fn all(parts: &[Finding]) -> Finding {
-        let outcome = if parts.iter().any(|p| p.outcome == Outcome::DoesNotHold) {
+        let mut f = Finding::combine(parts);
+        let n = parts.first().map_or(0, |p| p.seeds.len());
+        if parts
+            .iter()
+            .all(|p| p.seeds.len() == n && p.unit == "seeds")
+        {
+            f.seeds = (0..n).map(|i| parts.iter().all(|p| p.seeds[i])).collect();
+        }
+        f
+    }
+
+    /// All of `parts` at once, each about other runs (one per sweep point, say):
+    /// combined as `all`, with the runs' agreement counted over every part's runs.
+    pub fn every(parts: &[Finding]) -> Finding {
+        let mut f = Finding::combine(parts);
+        f.seeds = parts.iter().flat_map(|p| p.seeds.iter().copied()).collect();
+        f.unit = "runs";
+        f
+    }
+
+    /// The outcome of a conjunction, without the seeds.
+    fn combine(parts: &[Finding]) -> Finding {
+        let outcome = if parts.is_empty() {
+            Outcome::NotMeasured("nothing to judge it on".into())
+        } else if parts.iter().any(|p| p.outcome == Outcome::DoesNotHold) {
             Outcome::DoesNotHold
         } else if let Some(Outcome::NotMeasured(r)) = parts
             .iter()
@@ -114,26 +164,30 @@ impl Finding {
         } else {
             Outcome::Inconclusive
         };
-        let n = parts.first().map_or(0, |p| p.seeds.len());
-        let seeds = if parts.iter().all(|p| p.seeds.len() == n) {
-            (0..n).map(|i| parts.iter().all(|p| p.seeds[i])).collect()
-        } else {
-            Vec::new()
-        };
-        Finding { outcome, seeds }
+        Finding {
+            outcome,
+            seeds: Vec::new(),
+            unit: "seeds",
+        }
     }
 
     pub fn not_measured(reason: impl Into<String>) -> Finding {
         Finding {
             outcome: Outcome::NotMeasured(reason.into()),
             seeds: Vec::new(),
+            unit: "seeds",
         }
     }
 
-    /// A "holds" that rests on values known only as bounds (seeds censored at the
-    /// budget, whose true value is worse) cannot stand: it becomes inconclusive.
-    pub fn unless_censored(mut self, censored: usize) -> Finding {
-        if censored > 0 && self.outcome == Outcome::Holds {
+    /// An outcome that rests on values known only as bounds (seeds censored at the
+    /// budget, whose true count is higher) cannot stand where the bounds lean its
+    /// way: `toward_holds` censored values that make the claim look better demote a
+    /// "holds" to inconclusive, `toward_not` that make it look worse demote a "does
+    /// not hold".
+    pub fn censored(mut self, toward_holds: usize, toward_not: usize) -> Finding {
+        if (toward_holds > 0 && self.outcome == Outcome::Holds)
+            || (toward_not > 0 && self.outcome == Outcome::DoesNotHold)
+        {
             self.outcome = Outcome::Inconclusive;
         }
         self
@@ -240,6 +294,11 @@ mod tests {
             Finding::per_seed(vec![true, true, true, true, false]).outcome,
             Outcome::Holds
         );
+        // Two seeds of two are too few for the rule.
+        assert_eq!(
+            Finding::per_seed(vec![true, true]).outcome,
+            Outcome::Inconclusive
+        );
         assert_eq!(
             Finding::per_seed(vec![true, true, true, false, false]).outcome,
             Outcome::Inconclusive
@@ -250,12 +309,12 @@ mod tests {
         );
         let holds = Finding::per_seed(vec![true, true, true, true, true]);
         let unsure = Finding::per_seed(vec![true, true, false, false, true]);
-        let fails = Finding::per_seed(vec![false; 5]);
+        let fails_all = Finding::per_seed(vec![false; 5]);
         let both = Finding::all(&[holds.clone(), unsure.clone()]);
         assert_eq!(both.outcome, Outcome::Inconclusive);
         assert_eq!(both.seeds, vec![true, true, false, false, true]);
         assert_eq!(
-            Finding::all(&[holds.clone(), fails]).outcome,
+            Finding::all(&[holds.clone(), fails_all]).outcome,
             Outcome::DoesNotHold
         );
         assert_eq!(
@@ -266,7 +325,24 @@ mod tests {
             Finding::all(&[holds.clone(), Finding::not_measured("quick")]).outcome,
             Outcome::NotMeasured(_)
         ));
-        // A "holds" resting on censored seeds is only inconclusive.
-        assert_eq!(holds.unless_censored(1).outcome, Outcome::Inconclusive);
+        // Sweep points, each with another seed failing: every point holds by the
+        // rule; the count is over all 10 runs.
+        let a = Finding::per_seed(vec![false, true, true, true, true]);
+        let b = Finding::per_seed(vec![true, false, true, true, true]);
+        let e = Finding::every(&[a.clone(), b.clone()]);
+        assert_eq!(
+            (e.outcome.clone(), e.seeds_agreeing(), e.unit),
+            (Outcome::Holds, Some((8, 10)), "runs")
+        );
+        assert!(matches!(Finding::all(&[]).outcome, Outcome::NotMeasured(_)));
+        // Censored values demote only the outcome they lean towards.
+        assert_eq!(holds.clone().censored(1, 0).outcome, Outcome::Inconclusive);
+        assert_eq!(holds.clone().censored(0, 1).outcome, Outcome::Holds);
+        let fails = Finding::per_seed(vec![false; 5]);
+        assert_eq!(fails.clone().censored(0, 1).outcome, Outcome::Inconclusive);
+        assert_eq!(fails.censored(1, 0).outcome, Outcome::DoesNotHold);
+        // A seed missing from one side (NaN) is left out of the pairs.
+        let f = Finding::greater(&[2.0, f64::NAN, 3.0, 4.0], &[1.0, 1.0, 2.0, 3.0]);
+        assert_eq!(f.seeds_agreeing(), Some((3, 3)));
     }
 }

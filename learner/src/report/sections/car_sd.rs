@@ -18,16 +18,19 @@ use metapolicy_common::evaluation::EvaluationSummary;
 /// One seed's (success rate, evaluation episodes).
 type SeedRate = (f64, usize);
 
-/// (returns, (success rate, episodes)) of one baseline over the meta runs that have
-/// it, seed by seed.
+/// (returns, (success rate, episodes)) of one baseline, indexed like the meta runs
+/// (seed by seed): NaN where a run has no such baseline, so that pairs stay pairs.
 fn baseline(
     runs: &[RunResult],
     pick: impl Fn(&Baselines) -> Option<&EvaluationSummary>,
 ) -> (Vec<f64>, Vec<SeedRate>) {
     runs.iter()
-        .filter_map(|r| r.summary.baselines.as_ref())
-        .filter_map(pick)
-        .map(|e| (e.average_return, (e.success_rate, e.episodes)))
+        .map(|r| r.summary.baselines.as_ref().and_then(&pick))
+        .map(|e| {
+            e.map_or((f64::NAN, (f64::NAN, 0)), |e| {
+                (e.average_return, (e.success_rate, e.episodes))
+            })
+        })
         .unzip()
 }
 
@@ -210,7 +213,12 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
     );
     // Claim 2: meta > voting > best basis (the paper's Fig. 4), in return and in
     // success rate, each step seed by seed.
-    let best_rates = best.map(|b| rates(&b.2)).unwrap_or_default();
+    // The best basis policy alone by success rate (it need not be the best by return).
+    let best_rates = basis
+        .iter()
+        .map(|b| rates(&b.2))
+        .max_by(|a, b| Estimate::of(a).mean.total_cmp(&Estimate::of(b).mean))
+        .unwrap_or_default();
     let orderings = [
         (
             "return",
@@ -257,12 +265,16 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
         let nw_mean = Estimate::of(&nw).mean;
         let savings: Vec<f64> = m.iter().map(|s| 1.0 - s / nw_mean).collect();
         let bound = spec.claims.exploration_saving;
+        // mean(meta) <= (1 - bound) mean(new), the two experiments' runs unpaired: a
+        // censored meta seed (its true count higher) leans towards "holds", a censored
+        // new one towards "does not hold".
+        let allowed: Vec<f64> = nw.iter().map(|s| (1.0 - bound) * s).collect();
         report.verdict(
             format!(
                 "Car-SD: the meta-policy reaches the new policy's final reward with >= {:.0}% less exploration (env steps)",
                 100.0 * bound
             ),
-            Finding::at_least(&savings, bound).unless_censored(m_censored + nw_censored),
+            Finding::greater_unpaired(&allowed, &m).censored(m_censored, nw_censored),
             format!(
                 "new policy's final level {target:.2}: meta-policy {} steps ({}/{} seeds reach it), new policy {} steps ({}/{}): {:.0}% less",
                 Estimate::of(&m).show(),

@@ -194,7 +194,7 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
     };
     report.verdict(
         format!("Sensing noise: the meta-policy (GRU and MLP) converges in ~{at} iterations (converged at <= {}, final success >= 90%) at every magnitude", spec.converged_by),
-        report.needs_the_budget().unwrap_or_else(|| Finding::all(
+        report.needs_the_budget().unwrap_or_else(|| Finding::every(
             &rows
                 .iter()
                 .flat_map(|r| [converges(&r[meta_gru]), converges(&r[meta_mlp])])
@@ -221,7 +221,7 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
     let behind = if shortest < window.1 {
         report.too_short(window.1, shortest)
     } else {
-        Finding::all(
+        Finding::every(
             &rows
                 .iter()
                 .flat_map(|r| {
@@ -249,21 +249,23 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
     );
     // 3. The paper's surprise: the memory-less meta-policy converges faster (fewer
     //    iterations, seed by seed; a seed that never converged counts at its budget).
-    let censored = rows
-        .iter()
-        .flat_map(|r| [&r[meta_gru], &r[meta_mlp]])
-        .map(|r| r.converged_at.iter().filter(|c| c.1).count())
-        .sum();
+    // A censored GRU count (truly higher) leans towards "does not hold", a censored
+    // MLP one towards "holds".
+    let censored = |m: usize| -> usize {
+        rows.iter()
+            .map(|r| r[m].converged_at.iter().filter(|c| c.1).count())
+            .sum()
+    };
     let iterations = |r: &Row| r.converged_at.iter().map(|c| c.0).collect::<Vec<_>>();
     report.verdict(
         "Sensing noise: a memory-less (MLP) meta-policy converges faster than a GRU one at every magnitude",
-        report.needs_the_budget().unwrap_or_else(|| Finding::all(
+        report.needs_the_budget().unwrap_or_else(|| Finding::every(
             &rows
                 .iter()
                 .map(|r| Finding::greater(&iterations(&r[meta_gru]), &iterations(&r[meta_mlp])))
                 .collect::<Vec<_>>(),
         )
-        .unless_censored(censored)),
+        .censored(censored(meta_mlp), censored(meta_gru))),
         show_levels(&|r| {
             format!(
                 "MLP at {} vs GRU at {}",
@@ -275,8 +277,10 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
     // 4 and 5: what grows with the noise, from the smallest magnitude to the largest,
     //    seed by seed.
     let (low, high) = (&rows[0], &rows[rows.len() - 1]);
+    // Seed i of every method (the methods of a level share its seeds 0..n).
     let per_seed = |r: &[Row], f: &dyn Fn(usize) -> f64| -> Vec<f64> {
-        (0..r[0].returns.len()).map(f).collect()
+        let n = r.iter().map(|m| m.returns.len()).min().unwrap_or(0);
+        (0..n).map(f).collect()
     };
     let gru_gain = |r: &[Row]| per_seed(r, &|i| r[new_gru].returns[i] - r[new_mlp].returns[i]);
     let quick = report.quick;

@@ -70,7 +70,7 @@ pub fn write(report: &mut Report, spec: &ShapingSection, results: &Results) {
     report.md.push('\n');
     report.verdict(
         "Car-SD reward shaping: under every per-step cost the meta-policy beats the new policy trained as long (return and success)",
-        Finding::all(&findings),
+        Finding::every(&findings),
         format!("success rates, meta vs new: {}", measured.join("; ")),
     );
 }
@@ -136,7 +136,8 @@ mod tests {
         let new = (0..5).map(|s| run(s, 10.0 - s as f64, 0.05)).collect();
         let (outcome, seeds) = verdict_on(meta, new);
         assert_eq!(outcome, Outcome::Holds);
-        assert_eq!(seeds, "Some(5)/Some(5)");
+        // Return and success, 5 seeds each.
+        assert_eq!(seeds, "Some(10)/Some(10)");
         // Ahead on average (mean 58 against 50) but behind on two seeds of five:
         // the seed-by-seed interval covers 0, so it is inconclusive, not "holds".
         let meta = [90.0, 20.0, 95.0, 30.0, 55.0];
@@ -152,7 +153,7 @@ mod tests {
                 .collect(),
         );
         assert_eq!(outcome, Outcome::Inconclusive);
-        assert_eq!(seeds, "Some(3)/Some(5)");
+        assert_eq!(seeds, "Some(6)/Some(10)");
         // Behind on every seed: does not hold.
         let meta = (0..5).map(|s| run(s, 10.0 + s as f64, 0.05)).collect();
         let new = (0..5).map(|s| run(s, 90.0, 0.95)).collect();

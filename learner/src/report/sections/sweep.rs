@@ -111,7 +111,7 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
     report.verdict(
         s.converge_claim.clone(),
         report.needs_the_budget().unwrap_or_else(|| {
-            Finding::all(
+            Finding::every(
                 &sweep
                     .iter()
                     .map(|(_, runs)| {
@@ -156,8 +156,10 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
                     Finding {
                         outcome,
                         seeds: Vec::new(),
+                        unit: "seeds",
                     }
-                    .unless_censored(censored),
+                    // Counts capped at the budget bend the fit either way.
+                    .censored(censored, censored),
                 );
                 fits.push(format!(
                     "{}: slope {slope:.1} ± {ci:.1}/policy, R^2 of the means {r2:.2}, {censored} censored seed(s)",

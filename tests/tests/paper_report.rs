@@ -12,7 +12,7 @@
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0x1456_f7e9_6519_732d;
+const REPORT_JSON_HASH: u64 = 0xf30b_3e89_346a_ae6d;
 
 #[test]
 fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {

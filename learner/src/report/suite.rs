@@ -113,8 +113,15 @@ pub struct SweepSection {
     pub file: String,
     /// What the sweep's x counts.
     pub what: String,
-    /// Batch-return levels whose iterations-to-reach are compared.
+    /// Batch-return levels whose iterations-to-reach are compared, as returns ...
+    #[serde(default)]
     pub levels: Vec<f64>,
+    /// ... or as fractions of the way from the sweep's initial return (the mean
+    /// first-iteration batch return of all its runs) to its achievable one (the best
+    /// point's mean final level): the same levels at every point, set by what the
+    /// experiments reach rather than by hand.
+    #[serde(default)]
+    pub fractions: Vec<f64>,
     pub converge_claim: String,
     pub linear_claim: String,
     pub points: Vec<SweepPoint>,
@@ -210,6 +217,25 @@ impl Suite {
                 "no [[experiment]]",
             ));
         }
+        for s in &suite.sweep {
+            let bad = |m: &str| {
+                Error::invalid(
+                    format!("{}: sweep `{}`", path.display(), s.title),
+                    m.to_string(),
+                )
+            };
+            if s.levels.is_empty() == s.fractions.is_empty() {
+                return Err(bad(
+                    "give `levels` (returns) or `fractions` (of the way to the achievable return), one of them",
+                ));
+            }
+            if s.levels.iter().any(|l| !l.is_finite()) {
+                return Err(bad("`levels` must be finite returns"));
+            }
+            if s.fractions.iter().any(|f| !(*f > 0.0 && *f <= 1.0)) {
+                return Err(bad("`fractions` must lie in (0, 1]"));
+            }
+        }
         for name in suite.section_experiments() {
             if !suite.experiment.iter().any(|e| e.name == name) {
                 return Err(Error::invalid(
@@ -245,5 +271,39 @@ impl Suite {
         names.extend(self.ucb.as_ref().map(|u| u.experiment.as_str()));
         names.extend(self.stitched.as_ref().map(|s| s.experiment.as_str()));
         names
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A one-experiment suite whose sweep has `levels` and `fractions` as given.
+    fn sweep_suite(dir: &Path, levels: &str) -> Result<Suite> {
+        let path = dir.join("suite.toml");
+        std::fs::write(
+            &path,
+            format!(
+                "[[experiment]]\nname = \"a\"\nconfig = \"a.toml\"\n\n[[sweep]]\ntitle = \"t\"\nfile = \"t.svg\"\nwhat = \"w\"\n{levels}\nconverge_claim = \"c\"\nlinear_claim = \"l\"\npoints = [{{ x = 1, experiment = \"a\" }}]\n"
+            ),
+        )
+        .unwrap();
+        Suite::load(&path)
+    }
+
+    #[test]
+    fn a_sweep_takes_levels_or_fractions_of_the_way_never_both_nor_neither() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(sweep_suite(dir.path(), "levels = [1.0, 2.0]").is_ok());
+        assert!(sweep_suite(dir.path(), "fractions = [0.5, 1.0]").is_ok());
+        for (bad, says) in [
+            ("", "one of them"),
+            ("levels = [1.0]\nfractions = [0.5]", "one of them"),
+            ("fractions = [0.0]", "(0, 1]"),
+            ("fractions = [1.5]", "(0, 1]"),
+        ] {
+            let e = sweep_suite(dir.path(), bad).unwrap_err().to_string();
+            assert!(e.contains(says) && e.contains("sweep `t`"), "{bad}: {e}");
+        }
     }
 }

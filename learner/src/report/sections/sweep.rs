@@ -22,19 +22,20 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
     if sweep.is_empty() {
         return Ok(());
     }
+    let levels = sweep_levels(s, &sweep);
     report.md.push_str(&format!(
-        "## {}\n\nIterations to reach each batch-return level (mean ± 95% CI over seeds; a seed that never reaches it counts at its budget, censored: the count says how many reached it).\n\n",
-        s.title
+        "## {}\n\nIterations to reach each batch-return level (mean ± 95% CI over seeds; a seed that never reaches it counts at its budget, censored: the count says how many reached it).{}\n\n",
+        s.title,
+        relative_levels_note(s, &sweep)
     ));
     let mut header = format!("| {} | final return | success rate |", s.what);
     let mut rule = "|---|---|---|".to_string();
-    for l in &s.levels {
+    for l in &levels {
         header.push_str(&format!(" iterations to {l} |"));
         rule.push_str("---|");
     }
     report.md.push_str(&format!("{header}\n{rule}\n"));
-    let mut curves: Vec<SeedCurve> = s
-        .levels
+    let mut curves: Vec<SeedCurve> = levels
         .iter()
         .map(|l| SeedCurve {
             label: format!("iterations to reach {l}"),
@@ -42,7 +43,7 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
         })
         .collect();
     // Per level: every seed's (x, iterations to reach, censored).
-    let mut seed_points: Vec<Vec<(f64, f64, bool)>> = vec![Vec::new(); s.levels.len()];
+    let mut seed_points: Vec<Vec<(f64, f64, bool)>> = vec![Vec::new(); levels.len()];
     let mut table = Vec::new();
     for (x, runs) in &sweep {
         let r = Estimate::of(&runs.iter().map(RunResult::final_return).collect::<Vec<_>>());
@@ -54,7 +55,7 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
         );
         let mut row = format!("| {x} | {} | {} |", r.show(), sr.show());
         let mut reach = Vec::new();
-        for (k, l) in s.levels.iter().enumerate() {
+        for (k, l) in levels.iter().enumerate() {
             let its: Vec<(f64, bool)> = runs
                 .iter()
                 .map(|run| run.iterations_to_reach_censored(*l))
@@ -180,4 +181,129 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
         .unwrap_or_else(|| Finding::all(&findings));
     report.verdict(s.linear_claim.clone(), linear, fits.join("; "));
     Ok(())
+}
+
+/// The sweep's reward levels: as given, or its fractions of the way from the initial
+/// return to the achievable one (see [`SweepSection::fractions`]).
+fn sweep_levels(s: &SweepSection, sweep: &[(f64, &[RunResult])]) -> Vec<f64> {
+    if s.fractions.is_empty() {
+        return s.levels.clone();
+    }
+    let (initial, achievable) = reference_returns(sweep);
+    s.fractions
+        .iter()
+        // To the cent, so that the table's headers stay short.
+        .map(|f| ((initial + f * (achievable - initial)) * 100.0).round() / 100.0)
+        .collect()
+}
+
+/// (mean first-iteration batch return of every run, best point's mean final level).
+fn reference_returns(sweep: &[(f64, &[RunResult])]) -> (f64, f64) {
+    let first: Vec<f64> = sweep
+        .iter()
+        .flat_map(|(_, runs)| runs.iter().filter_map(|r| r.progress.first()))
+        .map(|p| p.average_return)
+        .collect();
+    let achievable = sweep
+        .iter()
+        .map(|(_, runs)| {
+            Estimate::of(&runs.iter().map(RunResult::final_level).collect::<Vec<_>>()).mean
+        })
+        .filter(|m| m.is_finite())
+        .fold(f64::NEG_INFINITY, f64::max);
+    (Estimate::of(&first).mean, achievable)
+}
+
+/// For fractional levels, how they were set.
+fn relative_levels_note(s: &SweepSection, sweep: &[(f64, &[RunResult])]) -> String {
+    if s.fractions.is_empty() {
+        return String::new();
+    }
+    let (initial, achievable) = reference_returns(sweep);
+    let fractions: Vec<String> = s
+        .fractions
+        .iter()
+        .map(|f| format!("{:.0}%", 100.0 * f))
+        .collect();
+    format!(
+        " The levels are {} of the way from the initial return {initial:.2} (first iteration, mean of every run) to the achievable {achievable:.2} (the best point's mean final level).",
+        fractions.join(", ")
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::stats::RunResult;
+    use crate::run::progress::ProgressRow;
+    use crate::run::summary::RunSummary;
+
+    fn run(returns: &[f64]) -> RunResult {
+        RunResult {
+            seed: 0,
+            summary: RunSummary {
+                iterations: returns.len(),
+                final_average_return: f64::NAN,
+                final_success_rate: 0.0,
+                first_iteration_at_90_percent_success: None,
+                env_steps: 0,
+                seconds: 0.0,
+                rollout_seconds: 0.0,
+                update_seconds: 0.0,
+                evaluation: None,
+                baselines: None,
+            },
+            progress: returns
+                .iter()
+                .enumerate()
+                .map(|(i, &r)| ProgressRow {
+                    iteration: i,
+                    average_return: r,
+                    std_return: 0.0,
+                    max_return: r,
+                    min_return: r,
+                    num_trajs: 1,
+                    mean_kl: 0.0,
+                    entropy: 0.0,
+                    loss_before: 0.0,
+                    loss_after: 0.0,
+                    explained_variance: 0.0,
+                    success_rate: 0.0,
+                    env_steps: 1000 * (i as u64 + 1),
+                    time: 0.0,
+                    itr_time: 0.0,
+                    samples_per_second: 0.0,
+                })
+                .collect(),
+            basis: None,
+        }
+    }
+
+    #[test]
+    fn fractional_levels_run_from_the_initial_return_to_the_best_final_level() {
+        // Two points, runs starting at -100 and -60 (initial: -80). Final level = the
+        // mean of the last 10 rows, here both: a's runs -50 and -30 (mean -40), b's
+        // -40 and -20 (mean -30, the achievable). Half of the way: -55; all: -30.
+        let a = [run(&[-100.0, 0.0]), run(&[-60.0, 0.0])];
+        let b = [run(&[-100.0, 20.0]), run(&[-60.0, 20.0])];
+        let sweep: Vec<(f64, &[RunResult])> = vec![(1.0, &a), (2.0, &b)];
+        let s = SweepSection {
+            title: "t".into(),
+            file: "f.svg".into(),
+            what: "w".into(),
+            levels: Vec::new(),
+            fractions: vec![0.5, 1.0],
+            converge_claim: String::new(),
+            linear_claim: String::new(),
+            points: Vec::new(),
+        };
+        assert_eq!(reference_returns(&sweep), (-80.0, -30.0));
+        assert_eq!(sweep_levels(&s, &sweep), vec![-55.0, -30.0]);
+        let given = SweepSection {
+            levels: vec![1.0],
+            fractions: Vec::new(),
+            ..s
+        };
+        assert_eq!(sweep_levels(&given, &sweep), vec![1.0]);
+    }
 }

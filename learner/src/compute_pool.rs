@@ -5,17 +5,17 @@
 //! `map(n, f)` runs f(0..n) spread over the pool's map width of threads (the caller
 //! among them) and returns the results in index order; `map_on(k, n, f)` uses at
 //! most k. (The run's pool has as many threads as the larger of the update's and the
-//! local workers', and the update's as its width.) The
-//! pool decides only *where* each item runs, never how results combine, so what a
-//! caller computes from them is the same for any number of threads.
+//! local workers', and the update's as its width.) The pool decides only *where*
+//! each item runs, never how results combine, so what a caller computes from them is
+//! the same for any number of threads.
 //!
 //! The threads live as long as the pool (one per run). Between maps a thread spins
 //! for a moment (`SPIN`) before it sleeps: the update posts ~15 maps a few
 //! microseconds apart, and waking a sleeping thread costs more than one of them. A
 //! map borrows its closure only until every thread that took it has finished with
-//! it; a map posted from inside an item runs there, on that thread alone; a helper that has not woken by the time the caller has done all the items is
-//! not waited for (the map is withdrawn), so a descheduled helper never holds a map
-//! up.
+//! it; a map posted from inside an item runs there, on that thread alone; a helper
+//! that has not woken by the time the caller has done all the items is not waited
+//! for (the map is withdrawn), so a descheduled helper never holds a map up.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};

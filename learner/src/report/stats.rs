@@ -152,15 +152,6 @@ impl Estimate {
             format!("{:.2} (1 seed)", self.mean)
         }
     }
-
-    /// The same estimate of a share, in percent.
-    pub fn percent(&self) -> Estimate {
-        Estimate {
-            mean: self.mean * 100.0,
-            ci95: self.ci95 * 100.0,
-            n: self.n,
-        }
-    }
 }
 
 /// Student's t, two-sided 95% (its 0.975 quantile), for `dof` >= 1 degrees of
@@ -292,10 +283,12 @@ pub fn slope_interval(points: &[(f64, f64)]) -> Option<(f64, f64)> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn run_with_returns(returns: &[f64]) -> RunResult {
+    /// A run whose batches returned `returns`, 1000 steps each (for the sections'
+    /// tests too).
+    pub(crate) fn run_with_returns(returns: &[f64]) -> RunResult {
         RunResult {
             seed: 0,
             summary: RunSummary {

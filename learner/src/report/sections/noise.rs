@@ -63,42 +63,48 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
         let mut level_rows = Vec::new();
         for (method, label, experiment) in level.methods() {
             let runs = results.get(experiment).unwrap_or_default();
-            let e = |f: &dyn Fn(&RunResult) -> f64| {
-                Estimate::of(&runs.iter().map(f).collect::<Vec<_>>())
-            };
             let iterations = runs.iter().map(|r| r.progress.len()).min().unwrap_or(0);
+            // Per seed first; the row's estimates are made from these.
+            let returns: Vec<f64> = runs.iter().map(RunResult::final_return).collect();
+            let converged_at: Vec<(f64, bool)> = runs
+                .iter()
+                .map(|r| {
+                    r.converged_at()
+                        .map_or((r.progress.len() as f64, true), |c| (c, false))
+                })
+                .collect();
+            // Only runs that reached the window's end have a value there.
+            let in_window: Vec<f64> = runs
+                .iter()
+                .map(|r| {
+                    if r.progress.len() >= window.1 {
+                        r.batch_return_over(window.0, window.1)
+                    } else {
+                        f64::NAN
+                    }
+                })
+                .collect();
+            let last_10s: Vec<f64> = runs.iter().map(RunResult::final_level).collect();
+            let converged: Vec<f64> = converged_at
+                .iter()
+                .map(|&(c, censored)| if censored { f64::NAN } else { c })
+                .collect();
             let row = Row {
-                final_return: e(&RunResult::final_return),
+                final_return: Estimate::of(&returns),
                 success: Rate::of(
                     &runs
                         .iter()
                         .map(RunResult::final_success_of)
                         .collect::<Vec<_>>(),
                 ),
-                converged: e(&|r| r.converged_at().unwrap_or(f64::NAN)),
-                // Only runs that reached the window's end have a value there.
-                by_paper_convergence: e(&|r| {
-                    if r.progress.len() >= window.1 {
-                        r.batch_return_over(window.0, window.1)
-                    } else {
-                        f64::NAN
-                    }
-                }),
-                last_10: e(&RunResult::final_level),
-                returns: runs.iter().map(RunResult::final_return).collect(),
+                converged: Estimate::of(&converged),
+                by_paper_convergence: Estimate::of(&in_window),
+                last_10: Estimate::of(&last_10s),
+                returns,
                 successes: runs.iter().map(RunResult::final_success).collect(),
-                converged_at: runs
-                    .iter()
-                    .map(|r| {
-                        r.converged_at()
-                            .map_or((r.progress.len() as f64, true), |c| (c, false))
-                    })
-                    .collect(),
-                window: runs
-                    .iter()
-                    .map(|r| r.batch_return_over(window.0, window.1))
-                    .collect(),
-                last_10s: runs.iter().map(RunResult::final_level).collect(),
+                converged_at,
+                window: in_window,
+                last_10s,
                 iterations,
             };
             let _ = writeln!(

@@ -234,50 +234,7 @@ fn relative_levels_note(s: &SweepSection, sweep: &[(f64, &[RunResult])]) -> Stri
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::stats::RunResult;
-    use crate::run::progress::ProgressRow;
-    use crate::run::summary::RunSummary;
-
-    fn run(returns: &[f64]) -> RunResult {
-        RunResult {
-            seed: 0,
-            summary: RunSummary {
-                iterations: returns.len(),
-                final_average_return: f64::NAN,
-                final_success_rate: 0.0,
-                first_iteration_at_90_percent_success: None,
-                env_steps: 0,
-                seconds: 0.0,
-                rollout_seconds: 0.0,
-                update_seconds: 0.0,
-                evaluation: None,
-                baselines: None,
-            },
-            progress: returns
-                .iter()
-                .enumerate()
-                .map(|(i, &r)| ProgressRow {
-                    iteration: i,
-                    average_return: r,
-                    std_return: 0.0,
-                    max_return: r,
-                    min_return: r,
-                    num_trajs: 1,
-                    mean_kl: 0.0,
-                    entropy: 0.0,
-                    loss_before: 0.0,
-                    loss_after: 0.0,
-                    explained_variance: 0.0,
-                    success_rate: 0.0,
-                    env_steps: 1000 * (i as u64 + 1),
-                    time: 0.0,
-                    itr_time: 0.0,
-                    samples_per_second: 0.0,
-                })
-                .collect(),
-            basis: None,
-        }
-    }
+    use crate::report::stats::tests::run_with_returns as run;
 
     #[test]
     fn fractional_levels_run_from_the_initial_return_to_the_best_final_level() {

@@ -9,6 +9,7 @@ use std::sync::Arc;
 use crate::config::{ExperimentConfig, PolicyKind};
 use crate::domains::Domain;
 use crate::networks::PolicyNetwork;
+use crate::networks::input_scaling::InputScaling;
 use crate::policies::Policy;
 use crate::policies::file::PolicyFile;
 use crate::policies::network::Architecture;
@@ -20,6 +21,7 @@ use crate::{Error, Result};
 pub struct Simulation {
     domain: Box<dyn Domain>,
     architecture: Architecture,
+    input_scaling: Option<InputScaling>,
     network: Arc<dyn PolicyNetwork>,
     basis: Arc<Vec<Box<dyn Policy>>>,
     policy: PolicyKind,
@@ -56,9 +58,23 @@ impl Simulation {
             .collect::<Result<_>>()?;
         let architecture =
             Architecture::for_experiment(cfg, domain.obs_dim(), domain.action_space(), basis.len());
+        let input_scaling = if cfg.train.normalize_observations {
+            let bounds = domain.observation_bounds();
+            let scaling = InputScaling::from_bounds(&bounds.low, &bounds.high);
+            scaling.check(domain.obs_dim()).map_err(|message| {
+                Error::invalid(
+                    "train.normalize_observations",
+                    format!("the domain's observation bounds give no usable scaling: {message}"),
+                )
+            })?;
+            Some(scaling)
+        } else {
+            None
+        };
         Ok(Simulation {
-            network: Arc::from(architecture.build()),
+            network: Arc::from(architecture.build_scaled(input_scaling.as_ref())),
             architecture,
+            input_scaling,
             domain,
             basis: Arc::new(basis),
             policy: cfg.train.policy,
@@ -72,6 +88,7 @@ impl Simulation {
         Simulation {
             domain: self.domain.box_clone(),
             architecture: self.architecture.clone(),
+            input_scaling: self.input_scaling.clone(),
             network: self.network.clone(),
             basis: self.basis.clone(),
             policy: self.policy,
@@ -145,6 +162,11 @@ impl Simulation {
 
     pub fn architecture(&self) -> &Architecture {
         &self.architecture
+    }
+
+    /// The observation scaling in front of the network, if the config asks for one.
+    pub fn input_scaling(&self) -> Option<&InputScaling> {
+        self.input_scaling.as_ref()
     }
 
     pub fn network(&self) -> &dyn PolicyNetwork {

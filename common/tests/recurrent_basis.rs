@@ -15,6 +15,7 @@ fn gru_policy() -> (NetworkPolicy, Architecture, Vec<f64>) {
     let parameters = architecture.build().initial_parameters(7);
     let policy = NetworkPolicy::from_parameters(&NetworkParameters {
         architecture: architecture.clone(),
+        input_scaling: None,
         parameters: parameters.clone(),
     })
     .unwrap();

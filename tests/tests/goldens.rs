@@ -7,7 +7,9 @@
 //! its commit. Recorded before the learner's redesign (issue 11); re-recorded once
 //! when the TRPO update began summing over fixed shards of the batch (issue 13: the
 //! order of the sums changed, nothing else — the unsharded update still gives the
-//! old hashes).
+//! old hashes). Issue 14 scaled Hybrid Control's observations in the paper's configs:
+//! its golden runs with the scaling off and keeps its hash, and the scaled run is a
+//! fifth golden.
 //!
 //! The runs are the repository's configs with fewer iterations (to keep CI short),
 //! their own run directory and a basis cache of the test's own.
@@ -18,7 +20,13 @@ use metapolicy_tests::{final_parameters, fnv1a, progress_without_time, run_ok, w
 
 /// `configs/<config>` with `train.iterations = iterations`, its run in `dir/run` and
 /// its basis policies cached in `cache`; returns the run directory.
-fn run_golden(config: &str, iterations: i64, dir: &Path, cache: &Path) -> std::path::PathBuf {
+fn run_golden(
+    config: &str,
+    iterations: i64,
+    normalize_observations: Option<bool>,
+    dir: &Path,
+    cache: &Path,
+) -> std::path::PathBuf {
     let source = workspace().join("configs").join(config);
     let text = std::fs::read_to_string(&source).unwrap();
     let mut value: toml::Table = toml::from_str(&text).unwrap();
@@ -29,6 +37,9 @@ fn run_golden(config: &str, iterations: i64, dir: &Path, cache: &Path) -> std::p
     };
     let mut train = table(&mut value, "train");
     train.insert("iterations".into(), iterations.into());
+    if let Some(on) = normalize_observations {
+        train.insert("normalize_observations".into(), on.into());
+    }
     value.insert("train".into(), train.into());
     let run_dir = dir.join("run");
     let mut run = table(&mut value, "run");
@@ -52,39 +63,51 @@ fn hashes(run_dir: &Path) -> (u64, u64) {
 }
 
 #[test]
-fn four_experiments_give_the_recorded_bits() {
-    // (config, iterations, progress hash, parameters hash)
-    let goldens: [(&str, i64, u64, u64); 4] = [
+fn five_experiments_give_the_recorded_bits() {
+    // (config, iterations, train.normalize_observations if set, progress hash,
+    // parameters hash)
+    let goldens: [(&str, i64, Option<bool>, u64, u64); 5] = [
         (
             "car_sd_meta.toml",
             100,
+            None,
             0x537912dc1f856de8,
             0xb492bff8f6dedc84,
         ),
         (
             "paper/hybrid_4.toml",
             100,
+            Some(false),
             0x5e11f5bae5417699,
             0x0c232b5b15a90f8f,
         ),
         (
+            "paper/hybrid_4.toml",
+            100,
+            None,
+            0x5497240b03d22f83,
+            0x1fb570544bc34c71,
+        ),
+        (
             "paper/car_barrier_distractors_1.toml",
             40,
+            None,
             0x646a9a24e5a70e23,
             0x17bd264b1b7668d8,
         ),
         (
             "car_sd_noise_meta_gru.toml",
             10,
+            None,
             0x4be581e7acd11e6f,
             0x626078247aa2aff7,
         ),
     ];
     let cache = tempfile::tempdir().unwrap();
     let mut wrong = Vec::new();
-    for (config, iterations, progress, parameters) in goldens {
+    for (config, iterations, normalize, progress, parameters) in goldens {
         let dir = tempfile::tempdir().unwrap();
-        let run_dir = run_golden(config, iterations, dir.path(), cache.path());
+        let run_dir = run_golden(config, iterations, normalize, dir.path(), cache.path());
         let got = hashes(&run_dir);
         println!(
             "{config}: progress {:#018x}, parameters {:#018x}",

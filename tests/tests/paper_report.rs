@@ -7,12 +7,14 @@
 //! verdicts became three-valued with Wilson intervals for rates (issue 14: a seed
 //! that never reaches a level now counts at its budget, success means are pooled over
 //! the episodes) and the paper's budgets were restored (Car-Barrier 500 iterations,
-//! Hybrid 1,500, the noise meta-policies 150: quick mode runs 30% of each).
+//! Hybrid 1,500, the noise meta-policies 150: quick mode runs 30% of each), and
+//! when Car-SD was calibrated, Hybrid Control's observations scaled and the
+//! calibration and noise-regime tables added (issue 14).
 
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0xf30b_3e89_346a_ae6d;
+const REPORT_JSON_HASH: u64 = 0xdb3d_bfd8_1330_61d9;
 
 #[test]
 fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
@@ -40,6 +42,9 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
         "car_sd_curves.svg",
         "## Car-SD with sensing noise",
         "noise_10.svg",
+        "## Car-SD calibration",
+        "| slip 0.05, 30 degrees, cost 0.01 (first version, v1)",
+        "## Car-SD with sensing noise: where the paper's regime begins",
     ] {
         assert!(md.contains(needle), "report.md lacks {needle}:\n{md}");
     }

@@ -118,6 +118,12 @@ pub struct TrainConfig {
     pub hidden_sizes: Vec<usize>,
     /// Units of the GRU.
     pub gru_hidden: usize,
+    /// Scale each observation dimension from the domain's bounds to [-1, 1] before
+    /// the network (fixed scales, stored in the policy file; `networks/input_scaling.rs`).
+    /// Left out of a resolved config when off, so workers of a build before it still
+    /// take the runs that do not use it.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub normalize_observations: bool,
     pub iterations: usize,
     /// Each iteration's batch: whole episodes until at least this many steps.
     pub batch_size: usize,
@@ -145,6 +151,7 @@ impl Default for TrainConfig {
             network: NetworkKind::Mlp,
             hidden_sizes: vec![32, 32],
             gru_hidden: 32,
+            normalize_observations: false,
             iterations: 100,
             batch_size: 1000,
             discount: 0.995,

@@ -21,6 +21,7 @@ pub mod categorical_mlp;
 pub mod dense;
 pub mod distributions;
 pub mod gaussian_mlp;
+pub mod input_scaling;
 pub mod kernels;
 
 use serde::{Deserialize, Serialize};

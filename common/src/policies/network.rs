@@ -10,6 +10,7 @@ use crate::networks::categorical_gru::CategoricalGru;
 use crate::networks::categorical_mlp::CategoricalMlp;
 use crate::networks::distributions::Distribution;
 use crate::networks::gaussian_mlp::GaussianMlp;
+use crate::networks::input_scaling::{InputScaling, ScaledInput};
 use crate::networks::{NetworkKind, PolicyNetwork};
 use crate::seed::SimRng;
 
@@ -116,6 +117,14 @@ impl Architecture {
         }
     }
 
+    /// The network with its observations scaled first, when `scaling` is given.
+    pub fn build_scaled(&self, scaling: Option<&InputScaling>) -> Box<dyn PolicyNetwork> {
+        match scaling {
+            Some(s) => Box::new(ScaledInput::new(self.build(), s.clone())),
+            None => self.build(),
+        }
+    }
+
     pub fn obs_dim(&self) -> usize {
         match self {
             Architecture::CategoricalMlp { obs_dim, .. }
@@ -130,6 +139,10 @@ impl Architecture {
 #[serde(deny_unknown_fields)]
 pub struct NetworkParameters {
     pub architecture: Architecture,
+    /// Observation scaling applied before the network (`train.normalize_observations`);
+    /// absent in files of unscaled networks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_scaling: Option<InputScaling>,
     pub parameters: Vec<f64>,
 }
 
@@ -149,7 +162,10 @@ impl NetworkPolicy {
     }
 
     fn checked(p: &NetworkParameters) -> Result<Self, String> {
-        let network = p.architecture.build();
+        if let Some(scaling) = &p.input_scaling {
+            scaling.check(p.architecture.obs_dim())?;
+        }
+        let network = p.architecture.build_scaled(p.input_scaling.as_ref());
         if network.parameter_count() != p.parameters.len() {
             return Err(format!(
                 "trpo network has {} parameters, its architecture needs {}",

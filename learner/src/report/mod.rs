@@ -97,9 +97,33 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
     };
     let mut report = Report::new(out, options.quick);
     report.md.push_str(&header.markdown());
+    if !options.quick {
+        report.md.push_str(&more_seeds(&suite));
+    }
     report.md.push_str(DEFINITIONS);
     sections::write_all(&mut report, &suite, &results)?;
     report.write(header)?;
     info!(report = %out.join("report.md").display(), seconds = header.seconds, "report written");
     Ok(())
+}
+
+/// The experiments a full report runs over another number of seeds than the suite's.
+fn more_seeds(suite: &Suite) -> String {
+    let other: Vec<String> = suite
+        .experiment
+        .iter()
+        .filter_map(|e| {
+            e.seeds
+                .filter(|&n| n != suite.seeds)
+                .map(|n| format!("{} ({n})", e.name))
+        })
+        .collect();
+    if other.is_empty() {
+        return String::new();
+    }
+    format!(
+        "Experiments run over another number of seeds than the suite's {}: {}.\n\n",
+        suite.seeds,
+        other.join(", ")
+    )
 }

@@ -40,11 +40,6 @@ impl PlannedRun {
 /// Every run of `suite` (`quick`: its quick experiments, fewer iterations), with run
 /// directories under `out/runs/`.
 pub fn plan(suite: &Suite, suite_path: &Path, quick: bool, out: &Path) -> Result<Vec<PlannedRun>> {
-    let seeds = if quick {
-        suite.quick.seeds
-    } else {
-        suite.seeds
-    };
     let base = suite_path.parent().unwrap_or(Path::new("."));
     let mut plan = Vec::new();
     for (experiment, e) in suite.experiment.iter().enumerate() {
@@ -53,6 +48,11 @@ pub fn plan(suite: &Suite, suite_path: &Path, quick: bool, out: &Path) -> Result
         }
         let source =
             Experiment::load(&base.join(&e.config)).context(|| format!("experiment {}", e.name))?;
+        let seeds = if quick {
+            suite.quick.seeds
+        } else {
+            e.seeds.unwrap_or(suite.seeds)
+        };
         for seed in 0..seeds {
             let mut cfg = source.config.clone();
             cfg.seed = seed;

@@ -30,6 +30,22 @@ pub struct RunResult {
 }
 
 impl RunResult {
+    /// What a failing run converged to: its final policy's return and episode length,
+    /// and the entropy of its last batch (low: it settled; high: it still explores).
+    pub fn converged_to(&self) -> String {
+        let entropy = self
+            .progress
+            .last()
+            .map_or("—".into(), |p| format!("{:.2}", p.entropy));
+        match &self.summary.evaluation {
+            Some(e) => format!(
+                "return {:.1} in episodes of {:.0} steps, last entropy {entropy}",
+                e.average_return, e.average_steps
+            ),
+            None => format!("last entropy {entropy}"),
+        }
+    }
+
     pub fn final_return(&self) -> f64 {
         self.summary
             .evaluation

@@ -25,9 +25,13 @@ pub struct Suite {
     #[serde(default)]
     pub sweep: Vec<SweepSection>,
     pub noise: Option<NoiseSection>,
+    /// The new policy alone at growing noise: where the paper's regime begins.
+    pub noise_regime: Option<NoiseRegimeSection>,
     pub shaping: Option<ShapingSection>,
     pub ucb: Option<UcbSection>,
     pub stitched: Option<StitchedSection>,
+    /// Car-SD settings set against the paper's numbers (`[car_sd.paper]`).
+    pub calibration: Option<CalibrationSection>,
 }
 
 fn default_seeds() -> u64 {
@@ -58,6 +62,9 @@ impl Default for QuickMode {
 pub struct SuiteExperiment {
     pub name: String,
     pub config: PathBuf,
+    /// Seeds of this experiment in full mode, where the suite's `seeds` leave an
+    /// interval too wide to decide and the runs are cheap (`--quick` uses its own).
+    pub seeds: Option<u64>,
     /// Whether `--quick` runs it too (default true).
     #[serde(default = "yes")]
     pub quick: bool,
@@ -75,6 +82,8 @@ pub struct CarSdSection {
     pub meta: String,
     /// The new policy trained from scratch.
     pub new: Option<String>,
+    /// The setting's dynamics and rewards, as the report states them.
+    pub setting: String,
     /// The claims' thresholds.
     pub claims: CarSdClaims,
     pub paper: CarSdPaper,
@@ -102,6 +111,23 @@ pub struct CarSdClaims {
     /// The meta-policy must reach the new policy's final level with at least this
     /// share less exploration (env steps).
     pub exploration_saving: f64,
+}
+
+/// `[calibration]`: the Car-SD comparison under several settings.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationSection {
+    pub points: Vec<CalibrationPoint>,
+}
+
+/// One setting: its meta-policy experiment (with baselines) and its new policy.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationPoint {
+    /// What the setting is, as the table shows it.
+    pub setting: String,
+    pub meta: String,
+    pub new: String,
 }
 
 /// `[[sweep]]`: iterations to reach reward levels against the number of policies.
@@ -145,6 +171,29 @@ pub struct NoiseSection {
     /// "Converges in ~N iterations" holds when converged at or before this.
     pub converged_by: usize,
     pub levels: Vec<NoiseLevel>,
+}
+
+/// `[noise_regime]`: one method at growing noise magnitudes.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseRegimeSection {
+    /// The method the experiments train, as the report names it.
+    pub what: String,
+    /// A seed learns the task when its final success rate is at least this.
+    pub solved_success: f64,
+    /// Smallest noise of each kind first.
+    pub points: Vec<NoiseRegimePoint>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseRegimePoint {
+    /// The kind of noise ("Gaussian", "dropout"): the report says for each kind at
+    /// which level the regime begins, its levels taken in the suite's order.
+    pub kind: String,
+    /// The level, as the table shows it ("40%").
+    pub level: String,
+    pub experiment: String,
 }
 
 /// One noise magnitude's experiments.
@@ -217,6 +266,12 @@ impl Suite {
                 "no [[experiment]]",
             ));
         }
+        if let Some(e) = suite.experiment.iter().find(|e| e.seeds == Some(0)) {
+            return Err(Error::invalid(
+                format!("{}: experiment `{}`", path.display(), e.name),
+                "`seeds` must be at least 1",
+            ));
+        }
         for s in &suite.sweep {
             let bad = |m: &str| {
                 Error::invalid(
@@ -235,6 +290,12 @@ impl Suite {
             if s.fractions.iter().any(|f| !(*f > 0.0 && *f <= 1.0)) {
                 return Err(bad("`fractions` must lie in (0, 1]"));
             }
+        }
+        if suite.calibration.is_some() && suite.car_sd.is_none() {
+            return Err(Error::invalid(
+                path.display().to_string(),
+                "[calibration] compares with the paper's numbers in [car_sd.paper]; add a [car_sd] section",
+            ));
         }
         for name in suite.section_experiments() {
             if !suite.experiment.iter().any(|e| e.name == name) {
@@ -262,6 +323,9 @@ impl Suite {
                 names.extend(l.methods().map(|(_, _, e)| e));
             }
         }
+        if let Some(r) = &self.noise_regime {
+            names.extend(r.points.iter().map(|p| p.experiment.as_str()));
+        }
         if let Some(s) = &self.shaping {
             for c in &s.costs {
                 names.push(&c.meta);
@@ -270,6 +334,12 @@ impl Suite {
         }
         names.extend(self.ucb.as_ref().map(|u| u.experiment.as_str()));
         names.extend(self.stitched.as_ref().map(|s| s.experiment.as_str()));
+        if let Some(c) = &self.calibration {
+            for p in &c.points {
+                names.push(&p.meta);
+                names.push(&p.new);
+            }
+        }
         names
     }
 }

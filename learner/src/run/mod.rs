@@ -258,6 +258,7 @@ pub fn run(
             architecture.action_space(),
             PolicyParameters::Trpo(NetworkParameters {
                 architecture: architecture.clone(),
+                input_scaling: simulation.input_scaling().cloned(),
                 parameters: state.params.clone(),
             }),
         )

@@ -39,6 +39,52 @@ fn rates(seeds: &[SeedRate]) -> Vec<f64> {
     seeds.iter().map(|s| s.0).collect()
 }
 
+/// Each basis policy alone: (name, returns, rates), seed by seed.
+type BasisAlone = (String, Vec<f64>, Vec<SeedRate>);
+
+/// Each basis policy alone, from the meta runs' baselines.
+fn basis_alone(meta: &[RunResult]) -> Vec<BasisAlone> {
+    let names: Vec<String> = meta
+        .first()
+        .and_then(|r| r.summary.baselines.as_ref())
+        .map(|b| b.basis_alone.iter().map(|a| a.name.clone()).collect())
+        .unwrap_or_default();
+    names
+        .into_iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let (r, s) = baseline(meta, |b| b.basis_alone.get(i).map(|a| &a.evaluation));
+            (name, r, s)
+        })
+        .collect()
+}
+
+/// The best basis policy alone: the better by mean return.
+fn best_by_return(basis: &[BasisAlone]) -> Option<&BasisAlone> {
+    basis
+        .iter()
+        .max_by(|a, b| Estimate::of(&a.1).mean.total_cmp(&Estimate::of(&b.1).mean))
+}
+
+/// The fixed compositions' returns of meta runs, seed by seed: what the calibration
+/// compares with the paper's numbers.
+pub(super) struct CompositionReturns {
+    pub best_basis: Vec<f64>,
+    pub voting: Vec<f64>,
+    pub transition_estimator: Vec<f64>,
+}
+
+pub(super) fn composition_returns(meta: &[RunResult]) -> CompositionReturns {
+    let basis = basis_alone(meta);
+    CompositionReturns {
+        best_basis: best_by_return(&basis)
+            .map(|b| b.1.clone())
+            .unwrap_or_default(),
+        voting: baseline(meta, |b| b.voting.as_ref()).0,
+        transition_estimator: baseline(meta, |b| Some(&b.transition_estimator)).0,
+    }
+}
+
 pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Result<()> {
     let Some(meta) = results.get(&spec.meta) else {
         return Ok(());
@@ -54,23 +100,8 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
     let meta_returns: Vec<f64> = meta.iter().map(RunResult::final_return).collect();
     let meta_successes = successes(meta);
     let meta_return = returns(meta);
-    // Each basis policy alone; the best is the better by mean return.
-    let basis_names: Vec<String> = meta
-        .first()
-        .and_then(|r| r.summary.baselines.as_ref())
-        .map(|b| b.basis_alone.iter().map(|a| a.name.clone()).collect())
-        .unwrap_or_default();
-    let basis: Vec<(String, Vec<f64>, Vec<SeedRate>)> = basis_names
-        .into_iter()
-        .enumerate()
-        .map(|(i, name)| {
-            let (r, s) = baseline(meta, |b| b.basis_alone.get(i).map(|a| &a.evaluation));
-            (name, r, s)
-        })
-        .collect();
-    let best = basis
-        .iter()
-        .max_by(|a, b| Estimate::of(&a.1).mean.total_cmp(&Estimate::of(&b.1).mean));
+    let basis = basis_alone(meta);
+    let best = best_by_return(&basis);
     let voting = baseline(meta, |b| b.voting.as_ref());
     let estimator = baseline(meta, |b| Some(&b.transition_estimator));
     let ucb = baseline(meta, |b| b.ucb_choice.as_ref());
@@ -300,10 +331,30 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
             conv(n).show()
         ));
     }
+    // Runs of the meta-policy that did not learn the composition, and what they learned.
+    let failing: Vec<String> = meta
+        .iter()
+        .filter(|r| r.final_success() < 0.9)
+        .map(|r| {
+            format!(
+                "seed {} ({:.1}% success; {})",
+                r.seed,
+                100.0 * r.final_success(),
+                r.converged_to()
+            )
+        })
+        .collect();
+    if !failing.is_empty() {
+        report.md.push_str(&format!(
+            "Meta-policy runs below 90% success: {}.\n\n",
+            failing.join(", ")
+        ));
+    }
     let seeds: Vec<String> = meta.iter().map(|r| r.seed.to_string()).collect();
     report.md.push_str(&format!(
-        "Seeds {}. Our Car-SD rewards (SPEC 3.2): -0.01 x distance to the goal per step, +100 at the goal, -10 for a wall (which ends the episode), horizon 500 steps. A failing policy that hits a wall early loses less than one that wanders for 500 steps, which is why returns and success rates can rank the failing baselines differently.\n\n",
-        seeds.join(", ")
+        "Seeds {}. {} A failing policy that hits a wall early loses less than one that wanders for 500 steps, which is why returns and success rates can rank the failing baselines differently.\n\n",
+        seeds.join(", "),
+        spec.setting
     ));
     Ok(())
 }

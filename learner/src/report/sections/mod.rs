@@ -1,8 +1,10 @@
 //! The report's sections, one file per family, each driven by its entry in the suite
 //! file; an experiment that no section names gets a plain learning curve here.
 
+mod calibration;
 mod car_sd;
 mod noise;
+mod noise_regime;
 mod shaping;
 mod stitched;
 mod sweep;
@@ -35,11 +37,17 @@ pub fn write_all(report: &mut Report, suite: &Suite, results: &Results) -> Resul
     if let Some(spec) = &suite.car_sd {
         car_sd::write(report, spec, results)?;
     }
+    if let (Some(spec), Some(car_sd)) = (&suite.calibration, &suite.car_sd) {
+        calibration::write(report, spec, &car_sd.paper, &car_sd.meta, results);
+    }
     for spec in &suite.sweep {
         sweep::write(report, spec, results)?;
     }
     if let Some(spec) = &suite.noise {
         noise::write(report, spec, results)?;
+    }
+    if let Some(spec) = &suite.noise_regime {
+        noise_regime::write(report, spec, results);
     }
     if let Some(spec) = &suite.shaping {
         shaping::write(report, spec, results);

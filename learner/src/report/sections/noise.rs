@@ -31,7 +31,7 @@ pub fn write(report: &mut Report, spec: &NoiseSection, results: &Results) -> Res
     let _ = writeln!(
         report.md,
         "## Car-SD with sensing noise (paper Fig. 4)\n\n\
-With probability 0.5 a step's observation gets Gaussian noise whose standard deviation is the given share of each state dimension's half-range (x, y: 2 m; speed: 0.3 m/s; heading: pi rad); rewards and dynamics use the true state. \
+With probability 0.5 a step's observation gets Gaussian noise whose standard deviation is the given share of each state dimension's half-range (x, y: 2 m; speed: 0.3 m/s; heading: pi rad); rewards and dynamics use the true state. The Car-SD setting is the first version's (slip (0, +0.05), 30 degrees; the calibration's v1), not the calibrated one. \
 The basis policies are GRUs that TRPO trained on the noisy D1 and D2 maps (`basis.kind = \"trpo\"`). Batch 4,000 steps, step size 0.001, as in the paper. \
 The paper gives no numbers here, only that the meta-policy converges in ~{at} iterations while the new policy has not converged after {new_iterations}, that a memory-less (MLP) meta-policy converges faster than a GRU one, and that history-dependent policies gain as the noise grows. \
 Where our numbers differ, so does our setting: the paper does not say how its GRU basis policies were trained (ours: 100 TRPO iterations, step size 0.01, 30% exploring starts), how well two recurrent policies compose depends on their training seed (the basis table below), and a basis policy that is not acting follows the executed action. The new policies' Car-SD task is the SPEC's (9 actions, reward of SPEC 3.2), on which a TRPO MLP with 4,000-step batches can learn without the basis policies.\n\n\

@@ -22,7 +22,7 @@ pub fn write(report: &mut Report, spec: &ShapingSection, results: &Results) {
     }
     let _ = writeln!(
         report.md,
-        "## Car-SD: reward shaping\n\nThe same iterations for both; the meta-policy composes the basis policies of the linear-cost runs.\n\n| per-step cost | meta-policy return | new policy return | meta-policy success | new policy success |\n|---|---|---|---|---|"
+        "## Car-SD: reward shaping\n\nThe first version's Car-SD setting (slip (0, +0.05), 30 degrees; the calibration's v1). The same iterations for both; the meta-policy composes the basis policies of the linear-cost runs.\n\n| per-step cost | meta-policy return | new policy return | meta-policy success | new policy success |\n|---|---|---|---|---|"
     );
     let mut findings = Vec::new();
     let mut measured = Vec::new();

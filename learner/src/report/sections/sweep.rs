@@ -106,7 +106,14 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
         .flat_map(|(x, runs)| {
             runs.iter()
                 .filter(|r| r.final_success() < 0.9)
-                .map(move |r| format!("{x} seed {}: {:.1}%", r.seed, 100.0 * r.final_success()))
+                .map(move |r| {
+                    format!(
+                        "{x} seed {}: {:.1}% ({})",
+                        r.seed,
+                        100.0 * r.final_success(),
+                        r.converged_to()
+                    )
+                })
         })
         .collect();
     report.verdict(

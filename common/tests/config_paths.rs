@@ -47,10 +47,23 @@ fn every_path_is_absolute_after_load_and_relative_ones_sit_beside_the_config() {
         cfg.basis.from.as_deref(),
         Some(dir.join("../other.toml").as_path())
     );
-    // The defaults: runs/<stem>-seed<seed> and runs/basis-cache, from the current
-    // directory.
+    // The defaults: runs/<stem>-<hash of the results table>-seed<seed> and
+    // runs/basis-cache, from the current directory.
     let cwd = std::env::current_dir().unwrap();
-    assert_eq!(cfg.run.dir, Some(cwd.join("runs/split-seed3")));
+    let name = cfg
+        .run
+        .dir
+        .as_ref()
+        .unwrap()
+        .strip_prefix(cwd.join("runs"))
+        .unwrap();
+    let name = name.to_str().unwrap();
+    assert!(
+        name.starts_with("split-")
+            && name.ends_with("-seed3")
+            && name.len() == "split-".len() + 8 + "-seed3".len(),
+        "{name}"
+    );
     assert_eq!(cfg.run.basis_cache, Some(cwd.join("runs/basis-cache")));
     // Resolving again (a derived experiment, a run's own config.toml) changes nothing.
     let mut again = cfg.clone();

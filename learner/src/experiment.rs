@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use metapolicy_common::config::ExperimentConfig;
+use metapolicy_common::config::{ExperimentConfig, Overrides};
 
 use crate::error::{Context, Error, Result};
 
@@ -31,7 +31,13 @@ impl Experiment {
     /// Loads, checks and resolves the config file at `path` (and the one its
     /// `basis.from` names).
     pub fn load(path: &Path) -> Result<Experiment> {
-        let config = ExperimentConfig::load(path)?;
+        Experiment::load_with(path, &Overrides::default())
+    }
+
+    /// [`Experiment::load`] with command-line overrides (`--seed`, `--set`,
+    /// `--run-dir`) applied to the file first.
+    pub fn load_with(path: &Path, overrides: &Overrides) -> Result<Experiment> {
+        let config = ExperimentConfig::load_with(path, overrides)?;
         let name = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
@@ -42,7 +48,7 @@ impl Experiment {
     }
 
     /// An experiment made in memory from a resolved one (its paths are absolute
-    /// already; an unset run directory becomes `runs/<name>-seed<seed>`), checked again.
+    /// already; an unset run directory becomes `runs/<name>-<hash>-seed<seed>`), checked again.
     pub fn derived(name: impl Into<String>, mut config: ExperimentConfig) -> Result<Experiment> {
         let name = name.into();
         config.validate()?;

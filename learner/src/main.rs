@@ -1,7 +1,9 @@
 //! `learner`: trains the basis policies and meta-policies of an experiment.
 //!
-//! - `learner --config FILE [--resume | --resume-if-present]`: the whole experiment (basis policies from
-//!   the cache or trained, TRPO with embedded local workers, the run directory).
+//! - `learner --config FILE [--seed N] [--set KEY=VALUE]... [--run-dir DIR]
+//!   [--resume | --resume-if-present] [--overwrite] [--check]`: the whole experiment
+//!   (basis policies from the cache or trained, TRPO with embedded local workers, the
+//!   run directory); `--check` prints the resolved config and runs nothing.
 //! - `learner train-basis --config FILE --out DIR`: only the basis policies.
 //! - `learner report --config SUITE [--quick] [--out DIR]`: the paper's experiments
 //!   over several seeds, and a report.
@@ -12,6 +14,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use metapolicy_common::config::Overrides;
 use metapolicy_learner::error::Context;
 use metapolicy_learner::experiment::Experiment;
 use metapolicy_learner::report::ReportOptions;
@@ -22,7 +25,7 @@ use metapolicy_learner::{Error, basis, report, run};
 #[derive(Parser)]
 #[command(
     name = "learner",
-    version,
+    version = metapolicy_proto::VERSION,
     about = "Learns meta-policies that compose basis policies"
 )]
 #[command(args_conflicts_with_subcommands = true)]
@@ -42,6 +45,30 @@ struct Cli {
     /// Serve remote workers on this address (overrides `[service] listen`).
     #[arg(long)]
     listen: Option<String>,
+    #[command(flatten)]
+    overrides: OverrideArgs,
+    /// The run directory (overrides `[run] dir`; relative to the current directory).
+    #[arg(long, value_name = "DIR")]
+    run_dir: Option<PathBuf>,
+    /// Start afresh even where the run directory holds a run of another config.
+    #[arg(long, conflicts_with_all = ["resume", "resume_if_present"])]
+    overwrite: bool,
+    /// Check the config, print it resolved (every default and override written out)
+    /// and say where the run would write; run nothing.
+    #[arg(long)]
+    check: bool,
+}
+
+/// Changes to the config from the command line, typed and checked like the file.
+#[derive(clap::Args)]
+struct OverrideArgs {
+    /// The run's seed (overrides `seed`).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Set a config value: a dotted key and a TOML value (`train.iterations=10`,
+    /// `trpo.step_size=0.01`, `domain.kind=car-sd`); repeatable, applied in order.
+    #[arg(long = "set", value_name = "KEY=VALUE", value_parser = Overrides::parse_set)]
+    set: Vec<(String, toml::Value)>,
 }
 
 #[derive(Subcommand)]
@@ -65,6 +92,14 @@ enum Command {
         /// take them (workers reconnect from one run to the next by themselves).
         #[arg(long)]
         listen: Option<String>,
+        /// Set a value in every experiment's config (a dotted key and a TOML value;
+        /// repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = Overrides::parse_set)]
+        set: Vec<(String, toml::Value)>,
+        /// Check the suite and every experiment's config and print the runs it would
+        /// make and reuse; run nothing.
+        #[arg(long)]
+        check: bool,
     },
     /// Train the basis policies of an experiment; writes policy files and summary.json.
     TrainBasis {
@@ -112,6 +147,8 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
                 out,
                 jobs,
                 listen,
+                set,
+                check,
             }),
             _,
         ) => {
@@ -121,6 +158,11 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
                 quick,
                 jobs,
                 listen,
+                overrides: Overrides {
+                    set,
+                    ..Overrides::default()
+                },
+                check,
             };
             report::run(&absolute(&config)?, &options, &absolute(&out)?, &stop)
         }
@@ -131,9 +173,19 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
                 (false, true) => Resume::IfPresent,
                 (false, false) => Resume::No,
             };
-            let experiment = Experiment::load(&config)?.listening_on(cli.listen)?;
+            let overrides = Overrides {
+                seed: cli.overrides.seed,
+                set: cli.overrides.set,
+                run_dir: cli.run_dir,
+            };
+            let experiment =
+                Experiment::load_with(&config, &overrides)?.listening_on(cli.listen)?;
             // Before any basis policy is made or any file written.
             metapolicy_learner::service::check_exposure(&experiment.config)?;
+            if cli.check {
+                let resuming = run::resumes(&experiment.run_dir, resume);
+                return check(&experiment, resuming, cli.overwrite);
+            }
             // Basis policies first (made and cached on a miss), then the run.
             let basis = basis::obtain(&experiment, &stop)?;
             if stop.requested() {
@@ -144,13 +196,37 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
                 );
                 return Ok(());
             }
-            run::run(&experiment, &basis, &RunOptions { resume, stop }).map(|_| ())
+            run::run(
+                &experiment,
+                &basis,
+                &RunOptions {
+                    resume,
+                    overwrite: cli.overwrite,
+                    stop,
+                },
+            )
+            .map(|_| ())
         }
         (None, None) => Err(Error::invalid(
             "nothing to do",
             "give --config FILE (or a subcommand; see --help)",
         )),
     }
+}
+
+/// `--check`: the resolved config on stdout, and whether the run could start.
+fn check(experiment: &Experiment, resuming: bool, overwrite: bool) -> Result<(), Error> {
+    run::check_run_directory(&experiment.run_dir, &experiment.config, resuming, overwrite)?;
+    println!(
+        "# {}: the config is valid; the run would write {}\n{}",
+        experiment
+            .source
+            .as_ref()
+            .map_or_else(|| experiment.name.clone(), |p| p.display().to_string()),
+        experiment.run_dir.display(),
+        experiment.config.to_toml()
+    );
+    Ok(())
 }
 
 /// `path` against the current directory.

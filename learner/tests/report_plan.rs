@@ -27,7 +27,7 @@ fn planned_runs_keep_the_paths_their_configs_resolved_and_their_token() {
     );
     let suite = Suite::load(&suite_path).unwrap();
     let out = tmp.path().join("report-out");
-    let runs = plan(&suite, &suite_path, false, &out).unwrap();
+    let runs = plan(&suite, &suite_path, false, &Default::default(), &out).unwrap();
     assert_eq!(runs.len(), 2);
     let experiments = tmp.path().join("suites/../experiments");
     for (seed, r) in runs.iter().enumerate() {

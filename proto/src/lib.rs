@@ -14,3 +14,11 @@ mod generated {
 pub use generated::*;
 
 pub mod wire;
+
+/// The binaries' `--version`: the crate version and the commit they were built from.
+pub const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (commit ",
+    env!("METAPOLICY_COMMIT"),
+    ")"
+);

@@ -16,7 +16,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "worker", version, about = "metapolicy rollout worker")]
+#[command(
+    name = "worker",
+    version = metapolicy_proto::VERSION,
+    about = "metapolicy rollout worker"
+)]
 #[command(args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]

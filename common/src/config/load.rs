@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::ExperimentConfig;
+use super::{ExperimentConfig, Overrides};
 use crate::{Error, Result};
 
 /// A TOML error quotes the offending source line (`5 | token = s3cret`); whatever
@@ -32,12 +32,28 @@ fn redact_secrets(message: &str) -> String {
         .join("\n")
 }
 
+/// Serde's type names in words a config's reader knows ("expected usize" -> "expected
+/// a whole number, 0 or more").
+pub(crate) fn in_words(message: &str) -> String {
+    let mut text = message.to_string();
+    for (rust, words) in [
+        ("usize", "a whole number, 0 or more"),
+        ("u64", "a whole number, 0 or more"),
+        ("u32", "a whole number, 0 or more"),
+        ("i64", "a whole number"),
+        ("f64", "a number"),
+    ] {
+        text = text.replace(&format!("expected {rust}"), &format!("expected {words}"));
+    }
+    text
+}
+
 impl ExperimentConfig {
     /// Parses TOML text; `path` names the source in errors.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
         let cfg: ExperimentConfig = toml::from_str(text).map_err(|e| Error::Config {
             path: path.to_path_buf(),
-            message: redact_secrets(&e.to_string()),
+            message: in_words(&redact_secrets(&e.to_string())),
         })?;
         cfg.validate().map_err(|e| Error::Config {
             path: path.to_path_buf(),
@@ -49,11 +65,41 @@ impl ExperimentConfig {
     /// Reads, checks and resolves a config file: every relative path in it
     /// (`basis.files`, `basis.from`, `service.tls.*`) is made absolute against the
     /// file's directory, and `run.dir` and `run.basis_cache` against the current
-    /// directory, their defaults (`runs/<file stem>-seed<seed>`, `runs/basis-cache`)
+    /// directory, their defaults (`runs/<file stem>-<hash>-seed<seed>`, `runs/basis-cache`)
     /// filled in. Nothing downstream sees a relative path.
     pub fn load(path: &Path) -> Result<Self> {
+        Self::load_with(path, &Overrides::default())
+    }
+
+    /// [`Self::load`] with command-line overrides applied to the file's TOML first:
+    /// the file must be a valid config by itself, and each override is checked as it
+    /// is applied, so an error names the override (or the file) at fault.
+    pub fn load_with(path: &Path, overrides: &Overrides) -> Result<Self> {
         let text = crate::files::read_bounded_text(path, "config")?;
         let mut cfg = Self::from_toml(&text, path)?;
+        if !overrides.is_empty() {
+            let mut table: toml::Table = toml::from_str(&text).map_err(|e| Error::Config {
+                path: path.to_path_buf(),
+                message: redact_secrets(&e.to_string()),
+            })?;
+            let read = |t: &toml::Table| -> std::result::Result<ExperimentConfig, String> {
+                let cfg: ExperimentConfig = toml::Value::Table(t.clone())
+                    .try_into()
+                    .map_err(|e: toml::de::Error| in_words(&redact_secrets(e.message())))?;
+                cfg.validate().map_err(|e| e.to_string())?;
+                Ok(cfg)
+            };
+            overrides
+                .apply(&mut table, |t| read(t).map(|_| ()))
+                .map_err(|e| Error::Config {
+                    path: path.to_path_buf(),
+                    message: e.to_string(),
+                })?;
+            cfg = read(&table).map_err(|message| Error::Config {
+                path: path.to_path_buf(),
+                message,
+            })?;
+        }
         cfg.resolve_paths(path).map_err(|e| Error::Config {
             path: path.to_path_buf(),
             message: e.to_string(),
@@ -98,7 +144,19 @@ impl ExperimentConfig {
             .unwrap_or_else(|| "run".into());
         let dir = match &self.run.dir {
             Some(d) => d.clone(),
-            None => PathBuf::from("runs").join(format!("{stem}-seed{}", self.seed)),
+            None => PathBuf::from("runs").join(format!(
+                "{stem}-{:08x}-seed{}",
+                // The seeds of one config share the hash.
+                crate::files::fnv1a(
+                    ExperimentConfig {
+                        seed: 0,
+                        ..self.clone()
+                    }
+                    .results_toml()
+                    .as_bytes()
+                ) as u32,
+                self.seed
+            )),
         };
         self.run.dir = Some(here(&dir, "run.dir")?);
         let cache = match &self.run.basis_cache {
@@ -112,5 +170,20 @@ impl ExperimentConfig {
     /// The config as TOML, with every default written out (the run's resolved config).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("configs serialise to TOML")
+    }
+
+    /// What decides a run's results, as TOML: the config less where the run writes
+    /// (`[run]`), how it serves workers (`[service]`), and the thread counts and
+    /// checkpoint interval (results are bit-identical for any of them). Two runs
+    /// whose results tables agree are the same run, whatever their seeds' directories.
+    pub fn results_toml(&self) -> String {
+        let mut cfg = self.clone();
+        cfg.run = Default::default();
+        cfg.service = Default::default();
+        let defaults = super::TrainConfig::default();
+        cfg.train.local_workers = defaults.local_workers;
+        cfg.train.update_threads = defaults.update_threads;
+        cfg.train.checkpoint_every = defaults.checkpoint_every;
+        cfg.to_toml()
     }
 }

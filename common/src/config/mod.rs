@@ -16,7 +16,10 @@ use crate::networks::NetworkKind;
 use crate::policies::q_lambda::QLambdaConfig;
 
 mod load;
+pub mod overrides;
 mod validate;
+
+pub use overrides::Overrides;
 
 /// How the basis policies of an experiment are made (`learner train-basis`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -266,7 +269,9 @@ pub struct TlsConfig {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RunConfig {
-    /// The run directory; default `runs/<config file stem>-seed<seed>`.
+    /// The run directory; default `runs/<config file stem>-<hash>-seed<seed>`, the hash
+    /// of what decides the run's results ([`ExperimentConfig::results_table`]), so two
+    /// configs of one name never share a directory.
     pub dir: Option<std::path::PathBuf>,
     /// Where trained basis policies are cached, keyed by their config; default
     /// `runs/basis-cache`.

@@ -121,8 +121,10 @@ fn train_trpo(cfg: &ExperimentConfig, target: &BasisMap, out: &Path, stop: &Stop
     run.run.dir = Some(dir.clone());
     let experiment = Experiment::derived(name, run)?;
     let started = Instant::now();
+    // Its directory is this code's own (decided not reusable, or a scratch one).
     let options = RunOptions {
         resume: Resume::No,
+        overwrite: true,
         stop: stop.clone(),
     };
     let summary = crate::run::run(&experiment, &BasisPolicies::default(), &options)

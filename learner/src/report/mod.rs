@@ -46,6 +46,10 @@ pub struct ReportOptions {
     /// Serve remote workers on this address from the runs of the first job slot,
     /// one run after another; workers reconnect from one run to the next.
     pub listen: Option<String>,
+    /// `--set`: applied to every experiment's config.
+    pub overrides: metapolicy_common::config::Overrides,
+    /// `--check`: validate and print the plan, run nothing.
+    pub check: bool,
 }
 
 /// Runs the suite at `suite_path` and writes the report into `out`.
@@ -57,9 +61,13 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
     } else {
         suite.seeds
     };
+    let plan = plan::plan(&suite, suite_path, options.quick, &options.overrides, out)?;
+    if options.check {
+        print!("{}", plan::describe(&plan, out));
+        return Ok(());
+    }
     std::fs::create_dir_all(out)
         .map_err(|e| Error::io(format!("creating {}", out.display()), e))?;
-    let plan = plan::plan(&suite, suite_path, options.quick, out)?;
     let jobs = options.jobs.max(1);
     let made = plan::execute(&plan, jobs, options.listen.as_deref(), stop)?;
 

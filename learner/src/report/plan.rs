@@ -10,7 +10,7 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use metapolicy_common::config::ExperimentConfig;
+use metapolicy_common::config::{ExperimentConfig, Overrides};
 use tracing::info;
 
 use super::suite::Suite;
@@ -39,15 +39,21 @@ impl PlannedRun {
 
 /// Every run of `suite` (`quick`: its quick experiments, fewer iterations), with run
 /// directories under `out/runs/`.
-pub fn plan(suite: &Suite, suite_path: &Path, quick: bool, out: &Path) -> Result<Vec<PlannedRun>> {
+pub fn plan(
+    suite: &Suite,
+    suite_path: &Path,
+    quick: bool,
+    overrides: &Overrides,
+    out: &Path,
+) -> Result<Vec<PlannedRun>> {
     let base = suite_path.parent().unwrap_or(Path::new("."));
     let mut plan = Vec::new();
     for (experiment, e) in suite.experiment.iter().enumerate() {
         if quick && !e.quick {
             continue;
         }
-        let source =
-            Experiment::load(&base.join(&e.config)).context(|| format!("experiment {}", e.name))?;
+        let source = Experiment::load_with(&base.join(&e.config), overrides)
+            .context(|| format!("experiment {}", e.name))?;
         let seeds = if quick {
             suite.quick.seeds
         } else {
@@ -85,6 +91,37 @@ pub fn plan(suite: &Suite, suite_path: &Path, quick: bool, out: &Path) -> Result
         }
     }
     Ok(plan)
+}
+
+/// `--check`: what the plan would run, experiment by experiment.
+pub fn describe(plan: &[PlannedRun], out: &Path) -> String {
+    let mut experiments: Vec<(&str, usize, usize)> = Vec::new();
+    for r in plan {
+        match experiments.iter_mut().find(|e| e.0 == r.name) {
+            Some(e) => {
+                e.1 += 1;
+                e.2 += usize::from(r.reusable);
+            }
+            None => experiments.push((&r.name, 1, usize::from(r.reusable))),
+        }
+    }
+    let mut text = format!(
+        "# the suite and its {} experiments' configs are valid; runs go under {}\n",
+        experiments.len(),
+        out.join("runs").display()
+    );
+    for (name, runs, reusable) in &experiments {
+        text.push_str(&format!(
+            "{name}: {runs} seed(s), {} to run, {reusable} finished and reusable\n",
+            runs - reusable
+        ));
+    }
+    let reusable = plan.iter().filter(|r| r.reusable).count();
+    text.push_str(&format!(
+        "# {} run(s) to make, {reusable} to reuse\n",
+        plan.len() - reusable
+    ));
+    text
 }
 
 /// Runs the runs that are not reusable, `jobs` at once; the first job slot serves
@@ -172,8 +209,10 @@ fn run_one(
         .train
         .update_threads
         .get_or_insert(update_threads);
+    // Its directory is this code's own (decided not reusable, or a scratch one).
     let options = RunOptions {
         resume: Resume::No,
+        overwrite: true,
         stop: stop.clone(),
     };
     let summary = crate::run::run(&experiment, basis, &options).context(what)?;

@@ -258,8 +258,21 @@ impl Suite {
     /// Reads and checks a suite: every experiment a section names is in the suite.
     pub fn load(path: &Path) -> Result<Suite> {
         let text = metapolicy_common::files::read_bounded_text(path, "suite")?;
-        let suite: Suite = toml::from_str(&text)
-            .map_err(|e| Error::parse(format!("{} is not a suite", path.display()), e))?;
+        let suite: Suite = toml::from_str(&text).map_err(|e| {
+            // An experiment config given where a suite belongs: say that, not which
+            // of its keys a suite lacks.
+            let experiment = text
+                .parse::<toml::Table>()
+                .is_ok_and(|t| t.contains_key("domain") && !t.contains_key("experiment"));
+            if experiment {
+                Error::invalid(
+                    path.display().to_string(),
+                    "this is an experiment config, not a suite: run it with `learner --config FILE`; a suite for `learner report` lists [[experiment]]s (see configs/paper/all.toml)",
+                )
+            } else {
+                Error::parse(format!("{} is not a suite", path.display()), e)
+            }
+        })?;
         if suite.experiment.is_empty() {
             return Err(Error::invalid(
                 path.display().to_string(),

@@ -16,10 +16,13 @@
 pub mod checkpoint;
 pub mod evaluation;
 pub mod figures;
+mod guard;
 pub mod progress;
 pub mod summary;
 pub mod training;
 mod workers;
+
+pub use guard::{check_run_directory, resumes};
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -75,6 +78,8 @@ impl BasisPolicies {
 #[derive(Clone, Debug)]
 pub struct RunOptions {
     pub resume: Resume,
+    /// Start afresh even in a directory that holds a run of another config.
+    pub overwrite: bool,
     pub stop: Stop,
 }
 
@@ -86,6 +91,8 @@ pub fn run(
 ) -> Result<RunSummary> {
     let cfg = &experiment.config;
     let dir = experiment.run_dir.as_path();
+    let resuming = resumes(dir, options.resume);
+    guard::check_run_directory(dir, cfg, resuming, options.overwrite)?;
     std::fs::create_dir_all(dir.join("checkpoints"))
         .map_err(|e| Error::io(format!("creating run directory {}", dir.display()), e))?;
     write_atomically(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
@@ -100,12 +107,7 @@ pub fn run(
 
     let checkpoint = CheckpointFile::in_dir(dir);
     let progress = ProgressFile::in_dir(dir);
-    let resume = match options.resume {
-        Resume::No => false,
-        Resume::Yes => true,
-        Resume::IfPresent => checkpoint.exists(),
-    };
-    let mut state = if resume {
+    let mut state = if resuming {
         let rows = progress.read_leading()?;
         let shape = RunShape {
             parameters: simulation.network().parameter_count(),

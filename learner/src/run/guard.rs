@@ -1,0 +1,109 @@
+//! A run directory never loses work by accident: a run refuses to start in a
+//! directory that holds a run of another config (unless told to overwrite it), and a
+//! resumed run refuses to continue one of another config at all (its checkpoint
+//! belongs to those results). "Another config" means another results table
+//! ([`ExperimentConfig::results_toml`]): where the run writes, how it serves workers
+//! and its thread counts do not count.
+
+use std::path::Path;
+
+use metapolicy_common::config::ExperimentConfig;
+
+use super::Resume;
+use super::checkpoint::CheckpointFile;
+use crate::error::{Error, Result};
+
+/// Whether a run in `dir` with `resume` continues from a checkpoint.
+pub fn resumes(dir: &Path, resume: Resume) -> bool {
+    match resume {
+        Resume::No => false,
+        Resume::Yes => true,
+        Resume::IfPresent => CheckpointFile::in_dir(dir).exists(),
+    }
+}
+
+/// Checks `dir` before a run of `cfg` writes into it.
+pub fn check_run_directory(
+    dir: &Path,
+    cfg: &ExperimentConfig,
+    resuming: bool,
+    overwrite: bool,
+) -> Result<()> {
+    let path = dir.join("config.toml");
+    if !path.exists() {
+        return Ok(());
+    }
+    let there = match ExperimentConfig::load(&path) {
+        Ok(there) => there,
+        // Not readable as a config: it is not a run of this system's, or a damaged one.
+        Err(e) if !overwrite => {
+            return Err(Error::File {
+                path,
+                message: format!(
+                    "the run directory's config cannot be read ({e}); pass --overwrite to replace the run, or --run-dir to run elsewhere"
+                ),
+            });
+        }
+        Err(_) => return Ok(()),
+    };
+    let differs = differing_keys(&there.results_toml(), &cfg.results_toml());
+    if differs.is_empty() || (overwrite && !resuming) {
+        return Ok(());
+    }
+    let shown = if differs.len() > 6 {
+        format!("{}, ... ({} keys)", differs[..6].join(", "), differs.len())
+    } else {
+        differs.join(", ")
+    };
+    let what = if resuming {
+        "cannot resume it with this config: start it afresh elsewhere with --run-dir, or resume with the config it ran"
+    } else {
+        "pass --overwrite to replace that run, or --run-dir to run elsewhere"
+    };
+    Err(Error::File {
+        path: dir.to_path_buf(),
+        message: format!("holds a run of another config (it differs in {shown}); {what}"),
+    })
+}
+
+/// The dotted keys whose values differ between two configs' TOML.
+fn differing_keys(a: &str, b: &str) -> Vec<String> {
+    let parse = |t: &str| t.parse::<toml::Table>().unwrap_or_default();
+    let mut keys = Vec::new();
+    walk("", &parse(a), &parse(b), &mut keys);
+    keys
+}
+
+fn walk(prefix: &str, a: &toml::Table, b: &toml::Table, out: &mut Vec<String>) {
+    let mut names: Vec<&String> = a.keys().chain(b.keys()).collect();
+    names.sort();
+    names.dedup();
+    for name in names {
+        let key = if prefix.is_empty() {
+            name.clone()
+        } else {
+            format!("{prefix}.{name}")
+        };
+        match (a.get(name), b.get(name)) {
+            (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => walk(&key, x, y, out),
+            (x, y) if x != y => out.push(key),
+            _ => {}
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn differing_keys_are_named_by_their_dotted_path() {
+        let a = "seed = 1\n[train]\niterations = 5\nbatch_size = 10\n[trpo]\nstep_size = 0.1\n";
+        let b = "seed = 1\n[train]\niterations = 6\nbatch_size = 10\n[domain]\nkind = \"x\"\n";
+        assert_eq!(
+            differing_keys(a, b),
+            vec!["domain", "train.iterations", "trpo"]
+        );
+        assert!(differing_keys(a, a).is_empty());
+    }
+}

@@ -19,6 +19,7 @@ pub mod basis;
 pub mod compare;
 pub mod compute_pool;
 pub mod error;
+pub mod eval;
 pub mod experiment;
 pub mod linear_baseline;
 pub mod plots;

@@ -5,6 +5,8 @@
 //!   (basis policies from the cache or trained, TRPO with embedded local workers, the
 //!   run directory); `--check` prints the resolved config and runs nothing.
 //! - `learner train-basis --config FILE --out DIR`: only the basis policies.
+//! - `learner eval --run DIR [--episodes N] [--seed S] [--checkpoint] [--map SVG]`: a
+//!   run's policy on seeded episodes.
 //! - `learner report --config SUITE [--quick] [--out DIR]`: the paper's experiments
 //!   over several seeds, and a report.
 //!
@@ -101,6 +103,28 @@ enum Command {
         #[arg(long)]
         check: bool,
     },
+    /// Evaluate a run's policy on seeded episodes (with the run's seed and 200
+    /// episodes: the run's own final evaluation).
+    Eval {
+        /// The run directory.
+        #[arg(long)]
+        run: PathBuf,
+        /// Episodes (default 200).
+        #[arg(long)]
+        episodes: Option<usize>,
+        /// Seed of the episodes (default: the run's).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// The last checkpoint's policy instead of policy.json.
+        #[arg(long)]
+        checkpoint: bool,
+        /// Draw the switching map of the first 100 episodes into this SVG file.
+        #[arg(long, value_name = "SVG")]
+        map: Option<PathBuf>,
+        /// Print the result as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Train the basis policies of an experiment; writes policy files and summary.json.
     TrainBasis {
         /// The experiment config (TOML).
@@ -134,6 +158,34 @@ fn main() -> ExitCode {
 /// the command.
 fn dispatch(cli: Cli) -> Result<(), Error> {
     match (cli.command, cli.config) {
+        (
+            Some(Command::Eval {
+                run,
+                episodes,
+                seed,
+                checkpoint,
+                map,
+                json,
+            }),
+            _,
+        ) => {
+            let request = metapolicy_learner::eval::EvalRequest {
+                run_dir: absolute(&run)?,
+                episodes,
+                seed,
+                checkpoint,
+                map: map.as_deref().map(absolute).transpose()?,
+            };
+            let result = metapolicy_learner::eval::run(&request, &Stop::on_signals())?;
+            if json {
+                let text = serde_json::to_string_pretty(&result)
+                    .map_err(|e| Error::parse("encoding the evaluation", e))?;
+                println!("{text}");
+            } else {
+                println!("{}", result.show());
+            }
+            Ok(())
+        }
         (Some(Command::TrainBasis { config, out }), _) => {
             let experiment = Experiment::load(&config)?;
             let out = absolute(&out)?;

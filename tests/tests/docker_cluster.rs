@@ -171,9 +171,11 @@ impl Drop for Cluster {
     }
 }
 
-/// Iterations of the experiment: enough (~25 s on 2 cores) that the faults below,
-/// one after another, all land before the run ends.
-const ITERATIONS: usize = 60;
+/// Iterations of the experiment: enough that the faults below, one after another,
+/// all land before the run ends. 60 took ~25 s on the first 2-core host and ~7 s on a
+/// faster one, where the run ended before the cut-off worker had rejoined; 200 take
+/// ~25 s on the faster host.
+const ITERATIONS: usize = 200;
 
 /// The experiment: Car-SD meta-policy, long rollouts (batch 20,000) so faults land
 /// mid-iteration, checkpoints every iteration, quick fault detection.

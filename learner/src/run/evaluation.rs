@@ -29,9 +29,23 @@ pub fn evaluate_policy(
     simulation: &Simulation,
     params: &[f64],
 ) -> Result<(EvaluationSummary, Vec<Trajectory>)> {
-    let base = seed::derive(cfg.seed, &[stream::EVALUATION]);
+    let (summary, trajectories) =
+        evaluate_episodes(simulation, params, cfg.seed, FINAL_EVALUATION_EPISODES)?;
+    let map = trajectories.into_iter().take(MAP_ROLLOUTS).collect();
+    Ok((summary, map))
+}
+
+/// The policy `params` over `episodes` evaluation episodes of seed `seed` (the run's
+/// seed gives the run's own final evaluation), with every trajectory.
+pub fn evaluate_episodes(
+    simulation: &Simulation,
+    params: &[f64],
+    seed: u64,
+    episodes: usize,
+) -> Result<(EvaluationSummary, Vec<Trajectory>)> {
+    let base = seed::derive(seed, &[stream::EVALUATION]);
     let weights = simulation.prepare(Arc::new(params.to_vec()))?;
-    let trajectories = run_parallel(FINAL_EVALUATION_EPISODES, available_threads(), |i| {
+    let trajectories = run_parallel(episodes, available_threads(), |i| {
         simulation
             .fork()
             .episode(&weights, evaluation_episode_seed(base, i))
@@ -45,8 +59,7 @@ pub fn evaluate_policy(
             terminated: t.terminated,
         })
         .collect();
-    let map = trajectories.into_iter().take(MAP_ROLLOUTS).collect();
-    Ok((EvaluationSummary::from_results(&results), map))
+    Ok((EvaluationSummary::from_results(&results), trajectories))
 }
 
 /// The composition baselines of a meta-policy run that asks for them (`[compare]`).

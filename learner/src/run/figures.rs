@@ -74,7 +74,7 @@ pub fn write_snapshot(
     Ok(())
 }
 
-fn switching_map_svg(
+pub fn switching_map_svg(
     cfg: &ExperimentConfig,
     title: &str,
     map: &[Trajectory],

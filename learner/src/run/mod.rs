@@ -19,6 +19,7 @@ pub mod figures;
 mod guard;
 pub mod progress;
 pub mod summary;
+pub mod tensorboard;
 pub mod training;
 mod workers;
 
@@ -96,6 +97,16 @@ pub fn run(
     std::fs::create_dir_all(dir.join("checkpoints"))
         .map_err(|e| Error::io(format!("creating run directory {}", dir.display()), e))?;
     write_atomically(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
+    // viskit's params.json: it groups and filters runs by these hyper-parameters.
+    let mut params =
+        serde_json::to_value(cfg).map_err(|e| Error::parse("encoding params.json", e))?;
+    params["exp_name"] = serde_json::Value::String(experiment.name.clone());
+    write_atomically(
+        &dir.join("params.json"),
+        serde_json::to_string_pretty(&params)
+            .map_err(|e| Error::parse("encoding params.json", e))?
+            .as_bytes(),
+    )?;
     // The run keeps how its basis policies measured (own map, split task,
     // region-matched composition), for the report and for whoever reads it.
     if let Some(summary) = basis.summary.as_ref().filter(|s| s.exists()) {

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use metapolicy_common::files::{FNV_START, fnv1a_continue, read_bounded_text, write_atomically};
 
+use super::tensorboard::EventFile;
 use crate::error::{Error, Result};
 
 /// One iteration's row.
@@ -36,7 +37,7 @@ pub struct ProgressRow {
 }
 
 /// Which value of a row a column holds; the order is the file's.
-const COLUMNS: [&str; 16] = [
+pub(crate) const COLUMNS: [&str; 16] = [
     "Iteration",
     "AverageReturn",
     "StdReturn",
@@ -59,6 +60,28 @@ impl ProgressRow {
     /// The file's header line.
     pub fn header() -> String {
         COLUMNS.join(",")
+    }
+
+    /// The row's values in the columns' order (counts as floats).
+    pub fn values(&self) -> [f64; 16] {
+        [
+            self.iteration as f64,
+            self.average_return,
+            self.std_return,
+            self.max_return,
+            self.min_return,
+            self.num_trajs as f64,
+            self.mean_kl,
+            self.entropy,
+            self.loss_before,
+            self.loss_after,
+            self.explained_variance,
+            self.success_rate,
+            self.env_steps as f64,
+            self.time,
+            self.itr_time,
+            self.samples_per_second,
+        ]
     }
 
     /// The row's CSV line (each number in Rust's shortest round-trip form, so reading
@@ -196,9 +219,11 @@ impl ProgressFile {
     }
 
     /// Opens the file for appending rows; the appender's hash starts from what the
-    /// file holds.
+    /// file holds, and the TensorBoard event file beside it is made anew from its rows.
     pub fn appender(&self) -> Result<ProgressAppender> {
         let hash = self.prefix_hash(usize::MAX - 1)?;
+        let dir = self.path.parent().unwrap_or(Path::new("."));
+        let events = EventFile::rewrite(dir, &self.read()?)?;
         let file = std::fs::OpenOptions::new()
             .append(true)
             .open(&self.path)
@@ -207,6 +232,7 @@ impl ProgressFile {
             path: self.path.clone(),
             out: std::io::BufWriter::new(file),
             hash,
+            events,
         })
     }
 }
@@ -217,6 +243,8 @@ pub struct ProgressAppender {
     out: std::io::BufWriter<std::fs::File>,
     /// FNV-1a of every line in the file so far.
     hash: u64,
+    /// The same rows for TensorBoard.
+    events: EventFile,
 }
 
 /// The running hash after one more line.
@@ -229,7 +257,10 @@ impl ProgressAppender {
         let line = row.to_line();
         self.hash = line_hash(self.hash, &line);
         writeln!(self.out, "{line}")
-            .map_err(|e| Error::io(format!("writing {}", self.path.display()), e))
+            .map_err(|e| Error::io(format!("writing {}", self.path.display()), e))?;
+        // TensorBoard sees each iteration as it ends (one write per iteration).
+        self.events.append(row)?;
+        self.events.flush()
     }
 
     /// The hash of every line written so far (header included).
@@ -240,7 +271,8 @@ impl ProgressAppender {
     pub fn flush(&mut self) -> Result<()> {
         self.out
             .flush()
-            .map_err(|e| Error::io(format!("writing {}", self.path.display()), e))
+            .map_err(|e| Error::io(format!("writing {}", self.path.display()), e))?;
+        self.events.flush()
     }
 }
 

@@ -1,8 +1,10 @@
-//! `worker simulate`: one episode of a domain driven by a list of actions, printed as
-//! JSON lines, for users to script, debug and cross-check a domain.
+//! `worker simulate`: episodes of a domain driven by a list of actions, printed as
+//! JSON lines, for users to script, debug and cross-check a domain, or to drive it
+//! from another program over a pipe (each line is flushed as it is written).
 //!
 //! The first line (`"t": 0`) is the reset; then one line per action with the true
-//! state, what a policy observes, the reward and the end flags.
+//! state, what a policy observes, the reward and the end flags. On standard input,
+//! `reset [SEED]` starts another episode (without SEED: the last seed plus one).
 
 use std::io::{BufRead, Write};
 use std::path::Path;
@@ -16,9 +18,10 @@ pub fn run(config: &Path, seed: u64, actions: Option<&str>) -> Result<()> {
     let cfg = ExperimentConfig::load(config)?;
     let mut domain = cfg.domain.build()?;
     let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut out = stdout.lock();
     domain.reset(seed);
     print_line(&mut out, domain.as_ref(), 0, None, None)?;
+    let mut seed = seed;
 
     // Each action with where it came from, for error messages.
     let sources: Box<dyn Iterator<Item = Result<(String, String)>>> =
@@ -50,8 +53,23 @@ pub fn run(config: &Path, seed: u64, actions: Option<&str>) -> Result<()> {
     let mut ended_at = None;
     for source in sources {
         let (origin, text) = source?;
+        if let Some(rest) = text.strip_prefix("reset") {
+            let rest = rest.trim();
+            seed = if rest.is_empty() {
+                seed.wrapping_add(1)
+            } else {
+                rest.parse()
+                    .with_context(|| format!("{origin}: `reset {rest}`: a seed is a whole number, 0 or more"))?
+            };
+            domain.reset(seed);
+            ended_at = None;
+            print_line(&mut out, domain.as_ref(), 0, None, None)?;
+            continue;
+        }
         if let Some(t) = ended_at {
-            bail!("{origin}: the episode already ended at step {t}; no further actions are taken");
+            bail!(
+                "{origin}: the episode already ended at step {t}; send `reset [SEED]` to start another"
+            );
         }
         let action = parse_action(&text, domain.action_space())
             .with_context(|| format!("{origin}: `{text}`"))?;
@@ -116,5 +134,7 @@ fn print_line(
         "success": domain.succeeded(),
     });
     writeln!(out, "{line}")?;
+    // Line by line: a program reading the pipe sees each step as it happens.
+    out.flush()?;
     Ok(())
 }

@@ -157,3 +157,48 @@ fn a_bad_domain_file_names_the_key() {
         "{err}"
     );
 }
+
+/// A program drives `worker simulate` over a pipe: each step's line arrives before
+/// the next action is sent (line-flushed output), and `reset [SEED]` starts another
+/// episode, the same as a fresh process with that seed.
+#[test]
+fn simulate_can_be_driven_step_by_step_over_a_pipe_with_resets() {
+    use std::io::BufRead;
+    let rccar = configs().join("rccar.toml");
+    let r = rccar.to_str().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_worker"))
+        .args(["simulate", "--domain", r, "--seed", "1"])
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut next = || {
+        let mut line = String::new();
+        stdout.read_line(&mut line).unwrap();
+        serde_json::from_str::<serde_json::Value>(&line).unwrap()
+    };
+    assert_eq!(next()["t"], 0);
+    // The pipe stays open: the line must come without the program exiting.
+    writeln!(stdin, "4").unwrap();
+    stdin.flush().unwrap();
+    assert_eq!(next()["t"], 1);
+    writeln!(stdin, "reset 3").unwrap();
+    stdin.flush().unwrap();
+    let reset = next();
+    let (_, fresh, _) = simulate(&["--domain", r, "--seed", "3", "--actions", ""], None);
+    assert_eq!(reset, lines(&fresh)[0]);
+    writeln!(stdin, "reset").unwrap();
+    stdin.flush().unwrap();
+    let (_, seed_4, _) = simulate(&["--domain", r, "--seed", "4", "--actions", ""], None);
+    assert_eq!(next(), lines(&seed_4)[0], "reset without a seed takes the next one");
+    writeln!(stdin, "reset x").unwrap();
+    drop(stdin);
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("stdin line 4") && err.contains("whole number"), "{err}");
+}

@@ -13,7 +13,9 @@ services:
       - runs:/runs
       - ${METAPOLICY_CONFIG:-./cluster.toml}:/config/experiment.toml:ro
     healthcheck:
-      test: ["CMD", "bash", "-c", "echo > /dev/tcp/127.0.0.1/50051"]
+      # grpc.health.v1: SERVING while the run takes workers (a plaintext learner;
+      # with [service.tls], add --ca-cert and connect to https://).
+      test: ["CMD", "worker", "health", "--connect", "http://127.0.0.1:50051"]
       interval: 2s
       timeout: 2s
       retries: 60

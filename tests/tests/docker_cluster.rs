@@ -261,6 +261,25 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
     assert_eq!(workers.len(), 2, "two worker containers");
     cluster.compose_ok(&["start", "learner"]);
     cluster.wait_for_iterations("/runs/faults", 2);
+    // The learner's health check (grpc.health.v1 through `worker health`) passes
+    // while its run takes workers.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let health = docker_ok(&[
+            "inspect",
+            "-f",
+            "{{.State.Health.Status}}",
+            &cluster.learner(),
+        ]);
+        if health == "healthy" {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the learner's health check says {health}"
+        );
+        std::thread::sleep(Duration::from_millis(500));
+    }
     // A worker container dies mid-iteration, and its supervisor starts it again.
     docker_ok(&["kill", &workers[0]]);
     docker_ok(&["start", &workers[0]]);

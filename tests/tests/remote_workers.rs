@@ -707,3 +707,31 @@ fn clients_that_break_the_protocol_are_refused_and_the_run_is_unharmed() {
     assert!(learner.running(), "{}", learner.log_text());
     run.assert_matches_reference(&mut learner);
 }
+
+/// grpc.health.v1: SERVING while the run waits for and takes workers (what the compose
+/// health check asks, through `worker health`); nothing answers once it is over.
+#[test]
+fn the_health_service_is_serving_while_the_run_takes_workers() {
+    let run = RemoteRun::new(QUICK, "min_workers = 1");
+    let mut learner = run.learner(&[]);
+    let url = run.url();
+    let health = || metapolicy_tests::run("worker", &["health", "--connect", &url]);
+    let deadline = Instant::now() + RUN_LIMIT;
+    // No worker yet: the run waits for one, and its service is up.
+    let serving = loop {
+        let out = health();
+        if out.status.success() {
+            break String::from_utf8_lossy(&out.stdout).into_owned();
+        }
+        assert!(learner.running(), "{}", learner.log_text());
+        assert!(Instant::now() < deadline, "never SERVING");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(serving.trim(), "SERVING");
+    let _worker = run.worker("w0", &[]);
+    run.assert_matches_reference(&mut learner);
+    let out = health();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no learner answers"), "{err}");
+}

@@ -3,10 +3,12 @@
 //! `worker --connect URL [--threads N] [--name NAME] [--token T] [--ca-cert PEM]`
 //! works for a learner (see `connect`). `worker simulate --domain FILE.toml [--seed S] [--actions 0,4,8]` resets the
 //! config's domain with seed S, applies the actions (from `--actions`, else one per
-//! line of standard input) and prints one JSON object per step.
+//! line of standard input) and prints one JSON object per step. `worker health
+//! --connect URL` exits 0 when the learner's rollout service is SERVING.
 
 mod connect;
 mod endpoint;
+mod health;
 mod rollouts;
 mod simulate;
 
@@ -62,6 +64,19 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Ask a learner's grpc.health.v1 service whether it is serving workers (exit 0)
+    /// or not (exit 1): for container health checks.
+    Health {
+        /// The learner, e.g. http://127.0.0.1:50051.
+        #[arg(long)]
+        connect: String,
+        /// For an https:// learner: trust this CA certificate (PEM).
+        #[arg(long)]
+        ca_cert: Option<PathBuf>,
+        /// Check the learner's certificate against this name instead of the URL's.
+        #[arg(long)]
+        tls_domain: Option<String>,
+    },
     /// Step a domain by hand: prints state, observation, reward and flags per step.
     Simulate {
         /// A config file with a [domain] section (any experiment config works).
@@ -98,6 +113,26 @@ fn main() -> ExitCode {
             }),
             _,
         ) => simulate::run(&domain, seed, actions.as_deref()),
+        (
+            Some(Command::Health {
+                connect,
+                ca_cert,
+                tls_domain,
+            }),
+            _,
+        ) => health::run(&connect::ConnectOptions {
+            url: connect,
+            threads: 1,
+            name: host_name(),
+            token: None,
+            tls: connect::ClientTls {
+                ca_cert,
+                identity: None,
+                domain: tls_domain,
+            },
+            once: true,
+            status_file: None,
+        }),
         (None, Some(url)) => {
             let token = cli
                 .token

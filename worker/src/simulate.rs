@@ -58,8 +58,9 @@ pub fn run(config: &Path, seed: u64, actions: Option<&str>) -> Result<()> {
             seed = if rest.is_empty() {
                 seed.wrapping_add(1)
             } else {
-                rest.parse()
-                    .with_context(|| format!("{origin}: `reset {rest}`: a seed is a whole number, 0 or more"))?
+                rest.parse().with_context(|| {
+                    format!("{origin}: `reset {rest}`: a seed is a whole number, 0 or more")
+                })?
             };
             domain.reset(seed);
             ended_at = None;

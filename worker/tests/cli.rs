@@ -194,11 +194,18 @@ fn simulate_can_be_driven_step_by_step_over_a_pipe_with_resets() {
     writeln!(stdin, "reset").unwrap();
     stdin.flush().unwrap();
     let (_, seed_4, _) = simulate(&["--domain", r, "--seed", "4", "--actions", ""], None);
-    assert_eq!(next(), lines(&seed_4)[0], "reset without a seed takes the next one");
+    assert_eq!(
+        next(),
+        lines(&seed_4)[0],
+        "reset without a seed takes the next one"
+    );
     writeln!(stdin, "reset x").unwrap();
     drop(stdin);
     let out = child.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("stdin line 4") && err.contains("whole number"), "{err}");
+    assert!(
+        err.contains("stdin line 4") && err.contains("whole number"),
+        "{err}"
+    );
 }

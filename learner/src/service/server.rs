@@ -99,14 +99,19 @@ pub fn spawn_server(
                 let server = RolloutServer::new(service)
                     .max_decoding_message_size(MAX_MESSAGE_BYTES)
                     .max_encoding_message_size(MAX_MESSAGE_BYTES);
+                // grpc.health.v1 for probes (compose, Kubernetes, grpc-health-probe):
+                // SERVING while the run takes workers, NOT_SERVING once it stops. It
+                // needs no token: it says nothing but that.
+                let (health, health_service) = tonic_health::server::health_reporter();
+                health.set_serving::<RolloutServer<RolloutService>>().await;
                 let incoming =
                     super::admission::admitted(listener, connection_limit, authenticated);
-                let serve = builder.add_service(server).serve_with_incoming_shutdown(
-                    incoming,
-                    async move {
+                let serve = builder
+                    .add_service(health_service)
+                    .add_service(server)
+                    .serve_with_incoming_shutdown(incoming, async move {
                         let _ = stopping.wait_for(Option::is_some).await;
-                    },
-                );
+                    });
                 tokio::pin!(serve);
                 tokio::select! {
                     result = &mut serve => {
@@ -117,6 +122,9 @@ pub fn spawn_server(
                     }
                     _ = stopped.wait_for(Option::is_some) => {}
                 }
+                health
+                    .set_not_serving::<RolloutServer<RolloutService>>()
+                    .await;
                 // Sessions end at once (workers get Shutdown); a stuck one does not
                 // hold the learner.
                 let _ = tokio::time::timeout(SHUTDOWN_GRACE, serve).await;

@@ -89,11 +89,7 @@ pub fn run(request: &EvalRequest, stop: &Stop) -> Result<EvalResult> {
     let simulation = Simulation::new(cfg, &basis.files)?;
     let (params, policy) = if request.checkpoint {
         let rows = ProgressFile::in_dir(dir).read_leading()?;
-        let shape = RunShape {
-            parameters: simulation.network().parameter_count(),
-            baseline_width: crate::linear_baseline::feature_width(simulation.domain().obs_dim()),
-            iterations: cfg.train.iterations,
-        };
+        let shape = RunShape::of(cfg, &simulation);
         let c = CheckpointFile::in_dir(dir).load(shape, &rows)?;
         (
             c.params,

@@ -58,7 +58,7 @@ enum SessionEnd {
 /// Connects, works, and reconnects until a signal arrives (or, with `once`, the run
 /// is finished).
 pub fn run(options: &ConnectOptions) -> Result<()> {
-    let endpoint = endpoint(options)?;
+    let endpoint = endpoint(&options.url, &options.tls)?;
     // One thread for all network work: the cores are for the rollout threads.
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()

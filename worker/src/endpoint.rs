@@ -8,8 +8,6 @@ use std::time::Duration;
 use anyhow::{Context, Result, anyhow};
 use metapolicy_common::files::read_bounded;
 
-use crate::connect::ConnectOptions;
-
 /// TLS settings for reaching a learner at an https:// URL.
 #[derive(Clone, Debug, Default)]
 pub struct ClientTls {
@@ -88,19 +86,17 @@ pub fn hint(e: &anyhow::Error, url: &str) -> &'static str {
 }
 
 /// The learner's endpoint, with TLS set up for an https:// URL.
-pub fn endpoint(options: &ConnectOptions) -> Result<tonic::transport::Endpoint> {
-    let url = &options.url;
+pub fn endpoint(url: &str, tls: &ClientTls) -> Result<tonic::transport::Endpoint> {
     if !(url.starts_with("http://") || url.starts_with("https://")) {
         return Err(anyhow!(
             "`{url}` is not a learner URL: write http://HOST:PORT or https://HOST:PORT"
         ));
     }
-    let mut endpoint = tonic::transport::Endpoint::from_shared(url.clone())
+    let mut endpoint = tonic::transport::Endpoint::from_shared(url.to_string())
         .with_context(|| format!("`{url}` is not a learner URL"))?
         .connect_timeout(Duration::from_secs(5))
         .http2_keep_alive_interval(Duration::from_secs(10))
         .keep_alive_timeout(Duration::from_secs(20));
-    let tls = &options.tls;
     let wants_tls = tls.ca_cert.is_some() || tls.identity.is_some() || tls.domain.is_some();
     if url.starts_with("https://") {
         let mut config = tonic::transport::ClientTlsConfig::new();

@@ -9,29 +9,29 @@ use tonic_health::pb::HealthCheckRequest;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;
 
-use crate::connect::ConnectOptions;
+use crate::connect::ClientTls;
 use crate::endpoint::endpoint;
 
 /// The rollout service's name in the health service (`package.Service`).
 const ROLLOUT_SERVICE: &str = "metapolicy.v1.Rollout";
 
-pub fn run(options: &ConnectOptions) -> Result<()> {
+pub fn run(url: &str, tls: &ClientTls) -> Result<()> {
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("starting the runtime")?;
     runtime.block_on(async {
-        let channel = endpoint(options)?
+        let channel = endpoint(url, tls)?
             .timeout(Duration::from_secs(5))
             .connect()
             .await
-            .with_context(|| format!("no learner answers at {}", options.url))?;
+            .with_context(|| format!("no learner answers at {}", url))?;
         let response = HealthClient::new(channel)
             .check(HealthCheckRequest {
                 service: ROLLOUT_SERVICE.into(),
             })
             .await
-            .with_context(|| format!("the learner at {} has no health service", options.url))?;
+            .with_context(|| format!("the learner at {} has no health service", url))?;
         match response.into_inner().status() {
             ServingStatus::Serving => {
                 println!("SERVING");
@@ -39,7 +39,7 @@ pub fn run(options: &ConnectOptions) -> Result<()> {
             }
             other => bail!(
                 "the learner at {} is {} (its run is not taking workers)",
-                options.url,
+                url,
                 other.as_str_name()
             ),
         }

@@ -120,19 +120,14 @@ fn main() -> ExitCode {
                 tls_domain,
             }),
             _,
-        ) => health::run(&connect::ConnectOptions {
-            url: connect,
-            threads: 1,
-            name: host_name(),
-            token: None,
-            tls: connect::ClientTls {
+        ) => health::run(
+            &connect,
+            &connect::ClientTls {
                 ca_cert,
                 identity: None,
                 domain: tls_domain,
             },
-            once: true,
-            status_file: None,
-        }),
+        ),
         (None, Some(url)) => {
             let token = cli
                 .token

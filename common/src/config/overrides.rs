@@ -49,14 +49,17 @@ impl Overrides {
     }
 
     /// The overrides as (what the command line said, key path, value), in order.
-    fn edits(&self) -> Vec<(String, Vec<&str>, toml::Value)> {
+    fn edits(&self) -> Result<Vec<(String, Vec<&str>, toml::Value)>> {
         let mut edits = Vec::new();
         if let Some(seed) = self.seed {
-            edits.push((
-                format!("--seed {seed}"),
-                vec!["seed"],
-                toml::Value::Integer(seed.min(i64::MAX as u64) as i64),
-            ));
+            // A TOML integer is 64-bit signed: a config file cannot hold more either.
+            let value = i64::try_from(seed).map_err(|_| {
+                Error::invalid(
+                    format!("--seed {seed}"),
+                    format!("a seed is at most {}", i64::MAX),
+                )
+            })?;
+            edits.push((format!("--seed {seed}"), vec!["seed"], value.into()));
         }
         for (key, value) in &self.set {
             // A secret given on the command line stays out of error messages.
@@ -78,7 +81,7 @@ impl Overrides {
                 toml::Value::String(dir.to_string_lossy().into_owned()),
             ));
         }
-        edits
+        Ok(edits)
     }
 
     /// Applies the overrides to a config's table one by one; `check` reads the table
@@ -88,7 +91,7 @@ impl Overrides {
         table: &mut toml::Table,
         check: impl Fn(&toml::Table) -> std::result::Result<(), String>,
     ) -> Result<()> {
-        for (said, path, value) in self.edits() {
+        for (said, path, value) in self.edits()? {
             set_path(table, &path, value).map_err(|m| Error::invalid(&said, m))?;
             check(table).map_err(|m| Error::invalid(&said, m))?;
         }
@@ -148,6 +151,16 @@ mod tests {
             let e = Overrides::parse_set(bad).unwrap_err().to_string();
             assert!(e.contains(&format!("--set {bad}")), "{bad}: {e}");
         }
+    }
+
+    #[test]
+    fn a_seed_past_what_toml_holds_is_refused_not_clamped() {
+        let o = Overrides {
+            seed: Some(u64::MAX),
+            ..Overrides::default()
+        };
+        let e = o.apply(&mut toml::Table::new(), |_| Ok(())).unwrap_err();
+        assert!(e.to_string().contains("a seed is at most"), "{e}");
     }
 
     #[test]

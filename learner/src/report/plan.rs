@@ -71,16 +71,13 @@ pub fn plan(
                 std::path::absolute(&run_dir)
                     .map_err(|err| Error::io(format!("resolving {}", run_dir.display()), err))?,
             );
-            let resolved = cfg.to_toml();
-            // A run that served remote workers recorded the address, and every run
-            // its update threads; neither changes its results, so they are not part
-            // of the comparison.
-            let reusable =
-                ExperimentConfig::load(&run_dir.join("config.toml")).is_ok_and(|mut done| {
-                    done.service.listen = cfg.service.listen.clone();
-                    done.train.update_threads = cfg.train.update_threads;
-                    done.to_toml() == resolved
-                }) && SummaryFile::in_dir(&run_dir).exists();
+            // The same run as a finished one when their results tables agree (the
+            // address it served on, its thread counts and its directories do not
+            // count): the rule a run's own directory guard applies.
+            let results = cfg.results_toml();
+            let reusable = ExperimentConfig::load(&run_dir.join("config.toml"))
+                .is_ok_and(|done| done.results_toml() == results)
+                && SummaryFile::in_dir(&run_dir).exists();
             plan.push(PlannedRun {
                 experiment,
                 seed,

@@ -3,7 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
+use metapolicy_common::config::ExperimentConfig;
 use metapolicy_common::files::write_atomically;
+use metapolicy_common::simulation::Simulation;
 use serde::{Deserialize, Serialize};
 
 use super::progress::ProgressRow;
@@ -57,6 +59,17 @@ pub struct RunShape {
     pub baseline_width: usize,
     /// The config's iterations.
     pub iterations: usize,
+}
+
+impl RunShape {
+    /// The shape of a run of `cfg` over `simulation`.
+    pub fn of(cfg: &ExperimentConfig, simulation: &Simulation) -> RunShape {
+        RunShape {
+            parameters: simulation.network().parameter_count(),
+            baseline_width: crate::linear_baseline::feature_width(simulation.domain().obs_dim()),
+            iterations: cfg.train.iterations,
+        }
+    }
 }
 
 /// Where a run keeps its checkpoint.

@@ -120,11 +120,7 @@ pub fn run(
     let progress = ProgressFile::in_dir(dir);
     let mut state = if resuming {
         let rows = progress.read_leading()?;
-        let shape = RunShape {
-            parameters: simulation.network().parameter_count(),
-            baseline_width: crate::linear_baseline::feature_width(simulation.domain().obs_dim()),
-            iterations: cfg.train.iterations,
-        };
+        let shape = RunShape::of(cfg, &simulation);
         let c = checkpoint.load(shape, &rows)?;
         if let Some(hash) = c.progress_hash
             && progress.prefix_hash(c.iteration)? != hash

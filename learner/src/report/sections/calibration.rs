@@ -10,8 +10,8 @@ use std::fmt::Write as _;
 
 use serde_json::json;
 
-use super::Results;
 use super::car_sd::composition_returns;
+use super::{BasisCells, Results};
 use crate::report::render::Report;
 use crate::report::stats::{Estimate, RunResult};
 use crate::report::suite::{CalibrationSection, CarSdPaper};
@@ -154,44 +154,17 @@ Basis policies: success on their own map / alone on the split task, then the reg
     report.md.push('\n');
 }
 
-/// The basis policies' success rates as a cell, and whether the conditions the
-/// calibration keeps hold (from the first run: the basis seed is the experiment's).
+/// The basis policies' success rates as a cell, and whether SPEC 3.2's conditions
+/// (as recorded when they were made) hold: from the first run, since the basis seed
+/// is the experiment's.
 fn basis_conditions(meta: &[RunResult]) -> (String, bool) {
     let Some(b) = meta.first().and_then(|r| r.basis.as_ref()) else {
         return ("—".into(), false);
     };
-    let pct = |x: f64| format!("{:.1}%", 100.0 * x);
-    let policies: Vec<String> = b
-        .policies
-        .iter()
-        .map(|p| {
-            format!(
-                "{} / {}",
-                pct(p.own_map.success_rate),
-                p.mixed_task
-                    .as_ref()
-                    .map_or("—".into(), |m| pct(m.success_rate))
-            )
-        })
-        .collect();
-    let composed = b
-        .region_matched_composition
-        .as_ref()
-        .map(|e| e.success_rate);
-    // SPEC 3.2's three conditions.
-    let holds = !b.policies.is_empty()
-        && b.policies.iter().all(|p| {
-            p.own_map.success_rate >= 0.9
-                && p.mixed_task.as_ref().is_some_and(|m| m.success_rate < 0.4)
-        })
-        && composed.is_some_and(|c| c >= 0.9);
+    let cells = BasisCells::of(b);
     (
-        format!(
-            "{}; {}",
-            policies.join(", "),
-            composed.map_or("—".into(), pct)
-        ),
-        holds,
+        format!("{}; {}", cells.policies.join(", "), cells.composed),
+        cells.conditions_hold,
     )
 }
 
@@ -254,7 +227,14 @@ mod tests {
                               "mixed_task": evaluation(100.0 * alone) },
                         ],
                         "region_matched_composition": evaluation(100.0 * composed),
-                        "criteria": [], "total_seconds": 1.0,
+                        // As basis training records SPEC 3.2's conditions.
+                        "criteria": [
+                            { "what": "own map", "measured": 1.0, "bound": 0.9, "holds": true },
+                            { "what": "alone", "measured": alone, "bound": 0.4, "holds": alone < 0.4 },
+                            { "what": "composed", "measured": composed, "bound": 0.9,
+                              "holds": composed >= 0.9 },
+                        ],
+                        "total_seconds": 1.0,
                     }))
                     .unwrap(),
                 );

@@ -18,6 +18,43 @@ use super::suite::Suite;
 use crate::error::Result;
 use crate::plots::comparison_curves;
 
+/// A set of basis policies as table cells: per policy "own map / split task"
+/// success, the region-matched composition's, and whether every condition it was
+/// checked against (SPEC 3.2 / 3.4, as recorded when it was made) holds.
+pub(crate) struct BasisCells {
+    pub policies: Vec<String>,
+    pub composed: String,
+    pub conditions_hold: bool,
+}
+
+impl BasisCells {
+    pub fn of(b: &crate::basis::train::BasisSummary) -> BasisCells {
+        let rate = |v: Option<&metapolicy_common::evaluation::EvaluationSummary>| {
+            v.map_or("—".into(), |e| format!("{:.1}%", 100.0 * e.success_rate))
+        };
+        BasisCells {
+            policies: b
+                .policies
+                .iter()
+                .map(|p| {
+                    format!(
+                        "{} / {}",
+                        rate(Some(&p.own_map)),
+                        rate(p.mixed_task.as_ref())
+                    )
+                })
+                .collect(),
+            composed: rate(b.region_matched_composition.as_ref()),
+            conditions_hold: !b.criteria.is_empty() && b.all_hold(),
+        }
+    }
+
+    /// Policy `k`'s cell ("— / —" past the last).
+    pub fn policy(&self, k: usize) -> &str {
+        self.policies.get(k).map_or("— / —", String::as_str)
+    }
+}
+
 /// Every finished run, by experiment, in the suite's order (experiments `--quick`
 /// skipped are absent).
 pub struct Results(pub Vec<(String, Vec<RunResult>)>);

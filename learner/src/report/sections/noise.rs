@@ -4,10 +4,9 @@
 
 use std::fmt::Write as _;
 
-use metapolicy_common::evaluation::EvaluationSummary;
 use serde_json::json;
 
-use super::Results;
+use super::{BasisCells, Results};
 use crate::error::Result;
 use crate::plots::comparison_curves;
 use crate::report::render::{Report, seed_curve};
@@ -155,25 +154,18 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
         else {
             continue;
         };
-        let rate = |v: Option<&EvaluationSummary>| {
-            v.map_or("—".into(), |e| format!("{:.1}%", 100.0 * e.success_rate))
-        };
-        let policy = |k: usize| {
-            let p = b.policies.get(k);
-            format!(
-                "{} / {}",
-                rate(p.map(|p| &p.own_map)),
-                rate(p.and_then(|p| p.mixed_task.as_ref()))
-            )
-        };
-        let holds = b.all_hold();
+        let cells = BasisCells::of(b);
         let _ = writeln!(
             report.md,
             "| {pct}% | {} | {} | {} | {} |",
-            policy(0),
-            policy(1),
-            rate(b.region_matched_composition.as_ref()),
-            if holds { "hold" } else { "**do not all hold**" }
+            cells.policy(0),
+            cells.policy(1),
+            cells.composed,
+            if cells.conditions_hold {
+                "hold"
+            } else {
+                "**do not all hold**"
+            }
         );
     }
     report.md.push('\n');

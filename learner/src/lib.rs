@@ -13,6 +13,7 @@
 //! - [`report`]: the paper's experiments over seeds, with verdicts (`learner report`).
 //! - [`plots`]: self-contained SVG figures.
 //! - [`stop`] and [`error`]: the one shutdown flag, and the error type.
+//! - [`terminal`]: stderr shared by the progress bars and the log.
 
 pub mod advantages;
 pub mod basis;
@@ -29,6 +30,7 @@ pub mod scheduler;
 pub mod service;
 pub mod shards;
 pub mod stop;
+pub mod terminal;
 pub mod trpo;
 
 pub use error::{Error, Result};

@@ -255,6 +255,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
                     resume,
                     overwrite: cli.overwrite,
                     stop,
+                    label: None,
                 },
             )
             .map(|_| ())
@@ -289,9 +290,10 @@ fn absolute(path: &std::path::Path) -> Result<PathBuf, Error> {
 fn init_tracing() {
     let filter =
         tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
+    metapolicy_learner::terminal::init();
     tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+        .with_writer(metapolicy_learner::terminal::LogWriter)
         // Colours only on a terminal: logs in files and containers stay plain text.
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();

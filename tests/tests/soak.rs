@@ -1,5 +1,5 @@
 //! A soak on loopback, bounded in time and count (issue 12, case 2): while two real
-//! workers with the token run a 30-iteration experiment, the test holds 1,100 idle
+//! workers with the token run a 300-iteration experiment, the test holds 1,100 idle
 //! TCP connections against a learner limited to 1,024 open files (more than it could
 //! hold before admission was capped: it then failed to write its checkpoint), churns
 //! thousands of connections, and floods it with sessions that present a wrong token. The run
@@ -14,7 +14,10 @@ use metapolicy_tests::{
     Reaped, append, car_sd_meta_config, final_parameters, free_port, progress_without_time, run_ok,
 };
 
-const TRAIN: &str = "iterations = 30\ncheckpoint_every = 5";
+/// Long enough (~12 ms an iteration here) that the run outlasts the closing of the
+/// idle connections by seconds: the honest workers get in only as the admission
+/// deadline frees slots, 10 s after the idle connections opened.
+const TRAIN: &str = "iterations = 300\ncheckpoint_every = 50";
 const SEED: u64 = 21;
 const IDLE: usize = 1100;
 /// Peak resident memory the learner may reach (it runs in ~50 MiB).
@@ -126,13 +129,17 @@ fn idle_connections_churn_and_a_wrong_token_flood_do_not_harm_a_run() {
         })
         .collect();
 
-    // Past the 10 s admission deadline, with the learner still running (it waits for
-    // its workers, which get in only as these slots free up): the idle and the
-    // half-open connections alike are closed by the learner.
-    std::thread::sleep(Duration::from_secs(12).saturating_sub(opened.elapsed()));
+    // Just past the 10 s admission deadline, with the learner still running (it waits
+    // for its workers, which get in only as these slots free up): the idle and the
+    // half-open connections alike are closed by the learner. Each check waits up to
+    // 3 s for the close.
+    std::thread::sleep(Duration::from_millis(10_500).saturating_sub(opened.elapsed()));
     let mut idle = idle;
     for (i, c) in idle.iter_mut().enumerate().step_by(25) {
-        assert!(closed_by_peer(c), "connection {i} is still open after 12 s");
+        assert!(
+            closed_by_peer(c),
+            "connection {i} is still open after 10.5 + 3 s"
+        );
     }
     assert!(learner.running(), "{}", learner.log_text());
 

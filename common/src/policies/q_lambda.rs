@@ -206,15 +206,16 @@ fn linear(start: f64, end: f64, progress: f64) -> f64 {
 
 /// Trains an `rbf-q` policy on `domain` (a discrete-action domain).
 pub fn train(domain: &mut dyn Domain, cfg: &QLambdaConfig) -> Result<QLambdaOutcome> {
-    train_until(domain, cfg, &|| false)
+    train_until(domain, cfg, &|_| false)
 }
 
-/// [`train`], checking `stop` before each episode: when it says so, training ends
-/// with `Error::Interrupted` (within one episode, a fraction of a second).
+/// [`train`], calling `stop` with the episodes done before each episode: when it
+/// says so, training ends with `Error::Interrupted` (within one episode, a fraction
+/// of a second).
 pub fn train_until(
     domain: &mut dyn Domain,
     cfg: &QLambdaConfig,
-    stop: &dyn Fn() -> bool,
+    stop: &dyn Fn(usize) -> bool,
 ) -> Result<QLambdaOutcome> {
     cfg.validate("basis.q_lambda")?;
     let actions = domain.action_space().discrete_count().ok_or_else(|| {
@@ -269,7 +270,7 @@ pub fn train_until(
     let mut steps = 0u64;
 
     for episode in 0..cfg.episodes {
-        if stop() {
+        if stop(episode) {
             return Err(Error::Interrupted {
                 what: "Q(lambda) training",
             });

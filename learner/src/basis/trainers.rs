@@ -34,6 +34,7 @@ use crate::experiment::Experiment;
 use crate::run::BasisPolicies;
 use crate::run::{Resume, RunOptions};
 use crate::stop::Stop;
+use crate::terminal::Bar;
 
 /// Makes the basis policy `target` of `cfg` (LQR where the domain has a linear model,
 /// else by `basis.kind`).
@@ -62,7 +63,12 @@ fn train_rbf_q(cfg: &ExperimentConfig, target: &BasisMap, stop: &Stop) -> Result
     let mut qcfg = cfg.basis.q_lambda.clone();
     qcfg.seed = seed::derive(qcfg.seed, &[stream::TRAINING, target.salt]);
     let started = Instant::now();
-    let outcome = q_lambda::train_until(domain.as_mut(), &qcfg, &|| stop.requested())?;
+    let bar = Bar::episodes(&format!("basis {}", target.name), qcfg.episodes);
+    let outcome = q_lambda::train_until(domain.as_mut(), &qcfg, &|episodes| {
+        bar.set_position(episodes);
+        stop.requested()
+    })?;
+    drop(bar);
     let seconds = started.elapsed().as_secs_f64();
     info!(name = %target.name, seconds, steps = outcome.steps, "trained rbf-q");
     let file = PolicyFile::new(
@@ -126,6 +132,7 @@ fn train_trpo(cfg: &ExperimentConfig, target: &BasisMap, out: &Path, stop: &Stop
         resume: Resume::No,
         overwrite: true,
         stop: stop.clone(),
+        label: Some(format!("basis {}", target.name)),
     };
     let summary = crate::run::run(&experiment, &BasisPolicies::default(), &options)
         .context(|| format!("training basis policy {} by TRPO", target.name))?;

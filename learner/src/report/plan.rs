@@ -19,6 +19,7 @@ use crate::experiment::Experiment;
 use crate::run::summary::SummaryFile;
 use crate::run::{Resume, RunOptions};
 use crate::stop::Stop;
+use crate::terminal::Bar;
 
 /// One (experiment, seed) of the suite.
 pub struct PlannedRun {
@@ -136,6 +137,9 @@ pub fn execute(
         crate::service::check_exposure(&served.config)
             .context(|| format!("experiment {} seed {}", r.name, r.seed))?;
     }
+    // Every run of the report, those reused included, so that "runs k of n" counts
+    // as the report does; its ETA is of the runs this process makes.
+    let overall = Bar::runs(plan.len(), plan.len() - pending.len());
     // Basis policies first, one experiment at a time: runs of one basis set share a
     // cache entry, and making it twice at once would race on its files.
     let mut basis = std::collections::HashMap::new();
@@ -157,7 +161,8 @@ pub fn execute(
     let update_threads = (cores / slots).clamp(1, 256);
     std::thread::scope(|s| {
         for slot in 0..slots {
-            let (next, failure, pending, basis) = (&next, &failure, &pending, &basis);
+            let (next, failure, pending, basis, overall) =
+                (&next, &failure, &pending, &basis, &overall);
             let listen = if slot == 0 { listen } else { None };
             s.spawn(move || {
                 loop {
@@ -166,8 +171,16 @@ pub fn execute(
                     if stop.requested() {
                         break;
                     }
-                    info!(experiment = %r.name, seed = r.seed, "running");
+                    // On a terminal, the run's bar says so.
+                    if crate::terminal::shows_bars() {
+                        tracing::debug!(experiment = %r.name, seed = r.seed, "running");
+                    } else {
+                        info!(experiment = %r.name, seed = r.seed, "running");
+                    }
                     let outcome = run_one(r, &basis[&r.experiment], listen, update_threads, stop);
+                    if outcome.is_ok() {
+                        overall.inc();
+                    }
                     if let Err(e) = outcome {
                         // The first failure is the report's error; the others stop.
                         let mut first = failure.lock().unwrap_or_else(|p| p.into_inner());
@@ -181,6 +194,7 @@ pub fn execute(
             });
         }
     });
+    drop(overall);
     if let Some(e) = failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
         return Err(e);
     }
@@ -211,6 +225,7 @@ fn run_one(
         resume: Resume::No,
         overwrite: true,
         stop: stop.clone(),
+        label: Some(format!("{} seed {}", r.name, r.seed)),
     };
     let summary = crate::run::run(&experiment, basis, &options).context(what)?;
     match summary.evaluation {

@@ -82,6 +82,8 @@ pub struct RunOptions {
     /// Start afresh even in a directory that holds a run of another config.
     pub overwrite: bool,
     pub stop: Stop,
+    /// What its progress bar calls it; `<experiment> seed <seed>` when `None`.
+    pub label: Option<String>,
 }
 
 /// Runs (or continues) `experiment` over the basis policies `basis`.
@@ -184,10 +186,15 @@ pub fn run(
         let (_, map) = evaluation::evaluate_policy(cfg, &simulation, params)?;
         figures::write_snapshot(cfg, dir, &title, iteration, &map, &basis_names)
     };
+    let label = options
+        .label
+        .clone()
+        .unwrap_or_else(|| format!("{} seed {}", experiment.name, cfg.seed));
     let files = LoopFiles {
         progress: &progress,
         checkpoint: &checkpoint,
         snapshot: &snapshot,
+        label: &label,
     };
     let sampler = Sampler {
         scheduler: &scheduler,
@@ -238,12 +245,6 @@ pub fn run(
     };
     if finished {
         let (e, map) = evaluation::evaluate_policy(cfg, &simulation, &state.params)?;
-        info!(
-            success_rate = e.success_rate,
-            average_return = e.average_return,
-            episodes = e.episodes,
-            "final policy evaluated"
-        );
         summary.evaluation = Some(e);
         summary.baselines = evaluation::baselines(cfg, &simulation, &basis_names)?;
         figures::write_final(cfg, dir, &title, &map, &basis_names)?;
@@ -274,6 +275,16 @@ pub fn run(
     };
     final_file.save(&dir.join("policy.json"))?;
     SummaryFile::in_dir(dir).write(&summary)?;
-    info!(dir = %dir.display(), "run finished");
+    match &summary.evaluation {
+        Some(e) => info!(
+            run = %label,
+            success_rate = e.success_rate,
+            average_return = e.average_return,
+            episodes = e.episodes,
+            dir = %dir.display(),
+            "run finished; final policy evaluated"
+        ),
+        None => info!(run = %label, dir = %dir.display(), "run stopped"),
+    }
     Ok(summary)
 }

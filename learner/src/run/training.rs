@@ -25,6 +25,7 @@ use crate::error::Result;
 use crate::linear_baseline::LinearFeatureBaseline;
 use crate::scheduler::EpisodeScheduler;
 use crate::stop::Stop;
+use crate::terminal::{self, Bar};
 use crate::trpo;
 
 /// How long the run took, over all its processes (the rest of its summary comes
@@ -43,6 +44,8 @@ pub struct LoopFiles<'a> {
     /// Called with (iterations done, parameters) after each iteration in
     /// `train.map_at` (the stitched figure's switching maps).
     pub snapshot: &'a dyn Fn(usize, &[f64]) -> Result<()>,
+    /// What the progress bar calls the run, e.g. `car_sd_meta seed 3`.
+    pub label: &'a str,
 }
 
 /// Where the loop's batches come from: the scheduler, fed by the local workers (run
@@ -70,7 +73,7 @@ pub fn train(
         rollout_seconds: state.rollout_seconds,
         update_seconds: state.update_seconds,
     };
-    let bar = ProgressBar::new(t.iterations, state.iteration);
+    let bar = IterationProgress::new(files.label, t.iterations, state.iteration);
     let mut progress = files.progress.appender()?;
     while state.iteration < t.iterations {
         if stop.requested() {
@@ -182,7 +185,7 @@ pub fn train(
         }
     }
     progress.flush()?;
-    bar.finish();
+    drop(bar);
     totals.seconds = started.elapsed().as_secs_f64();
     Ok(totals)
 }
@@ -259,46 +262,37 @@ fn process_samples(
     }
 }
 
-/// A progress bar on a terminal; tracing logs (RUST_LOG) otherwise.
-struct ProgressBar(Option<indicatif::ProgressBar>);
+/// A run's progress: a bar on a terminal (with the per-iteration line at debug
+/// level), the per-iteration line at info level otherwise.
+struct IterationProgress(Bar);
 
-impl ProgressBar {
-    fn new(iterations: usize, done: usize) -> ProgressBar {
-        ProgressBar(
-            std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
-                let bar = indicatif::ProgressBar::new(iterations as u64).with_position(done as u64);
-                if let Ok(style) = indicatif::ProgressStyle::with_template(
-                    "{elapsed_precise} [{bar:30}] {pos}/{len} iterations  {msg}",
-                ) {
-                    bar.set_style(style.progress_chars("=> "));
-                }
-                bar
-            }),
-        )
+impl IterationProgress {
+    fn new(label: &str, iterations: usize, done: usize) -> IterationProgress {
+        IterationProgress(Bar::iterations(label, iterations, done))
     }
 
     fn iteration_done(&self, iteration: usize, average_return: f64, success: f64, kl: f64) {
-        match &self.0 {
-            Some(bar) => {
-                bar.set_message(format!(
-                    "return {average_return:.2}  success {:.0}%",
-                    100.0 * success
-                ));
-                bar.inc(1);
-            }
-            None => info!(
+        if terminal::shows_bars() {
+            self.0.set_message(format!(
+                "return {average_return:.1}, success {:.0}%",
+                100.0 * success
+            ));
+            self.0.inc();
+            debug!(
                 iteration,
                 average_return,
                 success_rate = success,
                 mean_kl = kl,
                 "iteration"
-            ),
-        }
-    }
-
-    fn finish(self) {
-        if let Some(bar) = self.0 {
-            bar.finish();
+            );
+        } else {
+            info!(
+                iteration,
+                average_return,
+                success_rate = success,
+                mean_kl = kl,
+                "iteration"
+            );
         }
     }
 }

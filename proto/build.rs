@@ -6,7 +6,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // SAFETY: build scripts are single-threaded; nothing else reads the environment yet.
     unsafe { std::env::set_var("PROTOC", protoc_bin_vendored::protoc_bin_path()?) };
     println!("cargo:rerun-if-changed=metapolicy.proto");
-    tonic_prost_build::configure().compile_protos(&["metapolicy.proto"], &["."])?;
+    // The descriptor set is what the learner's reflection service answers with.
+    let out = std::path::PathBuf::from(std::env::var("OUT_DIR")?);
+    tonic_prost_build::configure()
+        .file_descriptor_set_path(out.join("metapolicy_descriptor.bin"))
+        .compile_protos(&["metapolicy.proto"], &["."])?;
     record_commit();
     Ok(())
 }

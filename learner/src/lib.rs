@@ -9,6 +9,7 @@
 //! - [`trpo`], [`advantages`], [`linear_baseline`]: the algorithm, one file each.
 //! - [`scheduler`]: which worker simulates which episode; batches in index order.
 //! - [`service`]: the gRPC rollout service for remote workers.
+//! - [`metrics`]: the run's Prometheus metrics at `/metrics`.
 //! - [`compare`]: the fixed composition baselines a meta-policy is compared with.
 //! - [`report`]: the paper's experiments over seeds, with verdicts (`learner report`).
 //! - [`plots`]: self-contained SVG figures.
@@ -23,6 +24,7 @@ pub mod error;
 pub mod eval;
 pub mod experiment;
 pub mod linear_baseline;
+pub mod metrics;
 pub mod plots;
 pub mod report;
 pub mod run;

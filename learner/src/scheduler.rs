@@ -99,6 +99,18 @@ struct State {
     departed: std::collections::HashSet<WorkerId>,
     /// Set when a worker could not simulate an episode: the batch will never come.
     failure: Option<String>,
+    /// Episodes handed out again after their holder timed out or was lost.
+    reassigned: u64,
+}
+
+/// What the scheduler holds now, for the metrics endpoint.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EpisodeCounts {
+    /// Episodes of the current iteration out with a worker.
+    pub in_flight: u64,
+    /// Episodes handed out again since the run started (their holder timed out or
+    /// was lost).
+    pub reassigned: u64,
 }
 
 /// Hands out episodes and assembles batches; shared by the learner and its workers.
@@ -193,12 +205,21 @@ impl EpisodeScheduler {
 
     /// Hands `worker` an episode of the current iteration, if it needs more.
     fn take(&self, s: &mut State, worker: WorkerId) -> Option<EpisodeAssignment> {
-        let it = s.current.as_mut().filter(|it| !it.complete)?;
+        let State {
+            current,
+            reassigned,
+            ..
+        } = s;
+        let it = current.as_mut().filter(|it| !it.complete)?;
         let now = Instant::now();
-        let episode = it.overdue(now).unwrap_or_else(|| {
+        let overdue = it.overdue(now);
+        let episode = overdue.unwrap_or_else(|| {
             it.next_episode += 1;
             it.next_episode - 1
         });
+        if overdue.is_some() {
+            *reassigned += 1;
+        }
         it.in_flight.insert(
             episode,
             InFlight {
@@ -301,10 +322,82 @@ impl EpisodeScheduler {
         Ok(Some(batch))
     }
 
+    /// Episodes in flight now, and reassigned so far.
+    pub fn counts(&self) -> EpisodeCounts {
+        let s = self.state.lock().expect("scheduler lock");
+        EpisodeCounts {
+            in_flight: s
+                .current
+                .as_ref()
+                .filter(|it| !it.complete)
+                .map_or(0, |it| it.in_flight.len() as u64),
+            reassigned: s.reassigned,
+        }
+    }
+
     /// Stops every worker waiting for an assignment.
     pub fn close(&self) {
         let mut s = self.state.lock().expect("scheduler lock");
         s.closed = true;
         self.changed.notify_all();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trajectory() -> Trajectory {
+        Trajectory {
+            obs_dim: 1,
+            observations: vec![0.0],
+            choices: vec![0],
+            continuous_actions: vec![],
+            rewards: vec![1.0],
+            positions: vec![[0.0, 0.0]],
+            terminated: true,
+            success: false,
+        }
+    }
+
+    #[test]
+    fn counts_episodes_in_flight_and_those_a_lost_worker_held() {
+        let scheduler = EpisodeScheduler::new(Duration::from_secs(60));
+        scheduler.begin_iteration(0, 0, Arc::new(vec![]), 2);
+        let a = scheduler.next_assignment(1).unwrap();
+        let _b = scheduler.next_assignment(1).unwrap();
+        let _c = scheduler.next_assignment(2).unwrap();
+        assert_eq!(
+            scheduler.counts(),
+            EpisodeCounts {
+                in_flight: 3,
+                reassigned: 0
+            }
+        );
+        scheduler.worker_lost(1);
+        // Worker 2 gets the lost worker's two episodes back before a new one.
+        let again = scheduler.next_assignment(2).unwrap();
+        assert_eq!(again.episode, a.episode);
+        let _ = scheduler.next_assignment(2).unwrap();
+        assert_eq!(
+            scheduler.counts(),
+            EpisodeCounts {
+                in_flight: 3,
+                reassigned: 2
+            }
+        );
+        for e in [0, 1] {
+            let assignment = EpisodeAssignment {
+                episode: e,
+                ..again.clone()
+            };
+            assert_eq!(
+                scheduler.submit(&assignment, trajectory()),
+                Submission::Accepted
+            );
+        }
+        // The batch is complete: nothing is in flight for it any more.
+        assert_eq!(scheduler.counts().in_flight, 0);
+        assert_eq!(scheduler.counts().reassigned, 2);
     }
 }

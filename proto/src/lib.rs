@@ -15,6 +15,11 @@ pub use generated::*;
 
 pub mod wire;
 
+/// `metapolicy.proto` compiled (a `FileDescriptorSet`), for the learner's gRPC
+/// reflection service: `grpcurl` and other clients list and call it without the file.
+pub const FILE_DESCRIPTOR_SET: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/metapolicy_descriptor.bin"));
+
 /// The binaries' `--version`: the crate version and the commit they were built from.
 pub const VERSION: &str = concat!(
     env!("CARGO_PKG_VERSION"),

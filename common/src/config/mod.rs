@@ -231,6 +231,11 @@ pub struct ServiceConfig {
     /// config (workers have no use for it).
     #[serde(skip_serializing)]
     pub insecure: bool,
+    /// Serve Prometheus metrics (iteration, env steps, samples/s, workers, episodes
+    /// in flight and reassigned, TRPO update seconds) at `http://<this>/metrics`.
+    /// Read-only and without a token, like most exporters: bind it where only your
+    /// scraper reaches.
+    pub metrics_listen: Option<String>,
 }
 
 /// How many heartbeat periods of silence end a session, on either side.
@@ -247,6 +252,7 @@ impl Default for ServiceConfig {
             heartbeat_seconds: 2.0,
             tls: None,
             insecure: false,
+            metrics_listen: None,
         }
     }
 }

@@ -143,13 +143,22 @@ impl ExperimentConfig {
                 format!("must lie in (0, 1] (a share of the batch's shards), got {f}"),
             ));
         }
-        if let Some(addr) = &self.service.listen
-            && addr.parse::<std::net::SocketAddr>().is_err()
-        {
-            return Err(Error::invalid(
-                "service.listen",
-                format!("`{addr}` is not an address like 127.0.0.1:50051"),
-            ));
+        for (key, addr, example) in [
+            ("service.listen", &self.service.listen, "127.0.0.1:50051"),
+            (
+                "service.metrics_listen",
+                &self.service.metrics_listen,
+                "127.0.0.1:9090",
+            ),
+        ] {
+            if let Some(addr) = addr
+                && addr.parse::<std::net::SocketAddr>().is_err()
+            {
+                return Err(Error::invalid(
+                    key,
+                    format!("`{addr}` is not an address like {example}"),
+                ));
+            }
         }
         if !(self.service.episode_timeout_seconds.is_finite()
             && self.service.episode_timeout_seconds > 0.0)

@@ -26,6 +26,7 @@ mod workers;
 pub use guard::{check_run_directory, resumes};
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
 
 use metapolicy_common::config::PolicyKind;
@@ -45,6 +46,7 @@ use crate::compute_pool::ComputePool;
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
 use crate::linear_baseline::LinearFeatureBaseline;
+use crate::metrics::{RunMetrics, RunningMetricsServer};
 use crate::scheduler::EpisodeScheduler;
 use crate::service::{self, Goodbye};
 use crate::stop::Stop;
@@ -158,7 +160,35 @@ pub fn run(
 
     let scheduler =
         EpisodeScheduler::new(Duration::from_secs_f64(cfg.service.episode_timeout_seconds));
-    let server = service::start(cfg, &scheduler, &simulation, &basis.files, &options.stop)?;
+    let metrics = Arc::new(RunMetrics::new(
+        &experiment.name,
+        cfg.seed,
+        cfg.train.iterations,
+        cfg.train.local_workers,
+        scheduler.clone(),
+    ));
+    metrics.start_at(state.iteration, state.env_steps, state.update_seconds);
+    // Up before the rollout service, so a scrape sees the run wait for its workers.
+    let metrics_server = match &cfg.service.metrics_listen {
+        Some(addr) => Some(RunningMetricsServer::spawn(
+            addr.parse().map_err(|_| {
+                Error::invalid(
+                    "service.metrics_listen",
+                    format!("`{addr}` is not an address"),
+                )
+            })?,
+            metrics.clone(),
+        )?),
+        None => None,
+    };
+    let server = service::start(
+        cfg,
+        &scheduler,
+        &simulation,
+        &basis.files,
+        &metrics.workers_connected(),
+        &options.stop,
+    )?;
     let local_workers = LocalWorkers::new(cfg.train.local_workers, &simulation);
     let update_threads = cfg
         .train
@@ -195,6 +225,7 @@ pub fn run(
         checkpoint: &checkpoint,
         snapshot: &snapshot,
         label: &label,
+        metrics: &metrics,
     };
     let sampler = Sampler {
         scheduler: &scheduler,
@@ -275,6 +306,10 @@ pub fn run(
     };
     final_file.save(&dir.join("policy.json"))?;
     SummaryFile::in_dir(dir).write(&summary)?;
+    // Served until the run's files are written (on an error, dropped on the way out).
+    if let Some(m) = metrics_server {
+        m.stop();
+    }
     match &summary.evaluation {
         Some(e) => info!(
             run = %label,

@@ -23,6 +23,7 @@ use crate::advantages::{center_and_scale, discount_cumsum, explained_variance, g
 use crate::compute_pool::ComputePool;
 use crate::error::Result;
 use crate::linear_baseline::LinearFeatureBaseline;
+use crate::metrics::RunMetrics;
 use crate::scheduler::EpisodeScheduler;
 use crate::stop::Stop;
 use crate::terminal::{self, Bar};
@@ -46,6 +47,8 @@ pub struct LoopFiles<'a> {
     pub snapshot: &'a dyn Fn(usize, &[f64]) -> Result<()>,
     /// What the progress bar calls the run, e.g. `car_sd_meta seed 3`.
     pub label: &'a str,
+    /// The run's Prometheus metrics, updated after each iteration.
+    pub metrics: &'a RunMetrics,
 }
 
 /// Where the loop's batches come from: the scheduler, fed by the local workers (run
@@ -138,8 +141,9 @@ pub fn train(
             );
             break;
         };
+        let update_seconds = update_start.elapsed().as_secs_f64();
         totals.rollout_seconds += rollout_seconds;
-        totals.update_seconds += update_start.elapsed().as_secs_f64();
+        totals.update_seconds += update_seconds;
 
         // 4. Log.
         let returns: Vec<f64> = trajectories
@@ -153,7 +157,7 @@ pub fn train(
         let steps = samples.batch.steps() as u64;
         state.env_steps += steps;
         let itr_time = itr_start.elapsed().as_secs_f64();
-        progress.append(&ProgressRow {
+        let row = ProgressRow {
             iteration: it,
             average_return: mean,
             std_return: std,
@@ -170,7 +174,9 @@ pub fn train(
             time: started.elapsed().as_secs_f64(),
             itr_time,
             samples_per_second: steps as f64 / itr_time,
-        })?;
+        };
+        progress.append(&row)?;
+        files.metrics.iteration_done(&row, update_seconds);
         bar.iteration_done(it, mean, success, stats.mean_kl);
 
         state.iteration += 1;

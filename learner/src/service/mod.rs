@@ -102,6 +102,7 @@ impl RolloutService {
         shape: TrajectoryShape,
         first_id: u64,
         limits: ServiceLimits,
+        connected: Arc<AtomicU64>,
     ) -> Self {
         let (shutdown_tx, shutdown) = watch::channel(None);
         RolloutService {
@@ -110,7 +111,7 @@ impl RolloutService {
             experiment,
             shape,
             next_worker: AtomicU64::new(first_id),
-            connected: Arc::new(AtomicU64::new(0)),
+            connected,
             shutdown,
             shutdown_tx: Arc::new(shutdown_tx),
             failures: Arc::default(),
@@ -337,12 +338,14 @@ pub fn check_exposure(cfg: &ExperimentConfig) -> Result<()> {
 
 /// Starts the rollout service when the config asks for one (or has no local
 /// workers), and waits for `service.min_workers` when there are no local workers.
-/// Workers get the resolved config and `basis` (the policy files) from it.
+/// Workers get the resolved config and `basis` (the policy files) from it; the
+/// service counts its connected workers in `connected` (the run's metrics read it).
 pub fn start(
     cfg: &ExperimentConfig,
     scheduler: &Arc<EpisodeScheduler>,
     simulation: &Simulation,
     basis: &[PolicyFile],
+    connected: &Arc<AtomicU64>,
     stop: &Stop,
 ) -> Result<Option<RunningServer>> {
     let Some(listen) = listen_address(cfg) else {
@@ -382,8 +385,8 @@ pub fn start(
         shape,
         cfg.train.local_workers as u64,
         limits,
+        connected.clone(),
     );
-    let connected = service.connected();
     let limit = admission::connection_limit(cfg.service.max_workers);
     let server = server::spawn_server(service, addr, tls, limit)?;
     info!(addr = %server.addr, "serving rollout workers ({scheme}://)");

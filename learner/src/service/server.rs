@@ -1,7 +1,8 @@
 //! The rollout service's tonic server, on a tokio runtime of its own (the learner's
 //! training loop is synchronous): plaintext or TLS, connections admitted by
 //! `admission` (capped, timed out before their first byte, TCP_NODELAY),
-//! and a shutdown that tells every worker why before it closes.
+//! and a shutdown that tells every worker why before it closes. Beside the rollout
+//! service: grpc.health.v1 and gRPC reflection (v1).
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -104,10 +105,24 @@ pub fn spawn_server(
                 // needs no token: it says nothing but that.
                 let (health, health_service) = tonic_health::server::health_reporter();
                 health.set_serving::<RolloutServer<RolloutService>>().await;
+                // Reflection, so grpcurl and grpcui can list and call the services
+                // without the .proto files. Like health, it only describes.
+                let reflection = match tonic_reflection::server::Builder::configure()
+                    .register_encoded_file_descriptor_set(metapolicy_proto::FILE_DESCRIPTOR_SET)
+                    .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+                    .build_v1()
+                {
+                    Ok(r) => Some(r),
+                    Err(e) => {
+                        warn!(error = %e, "no gRPC reflection: its descriptors did not load");
+                        None
+                    }
+                };
                 let incoming =
                     super::admission::admitted(listener, connection_limit, authenticated);
                 let serve = builder
                     .add_service(health_service)
+                    .add_optional_service(reflection)
                     .add_service(server)
                     .serve_with_incoming_shutdown(incoming, async move {
                         let _ = stopping.wait_for(Option::is_some).await;

@@ -1,17 +1,26 @@
-# A local metapolicy cluster: one learner serving rollouts, N workers.
+# A local metapolicy cluster: one learner serving rollouts, N workers. The run's
+# results land on the host in deploy/runs/ (METAPOLICY_RUNS to put them elsewhere);
+# when the run is finished the learner and its workers exit 0.
 #   deploy/build-images.sh                       # the image (and its base image)
-#   docker-compose -f deploy/docker-compose.yml up -d --scale worker=4
-#   docker-compose -f deploy/docker-compose.yml logs -f learner
-#   docker-compose -f deploy/docker-compose.yml down -v
+#   mkdir -p deploy/runs
+#   export METAPOLICY_USER="$(id -u):$(id -g)"   # the results are yours
+#   docker-compose -f deploy/docker-compose.yml up --scale worker=4 --exit-code-from learner
+#   docker-compose -f deploy/docker-compose.yml down
 services:
   learner:
     image: ${METAPOLICY_IMAGE:-metapolicy:local}
     # A restarted learner continues from its checkpoint; its workers find it again.
     command: ["learner", "--config", "/config/experiment.toml", "--resume-if-present"]
     env_file: [metapolicy.env]
+    # Writes the host's results directory as its owner.
+    user: ${METAPOLICY_USER:-1000:1000}
     volumes:
-      - runs:/runs
+      - ${METAPOLICY_RUNS:-./runs}:/runs
       - ${METAPOLICY_CONFIG:-./cluster.toml}:/config/experiment.toml:ro
+    # Prometheus metrics (the config's [service] metrics_listen), on the host's
+    # loopback only.
+    ports:
+      - "127.0.0.1:${METAPOLICY_METRICS_PORT:-9464}:9464"
     healthcheck:
       # grpc.health.v1: SERVING while the run takes workers (a plaintext learner;
       # with [service.tls], add --ca-cert and connect to https://).
@@ -26,8 +35,10 @@ services:
 
   worker:
     image: ${METAPOLICY_IMAGE:-metapolicy:local}
+    # --once: exit 0 when the learner says the run is finished (a learner that is
+    # only restarted says it is not, and its workers wait for it).
     command: ["worker", "--connect", "http://learner:50051", "--threads", "1",
-              "--status-file", "/tmp/worker-status"]
+              "--status-file", "/tmp/worker-status", "--once"]
     env_file: [metapolicy.env]
     depends_on: [learner]
     healthcheck:
@@ -37,9 +48,7 @@ services:
       timeout: 2s
       retries: 3
       start_period: 30s
-    restart: unless-stopped
+    # A crashed or killed worker comes back; one whose run is finished stays down.
+    restart: on-failure
     # SIGTERM: hand in the episodes in hand, then exit.
     stop_grace_period: 15s
-
-volumes:
-  runs:

@@ -32,7 +32,8 @@ pub struct EvalRequest {
     pub seed: Option<u64>,
     /// The checkpoint's parameters instead of the final policy's.
     pub checkpoint: bool,
-    /// Draw the switching map of the first 100 episodes here.
+    /// Draw the switching map of the first 100 episodes here (PNG when the name ends
+    /// in `.png`, else SVG).
     pub map: Option<PathBuf>,
 }
 
@@ -121,7 +122,14 @@ pub fn run(request: &EvalRequest, stop: &Stop) -> Result<EvalResult> {
             drawn.len()
         );
         let svg = switching_map_svg(cfg, &title, drawn, &basis.names());
-        write_atomically(path, svg.as_bytes())?;
+        if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+        {
+            write_atomically(path, &crate::plots::png::render(&svg)?)?;
+        } else {
+            write_atomically(path, svg.as_bytes())?;
+        }
     }
     let returns: Vec<f64> = trajectories
         .iter()

@@ -118,7 +118,8 @@ enum Command {
         /// The last checkpoint's policy instead of policy.json.
         #[arg(long)]
         checkpoint: bool,
-        /// Draw the switching map of the first 100 episodes into this SVG file.
+        /// Draw the switching map of the first 100 episodes into this file: SVG, or PNG
+        /// when its name ends in .png.
         #[arg(long, value_name = "SVG")]
         map: Option<PathBuf>,
         /// Print the result as JSON.

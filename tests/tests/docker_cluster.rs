@@ -3,7 +3,9 @@
 //! experiment on 1 learner + 2 worker containers and checks it against the local run
 //! of the same config; then, in a second run, kills a worker container, cuts another
 //! off the network for longer than the timeouts and restarts the learner container,
-//! and checks the results are still identical.
+//! and checks the results are still identical. The results are on a host bind
+//! mount, the learner's /metrics is scraped from the host mid-run, and each run ends
+//! with every container exited 0 by itself (workers run with `--once`).
 //!
 //! Skipped, with a message saying so, when no Docker engine answers.
 
@@ -11,7 +13,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use metapolicy_tests::{binary, final_parameters, progress_without_time, run_ok, workspace};
+use metapolicy_tests::{
+    binary, final_parameters, free_port, progress_without_time, run_ok, workspace,
+};
 
 /// Writes past the test harness's output capture, so CI logs show it.
 fn say(line: &str) {
@@ -53,12 +57,14 @@ fn docker_ok(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).trim().to_string()
 }
 
-/// One compose project (its own containers, network and volume), taken down with
-/// its volumes when dropped.
+/// One compose project (its own containers and network, its results in `runs` on
+/// the host), taken down when dropped.
 struct Cluster {
     program: Vec<&'static str>,
     project: String,
     config: PathBuf,
+    runs: PathBuf,
+    metrics_port: u16,
 }
 
 impl Cluster {
@@ -69,7 +75,10 @@ impl Cluster {
             .args(&self.program[1..])
             .args(["-p", &self.project, "-f", file.to_str().unwrap()])
             .args(args)
-            .env("METAPOLICY_CONFIG", &self.config);
+            .env("METAPOLICY_CONFIG", &self.config)
+            .env("METAPOLICY_RUNS", &self.runs)
+            .env("METAPOLICY_METRICS_PORT", self.metrics_port.to_string())
+            .env("METAPOLICY_USER", owner(&self.runs));
         command.output().expect("running compose")
     }
 
@@ -102,21 +111,18 @@ impl Cluster {
         String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr)
     }
 
-    /// Completed iterations of the run in `run_dir` (inside the volume).
+    /// A run directory of the cluster (`/runs/...` in the learner container) on the
+    /// host.
+    fn on_host(&self, run_dir: &str) -> PathBuf {
+        self.runs
+            .join(run_dir.strip_prefix("/runs/").expect("a run under /runs"))
+    }
+
+    /// Completed iterations of the run in `run_dir`, read on the host.
     fn iterations_done(&self, run_dir: &str) -> usize {
-        let out = docker(&[
-            "exec",
-            &self.learner(),
-            "cat",
-            &format!("{run_dir}/progress.csv"),
-        ]);
-        if !out.status.success() {
-            return 0;
-        }
-        String::from_utf8_lossy(&out.stdout)
-            .lines()
-            .count()
-            .saturating_sub(1)
+        std::fs::read_to_string(self.on_host(run_dir).join("progress.csv"))
+            .map(|t| t.lines().count().saturating_sub(1))
+            .unwrap_or(0)
     }
 
     fn wait_for_iterations(&self, run_dir: &str, n: usize) {
@@ -133,41 +139,84 @@ impl Cluster {
 
     /// Waits for the learner container to exit 0 (its run finished).
     fn wait_for_learner_exit(&self) {
-        let deadline = Instant::now() + Duration::from_secs(300);
+        self.wait_for_exit(&self.learner(), Duration::from_secs(300));
+    }
+
+    /// Waits for `container` to exit by itself, and asserts it exited 0.
+    fn wait_for_exit(&self, container: &str, limit: Duration) {
+        let deadline = Instant::now() + limit;
         loop {
             let state = docker_ok(&[
                 "inspect",
                 "-f",
                 "{{.State.Status}} {{.State.ExitCode}}",
-                &self.learner(),
+                container,
             ]);
             if state.starts_with("exited") {
-                assert_eq!(state, "exited 0", "{}", self.learner_log());
+                let log = docker(&["logs", container]);
+                assert_eq!(
+                    state,
+                    "exited 0",
+                    "{container}: {}",
+                    String::from_utf8_lossy(&log.stderr)
+                );
                 return;
             }
             assert!(
                 Instant::now() < deadline,
-                "the learner container did not finish:\n{}",
+                "container {container} did not finish ({state}):\n{}",
                 self.learner_log()
             );
             std::thread::sleep(Duration::from_millis(200));
         }
     }
 
-    /// Copies a run directory out of the learner container.
-    fn copy_run(&self, run_dir: &str, to: &Path) -> PathBuf {
-        docker_ok(&[
-            "cp",
-            &format!("{}:{run_dir}", self.learner()),
-            to.to_str().unwrap(),
-        ]);
-        to.to_path_buf()
+    /// Waits for the learner and then every worker to exit 0 by themselves.
+    fn wait_for_the_run_to_end(&self) {
+        self.wait_for_learner_exit();
+        for worker in self.containers("worker") {
+            self.wait_for_exit(&worker, Duration::from_secs(60));
+        }
     }
+
+    /// The learner's /metrics, from the host.
+    fn scrape(&self) -> Option<String> {
+        use std::io::{Read, Write};
+        let addr = format!("127.0.0.1:{}", self.metrics_port);
+        let mut c = std::net::TcpStream::connect(&addr).ok()?;
+        c.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
+        write!(
+            c,
+            "GET /metrics HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+        )
+        .ok()?;
+        let mut text = String::new();
+        c.read_to_string(&mut text).ok()?;
+        text.starts_with("HTTP/1.1 200").then_some(text)
+    }
+}
+
+/// `uid:gid` of `path`'s owner: the containers write the results as it.
+fn owner(path: &Path) -> String {
+    use std::os::unix::fs::MetadataExt;
+    let m = std::fs::metadata(path).expect("the results directory");
+    format!("{}:{}", m.uid(), m.gid())
+}
+
+/// The value of `name`'s sample in a scrape.
+fn sample(scrape: &str, name: &str) -> Option<f64> {
+    scrape
+        .lines()
+        .find(|l| l.starts_with(&format!("{name}{{")))?
+        .rsplit(' ')
+        .next()?
+        .parse()
+        .ok()
 }
 
 impl Drop for Cluster {
     fn drop(&mut self) {
-        let _ = self.compose(&["down", "-v", "--remove-orphans", "-t", "5"]);
+        let _ = self.compose(&["down", "--remove-orphans", "-t", "5"]);
     }
 }
 
@@ -181,7 +230,7 @@ const ITERATIONS: usize = 200;
 /// mid-iteration, checkpoints every iteration, quick fault detection.
 fn experiment(run_dir: &str, remote: bool, basis_cache: &str) -> String {
     let service = if remote {
-        "[service]\nlisten = \"0.0.0.0:50051\"\nmin_workers = 2\nepisode_timeout_seconds = 2.0\nheartbeat_seconds = 0.5\n"
+        "[service]\nlisten = \"0.0.0.0:50051\"\nmin_workers = 2\nepisode_timeout_seconds = 2.0\nheartbeat_seconds = 0.5\nmetrics_listen = \"0.0.0.0:9464\"\n"
     } else {
         ""
     };
@@ -236,14 +285,19 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
         experiment("/runs/plain", true, "/runs/basis-cache"),
     )
     .unwrap();
+    let runs = dir.path().join("runs");
+    std::fs::create_dir(&runs).unwrap();
     let cluster = Cluster {
         program,
         project: format!("metapolicy-test-{}", std::process::id()),
         config: config.clone(),
+        runs,
+        metrics_port: free_port(),
     };
     cluster.compose_ok(&["up", "-d", "--scale", "worker=2"]);
-    cluster.wait_for_learner_exit();
-    let plain = cluster.copy_run("/runs/plain", &dir.path().join("plain"));
+    // The learner exits 0, and so do its workers, told the run is finished.
+    cluster.wait_for_the_run_to_end();
+    let plain = cluster.on_host("/runs/plain");
     assert_eq!(progress_without_time(&plain), progress_without_time(&local));
     assert_eq!(final_parameters(&plain), final_parameters(&local));
     say(&format!(
@@ -259,8 +313,24 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
     .unwrap();
     let workers = cluster.containers("worker");
     assert_eq!(workers.len(), 2, "two worker containers");
-    cluster.compose_ok(&["start", "learner"]);
+    cluster.compose_ok(&["up", "-d", "--scale", "worker=2"]);
+    assert_eq!(
+        cluster.containers("worker"),
+        workers,
+        "the same two workers"
+    );
     cluster.wait_for_iterations("/runs/faults", 2);
+    // Its metrics, scraped from the host mid-run: the iteration, both workers.
+    let scrape = cluster.scrape().expect("the learner's /metrics");
+    assert!(
+        sample(&scrape, "metapolicy_iteration").is_some_and(|i| i >= 2.0),
+        "{scrape}"
+    );
+    assert_eq!(
+        sample(&scrape, "metapolicy_workers_connected"),
+        Some(2.0),
+        "{scrape}"
+    );
     // The learner's health check (grpc.health.v1 through `worker health`) passes
     // while its run takes workers.
     let deadline = Instant::now() + Duration::from_secs(30);
@@ -314,20 +384,20 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
         "the run ended before the learner could be restarted ({done} iterations)"
     );
     docker_ok(&["restart", "-t", "30", &cluster.learner()]);
-    cluster.wait_for_learner_exit();
+    cluster.wait_for_the_run_to_end();
     assert!(
         cluster.learner_log().contains("resuming"),
         "the restarted learner did not resume:\n{}",
         cluster.learner_log()
     );
-    let faults = cluster.copy_run("/runs/faults", &dir.path().join("faults"));
+    let faults = cluster.on_host("/runs/faults");
     assert_eq!(
         progress_without_time(&faults),
         progress_without_time(&local)
     );
     assert_eq!(final_parameters(&faults), final_parameters(&local));
 
-    // `down -v` leaves nothing behind.
+    // `down` leaves nothing behind.
     let project = cluster.project.clone();
     drop(cluster);
     let label = format!("label=com.docker.compose.project={project}");

@@ -55,6 +55,30 @@ fn eval_of_a_finished_run_reproduces_its_final_evaluation_and_draws_a_map() {
         &svg[..200.min(svg.len())]
     );
 
+    // The same map as PNG when asked for one; and the run itself wrote its figures
+    // in both formats.
+    let png = dir.path().join("map.png");
+    run_ok(
+        "learner",
+        &[
+            "eval",
+            "--run",
+            run_arg,
+            "--seed",
+            "9",
+            "--episodes",
+            "30",
+            "--map",
+            png.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+    for figure in ["learning_curve", "switching_map"] {
+        let bytes = std::fs::read(std::path::Path::new(run_arg).join(format!("{figure}.png")))
+            .unwrap_or_else(|e| panic!("{figure}.png: {e}"));
+        assert_eq!(&bytes[1..4], b"PNG", "{figure}.png");
+    }
+
     // The checkpoint of the finished run is its final policy.
     let checkpoint = json(&run_ok(
         "learner",

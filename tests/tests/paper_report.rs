@@ -39,9 +39,10 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
         "## Car-SD",
         "## Claims",
         "## Definitions",
-        "car_sd_curves.svg",
+        // The markdown embeds the PNGs (written beside the SVGs).
+        "(car_sd_curves.png)",
         "## Car-SD with sensing noise",
-        "noise_10.svg",
+        "(noise_10.png)",
         "## Car-SD calibration",
         "| slip 0.05, 30 degrees, cost 0.01 (first version, v1)",
         "## Car-SD with sensing noise: where the paper's regime begins",
@@ -50,6 +51,15 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
     }
     let svg = std::fs::read_to_string(out.join("car_sd_curves.svg")).unwrap();
     assert!(svg.contains("TRPO iteration") && svg.contains("meta-policy"));
+    // Every figure the markdown embeds is there, as PNG.
+    for embedded in md.split("](").skip(1).filter_map(|s| s.split(')').next()) {
+        let bytes = std::fs::read(out.join(embedded))
+            .unwrap_or_else(|e| panic!("report.md embeds {embedded}: {e}"));
+        assert!(
+            embedded.ends_with(".png") && &bytes[1..4] == b"PNG",
+            "{embedded}"
+        );
+    }
     // The sensing-noise figure: the quick mode runs its 10% level only.
     let svg = std::fs::read_to_string(out.join("noise_10.svg")).unwrap();
     for label in [

@@ -11,7 +11,6 @@ use std::fmt::Write;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use crate::run::progress::ProgressRow;
 use crate::scheduler::EpisodeScheduler;
 
 pub use server::RunningMetricsServer;
@@ -28,6 +27,18 @@ impl AtomicF64 {
     fn get(&self) -> f64 {
         f64::from_bits(self.0.load(Ordering::Relaxed))
     }
+}
+
+/// What an iteration adds to the metrics (from its progress row and its update).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct IterationFigures {
+    /// The iteration's index (0-based); the metric counts iterations done.
+    pub iteration: usize,
+    pub env_steps: u64,
+    pub samples_per_second: f64,
+    pub average_return: f64,
+    pub success_rate: f64,
+    pub update_seconds: f64,
 }
 
 /// One run's metrics. The training loop writes the per-iteration ones; the episode
@@ -87,17 +98,17 @@ impl RunMetrics {
         self.update_seconds_total.set(update_seconds);
     }
 
-    /// After an iteration: its progress row and how long its TRPO update took.
-    pub fn iteration_done(&self, row: &ProgressRow, update_seconds: f64) {
+    /// After an iteration.
+    pub fn iteration_done(&self, it: &IterationFigures) {
         self.iteration
-            .store(row.iteration as u64 + 1, Ordering::Relaxed);
-        self.env_steps.store(row.env_steps, Ordering::Relaxed);
-        self.samples_per_second.set(row.samples_per_second);
-        self.average_return.set(row.average_return);
-        self.success_rate.set(row.success_rate);
-        self.update_seconds_last.set(update_seconds);
+            .store(it.iteration as u64 + 1, Ordering::Relaxed);
+        self.env_steps.store(it.env_steps, Ordering::Relaxed);
+        self.samples_per_second.set(it.samples_per_second);
+        self.average_return.set(it.average_return);
+        self.success_rate.set(it.success_rate);
+        self.update_seconds_last.set(it.update_seconds);
         self.update_seconds_total
-            .set(self.update_seconds_total.get() + update_seconds);
+            .set(self.update_seconds_total.get() + it.update_seconds);
     }
 
     /// The text exposition format (version 0.0.4): `# HELP`, `# TYPE`, one sample
@@ -216,14 +227,14 @@ mod tests {
         let scheduler = EpisodeScheduler::new(Duration::from_secs(1));
         let m = RunMetrics::new("car \"sd\"", 3, 40, 2, scheduler);
         m.start_at(5, 5_000, 1.5);
-        let row = ProgressRow {
+        m.iteration_done(&IterationFigures {
             iteration: 5,
             env_steps: 6_000,
             samples_per_second: 2_500.0,
             average_return: f64::NAN,
-            ..ProgressRow::default()
-        };
-        m.iteration_done(&row, 0.25);
+            success_rate: 0.5,
+            update_seconds: 0.25,
+        });
         let text = m.render();
         let labels = r#"{experiment="car \"sd\"",seed="3"}"#;
         for line in [

@@ -109,9 +109,11 @@ impl Report {
     }
 
     /// Writes a figure beside the report.
-    pub fn figure(&self, file: &str, svg: &str) -> Result<()> {
-        write_atomically(&self.out.join(file), svg.as_bytes())?;
-        Ok(())
+    /// Writes the figure `file` (`.svg`) and its PNG; returns the PNG's name, which
+    /// the markdown embeds (viewers that show no SVG show it).
+    pub fn figure(&self, file: &str, svg: &str) -> Result<String> {
+        crate::plots::png::write_svg_and_png(&self.out.join(file), svg)?;
+        Ok(Path::new(file).with_extension("png").display().to_string())
     }
 
     /// Whether a file (e.g. a run's switching map) exists beside the report.

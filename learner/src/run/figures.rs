@@ -1,15 +1,15 @@
 //! A run's figures: `learning_curve.svg` from progress.csv, and switching maps (the
 //! active basis policy along rollouts of a meta-policy) at the end and at the
-//! iterations `train.map_at` names.
+//! iterations `train.map_at` names; each also as PNG beside it.
 
 use std::path::Path;
 
 use metapolicy_common::config::{ExperimentConfig, PolicyKind};
-use metapolicy_common::files::write_atomically;
 use metapolicy_common::rollout::Trajectory;
 
 use super::progress::ProgressFile;
 use crate::error::Result;
+use crate::plots::png::write_svg_and_png;
 use crate::plots::{CurvePoint, MapRollout, learning_curve, switching_map};
 
 /// Writes learning_curve.svg and, for a meta-policy, switching_map.svg.
@@ -30,9 +30,9 @@ pub fn write_final(
             success_rate: r.success_rate,
         })
         .collect();
-    write_atomically(
+    write_svg_and_png(
         &dir.join("learning_curve.svg"),
-        learning_curve(&format!("{title}: learning curve"), &points).as_bytes(),
+        &learning_curve(&format!("{title}: learning curve"), &points),
     )?;
     if cfg.train.policy == PolicyKind::Meta && !map.is_empty() {
         let svg = switching_map_svg(
@@ -44,7 +44,7 @@ pub fn write_final(
             map,
             basis_names,
         );
-        write_atomically(&dir.join("switching_map.svg"), svg.as_bytes())?;
+        write_svg_and_png(&dir.join("switching_map.svg"), &svg)?;
     }
     Ok(())
 }
@@ -67,10 +67,7 @@ pub fn write_snapshot(
         map,
         basis_names,
     );
-    write_atomically(
-        &dir.join(format!("switching_map_it{iteration}.svg")),
-        svg.as_bytes(),
-    )?;
+    write_svg_and_png(&dir.join(format!("switching_map_it{iteration}.svg")), &svg)?;
     Ok(())
 }
 

@@ -23,7 +23,7 @@ use crate::advantages::{center_and_scale, discount_cumsum, explained_variance, g
 use crate::compute_pool::ComputePool;
 use crate::error::Result;
 use crate::linear_baseline::LinearFeatureBaseline;
-use crate::metrics::RunMetrics;
+use crate::metrics::{IterationFigures, RunMetrics};
 use crate::scheduler::EpisodeScheduler;
 use crate::stop::Stop;
 use crate::terminal::{self, Bar};
@@ -176,7 +176,14 @@ pub fn train(
             samples_per_second: steps as f64 / itr_time,
         };
         progress.append(&row)?;
-        files.metrics.iteration_done(&row, update_seconds);
+        files.metrics.iteration_done(&IterationFigures {
+            iteration: it,
+            env_steps: row.env_steps,
+            samples_per_second: row.samples_per_second,
+            average_return: row.average_return,
+            success_rate: row.success_rate,
+            update_seconds,
+        });
         bar.iteration_done(it, mean, success, stats.mean_kl);
 
         state.iteration += 1;

@@ -186,7 +186,7 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
         label: "transition estimator".into(),
         value: Estimate::of(&estimator.0).mean,
     });
-    report.figure(
+    let png = report.figure(
         "car_sd_curves.svg",
         &comparison_curves(
             "Car-SD: batch average return while training",
@@ -198,7 +198,7 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
     )?;
     report
         .md
-        .push_str("\n![Car-SD learning curves](car_sd_curves.svg)\n\n");
+        .push_str(&format!("\n![Car-SD learning curves]({png})\n\n"));
 
     // Claim 1: the meta-policy's return is a multiple of the next best composition's,
     // seed by seed (meta_i - r x next_i > 0).

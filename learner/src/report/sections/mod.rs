@@ -109,7 +109,7 @@ pub fn write_all(report: &mut Report, suite: &Suite, results: &Results) -> Resul
 /// An experiment no section names: its learning curve and final return.
 fn generic(report: &mut Report, name: &str, runs: &[RunResult]) -> Result<()> {
     let file = format!("{name}.svg");
-    report.figure(
+    let png = report.figure(
         &file,
         &comparison_curves(
             name,
@@ -122,7 +122,7 @@ fn generic(report: &mut Report, name: &str, runs: &[RunResult]) -> Result<()> {
     let r: Vec<f64> = runs.iter().map(RunResult::final_return).collect();
     let _ = writeln!(
         report.md,
-        "## {name}\n\nFinal return {} over {} seeds.\n\n![{name}]({file})\n",
+        "## {name}\n\nFinal return {} over {} seeds.\n\n![{name}]({png})\n",
         Estimate::of(&r).show(),
         runs.len()
     );

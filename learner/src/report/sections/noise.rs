@@ -128,7 +128,7 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
             level_rows.push(row);
         }
         let file = format!("noise_{pct:02}.svg");
-        report.figure(
+        let png = report.figure(
             &file,
             &comparison_curves(
                 &format!("Car-SD, sensing noise {pct}% of each half-range"),
@@ -138,7 +138,7 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
                 &[],
             ),
         )?;
-        plots.push(format!("![noise {pct}%]({file})\n"));
+        plots.push(format!("![noise {pct}%]({png})\n"));
         rows.push(level_rows);
     }
     report.md.push('\n');

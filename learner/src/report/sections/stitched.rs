@@ -29,7 +29,8 @@ pub fn write(report: &mut Report, spec: &StitchedSection, results: &Results) {
         first.seed
     );
     for it in &spec.iterations {
-        let file = format!("{dir}/switching_map_it{it}.svg");
+        // The run's PNG: its SVG draws every step of 100 rollouts (megabytes).
+        let file = format!("{dir}/switching_map_it{it}.png");
         if report.has_file(&file) {
             let _ = writeln!(report.md, "![after {it} iterations]({file})\n");
         } else {

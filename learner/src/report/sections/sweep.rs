@@ -81,7 +81,7 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
         table.push(json!({ "x": x, "return": r, "success_rate": sr, "to_reach": reach }));
     }
     report.table(s.title.clone(), Value::Array(table));
-    report.figure(
+    let png = report.figure(
         &s.file,
         &comparison_curves(
             &s.title,
@@ -91,9 +91,7 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
             &[],
         ),
     )?;
-    report
-        .md
-        .push_str(&format!("\n![{}]({})\n\n", s.title, s.file));
+    report.md.push_str(&format!("\n![{}]({png})\n\n", s.title));
 
     // Recovered / converged: the final policy reaches the goal in >= 90% of the
     // evaluation episodes, seed by seed, at every point.

@@ -28,8 +28,10 @@ services:
       interval: 2s
       timeout: 2s
       retries: 60
-    # A finished run exits 0 and stays down; a crash is restarted (and resumes).
-    restart: on-failure
+    # A finished run exits 0 and stays down; a crash is restarted (and resumes), up
+    # to 5 times: a learner that cannot start (say it cannot write deploy/runs: set
+    # METAPOLICY_USER) does not loop for ever.
+    restart: on-failure:5
     # SIGTERM finishes the iteration and writes a checkpoint.
     stop_grace_period: 60s
 
@@ -48,7 +50,8 @@ services:
       timeout: 2s
       retries: 3
       start_period: 30s
-    # A crashed or killed worker comes back; one whose run is finished stays down.
+    # A worker that crashes or exits non-zero is restarted; one whose run is finished
+    # (exit 0), or that `docker stop`/`docker kill` stopped, stays down.
     restart: on-failure
     # SIGTERM: hand in the episodes in hand, then exit.
     stop_grace_period: 15s

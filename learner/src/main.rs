@@ -5,7 +5,7 @@
 //!   (basis policies from the cache or trained, TRPO with embedded local workers, the
 //!   run directory); `--check` prints the resolved config and runs nothing.
 //! - `learner train-basis --config FILE --out DIR`: only the basis policies.
-//! - `learner eval --run DIR [--episodes N] [--seed S] [--checkpoint] [--map SVG]`: a
+//! - `learner eval --run DIR [--episodes N] [--seed S] [--checkpoint] [--map FILE]`: a
 //!   run's policy on seeded episodes.
 //! - `learner report --config SUITE [--quick] [--out DIR]`: the paper's experiments
 //!   over several seeds, and a report.
@@ -120,7 +120,7 @@ enum Command {
         checkpoint: bool,
         /// Draw the switching map of the first 100 episodes into this file: SVG, or PNG
         /// when its name ends in .png.
-        #[arg(long, value_name = "SVG")]
+        #[arg(long, value_name = "FILE")]
         map: Option<PathBuf>,
         /// Print the result as JSON.
         #[arg(long)]

@@ -3,6 +3,7 @@
 //! On a terminal, a run shows a bar of its iterations, basis training one bar per
 //! policy being made, and `report` an overall bar (runs done, ETA) above a labelled
 //! bar per run in progress; log lines print above the bars instead of through them.
+//! A bar goes when its work is done: the log line that follows says how it ended.
 //! Anywhere else (a pipe, a file, a container's log) there are no bars and the same
 //! progress goes to the log. `METAPOLICY_PROGRESS=never` turns the bars off on a
 //! terminal too.
@@ -12,15 +13,12 @@
 
 use std::io::Write;
 use std::sync::OnceLock;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
 
-use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressState, ProgressStyle};
 
 /// The bars' owner, when bars are shown.
 static BARS: OnceLock<Option<MultiProgress>> = OnceLock::new();
-/// Overall bars alive: while one is, a run's bar is cleared when the run ends
-/// (the overall bar counts it) instead of staying on screen.
-static OVERALL: AtomicUsize = AtomicUsize::new(0);
 
 /// Decides once whether this process shows bars (stderr is a terminal and
 /// `METAPOLICY_PROGRESS` is not `never`); returns whether it does.
@@ -43,114 +41,105 @@ pub fn shows_bars() -> bool {
 }
 
 /// A progress bar, or nothing where bars are not shown.
-pub struct Bar {
-    bar: Option<ProgressBar>,
-    /// Cleared when done (a run's bar under an overall bar) rather than left.
-    clear_when_done: bool,
-    overall: bool,
-}
+pub struct Bar(Option<ProgressBar>);
 
 impl Bar {
-    /// `template` in indicatif's syntax; `{wide_bar}` takes the terminal's width
-    /// that the rest leaves, so a bar stays one line.
-    fn new(label: &str, len: u64, position: u64, template: &str, overall: bool) -> Bar {
-        let clear_when_done = !overall && OVERALL.load(Ordering::SeqCst) > 0;
-        let bar = bars().map(|m| {
+    /// `style`'s template in indicatif's syntax; `{wide_bar}` takes the terminal's
+    /// width that the rest leaves, so a bar stays one line.
+    fn new(label: &str, len: u64, position: u64, style: Option<ProgressStyle>) -> Bar {
+        Bar(bars().map(|m| {
             let bar = ProgressBar::new(len)
                 .with_position(position)
                 .with_prefix(label.to_string());
-            if let Ok(style) = ProgressStyle::with_template(template) {
+            if let Some(style) = style {
                 bar.set_style(style.progress_chars("=> "));
             }
-            if overall {
-                // Its rate is of this process's runs: without this, runs reused from
-                // an earlier report would make the ETA far too short.
-                bar.reset_eta();
-            }
             let bar = m.add(bar);
-            if overall {
-                // Its clock and ETA move while a long run holds the count still.
-                bar.enable_steady_tick(std::time::Duration::from_secs(1));
-            }
             bar.tick();
             bar
-        });
-        if overall {
-            OVERALL.fetch_add(1, Ordering::SeqCst);
-        }
-        Bar {
-            bar,
-            clear_when_done,
-            overall,
-        }
+        }))
     }
 
     /// A run's bar over its TRPO iterations, labelled e.g. `car_sd_meta seed 3`.
     pub fn iterations(label: &str, iterations: usize, done: usize) -> Bar {
-        Bar::new(
-            label,
-            iterations as u64,
-            done as u64,
-            "{prefix} [{wide_bar}] {pos}/{len}  {msg}",
-            false,
-        )
+        let style = ProgressStyle::with_template("{prefix} [{wide_bar}] {pos}/{len}  {msg}").ok();
+        Bar::new(label, iterations as u64, done as u64, style)
     }
 
     /// A basis policy being made, over its training episodes.
     pub fn episodes(label: &str, episodes: usize) -> Bar {
-        Bar::new(
-            label,
-            episodes as u64,
-            0,
-            "{prefix} [{wide_bar}] {pos}/{len} episodes {elapsed}",
-            false,
-        )
+        let style =
+            ProgressStyle::with_template("{prefix} [{wide_bar}] {pos}/{len} episodes {elapsed}")
+                .ok();
+        Bar::new(label, episodes as u64, 0, style)
     }
 
-    /// `report`'s bar over all its runs, `done` of `total` already finished.
+    /// `report`'s bar over all its runs, `done` of `total` already finished. Its
+    /// ETA is from the runs this process made (reused ones took no time), `?` until
+    /// the first is done.
     pub fn runs(total: usize, done: usize) -> Bar {
-        Bar::new(
-            "report",
-            total as u64,
-            done as u64,
-            "{prefix} {elapsed_precise} [{wide_bar}] {pos}/{len} runs  ETA {eta}",
-            true,
+        let reused = done as u64;
+        let style = ProgressStyle::with_template(
+            "{prefix} {elapsed_precise} [{wide_bar}] {pos}/{len} runs  ETA {runs_eta}",
         )
+        .ok()
+        .map(|s| {
+            s.with_key(
+                "runs_eta",
+                move |state: &ProgressState, w: &mut dyn std::fmt::Write| {
+                    let made = state.pos().saturating_sub(reused);
+                    let left = state.len().unwrap_or(0).saturating_sub(state.pos());
+                    let _ = match made {
+                        0 if left > 0 => write!(w, "?"),
+                        0 => write!(w, "0s"),
+                        _ => {
+                            let per_run = state.elapsed().as_secs_f64() / made as f64;
+                            let secs = (per_run * left as f64).round() as u64;
+                            write!(w, "{}", indicatif::HumanDuration(Duration::from_secs(secs)))
+                        }
+                    };
+                },
+            )
+        });
+        let bar = Bar::new("report", total as u64, done as u64, style);
+        if let Some(b) = &bar.0 {
+            // Its clock and ETA move while a long run holds the count still.
+            b.enable_steady_tick(Duration::from_secs(1));
+        }
+        bar
     }
 
+    /// Work done so far (iterations, episodes).
     pub fn set_position(&self, position: usize) {
-        if let Some(b) = &self.bar {
+        if let Some(b) = &self.0 {
             b.set_position(position as u64);
         }
     }
 
+    /// One more done.
     pub fn inc(&self) {
-        if let Some(b) = &self.bar {
+        if let Some(b) = &self.0 {
             b.inc(1);
         }
     }
 
+    /// The text after the count (e.g. the last iteration's return).
     pub fn set_message(&self, message: impl Into<std::borrow::Cow<'static, str>>) {
-        if let Some(b) = &self.bar {
+        if let Some(b) = &self.0 {
             b.set_message(message);
         }
     }
 }
 
 impl Drop for Bar {
+    /// Taken off the screen (a finished bar would be erased by the next log line
+    /// anyway: indicatif redraws only the bars it holds).
     fn drop(&mut self) {
-        if let Some(b) = self.bar.take() {
-            if self.clear_when_done {
-                b.finish_and_clear();
-            } else {
-                b.abandon();
-            }
+        if let Some(b) = self.0.take() {
+            b.finish_and_clear();
             if let Some(m) = bars() {
                 m.remove(&b);
             }
-        }
-        if self.overall {
-            OVERALL.fetch_sub(1, Ordering::SeqCst);
         }
     }
 }

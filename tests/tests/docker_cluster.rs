@@ -294,9 +294,16 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
         runs,
         metrics_port: free_port(),
     };
-    cluster.compose_ok(&["up", "-d", "--scale", "worker=2"]);
-    // The learner exits 0, and so do its workers, told the run is finished.
-    cluster.wait_for_the_run_to_end();
+    // As deploy/README.md says to: in the foreground, to the end, with the
+    // learner's exit code (Compose stops the rest once one container exits: the
+    // learner tells its workers the run is finished only after writing its files).
+    cluster.compose_ok(&["up", "--scale", "worker=2", "--exit-code-from", "learner"]);
+    let exited =
+        |c: &str| docker_ok(&["inspect", "-f", "{{.State.Status}} {{.State.ExitCode}}", c]);
+    assert_eq!(exited(&cluster.learner()), "exited 0");
+    for worker in cluster.containers("worker") {
+        assert_eq!(exited(&worker), "exited 0", "worker {worker}");
+    }
     let plain = cluster.on_host("/runs/plain");
     assert_eq!(progress_without_time(&plain), progress_without_time(&local));
     assert_eq!(final_parameters(&plain), final_parameters(&local));
@@ -305,7 +312,8 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
         started.elapsed()
     ));
 
-    // The same experiment again (another run directory), with faults.
+    // The same experiment again (another run directory), with faults, in the
+    // background: each container must exit 0 by itself.
     std::fs::write(
         &config,
         experiment("/runs/faults", true, "/runs/basis-cache"),
@@ -350,7 +358,8 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
         );
         std::thread::sleep(Duration::from_millis(500));
     }
-    // A worker container dies mid-iteration, and its supervisor starts it again.
+    // A worker container dies mid-iteration and is started again (Docker's restart
+    // policy leaves a killed container down: an operator's or supervisor's job).
     docker_ok(&["kill", &workers[0]]);
     docker_ok(&["start", &workers[0]]);
     // Another is cut off from the network for longer than the episode timeout and

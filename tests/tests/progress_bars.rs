@@ -131,14 +131,20 @@ fn a_report_on_a_terminal_shows_runs_done_with_an_eta_and_a_bar_per_run() {
     for seed in 0..3 {
         assert!(text.contains(&format!("short seed {seed} [")), "{text}");
     }
-    // Drawn at most 20 times a second, so a step between may not show.
-    for done in [0, 3] {
-        assert!(text.contains(&format!("] {done}/3 runs  ETA")), "{text}");
-    }
+    // Drawn at most 20 times a second, so not every count need show; it starts at
+    // 0 with no ETA yet, counts up, and the report says when it is done.
+    assert!(text.contains("] 0/3 runs  ETA ?"), "{text}");
+    assert!(
+        text.contains("] 1/3 runs  ETA") || text.contains("] 2/3 runs  ETA"),
+        "{text}"
+    );
+    assert!(text.contains("report written"), "{text}");
     assert!(!text.contains("mean_kl"), "{text}");
+    // Nothing else in the log but what a user needs: no renderer warnings.
+    assert!(!text.contains("WARN"), "{text}");
 
     // Again: every run is reused, and the bar starts at 3 of 3.
     let again = on_a_terminal(&args, dir.path()).unwrap();
-    assert!(again.contains("] 3/3 runs"), "{again}");
+    assert!(again.contains("] 3/3 runs  ETA 0s"), "{again}");
     assert!(!again.contains("short seed 0 ["), "{again}");
 }

@@ -88,7 +88,11 @@ fn metrics_are_scraped_mid_run_and_reflection_describes_the_services() {
         &format!("iterations = {ITERATIONS}\nlocal_workers = 0"),
         &run_dir,
     );
-    let (port, metrics_port) = (free_port(), free_port());
+    let port = free_port();
+    // Two free ports a moment apart may be one.
+    let metrics_port = std::iter::repeat_with(free_port)
+        .find(|&p| p != port)
+        .unwrap();
     append(
         &cfg,
         &format!(

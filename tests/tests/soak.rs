@@ -1,5 +1,5 @@
-//! A soak on loopback, bounded in time and count (issue 12, case 2): while two real
-//! workers with the token run a 300-iteration experiment, the test holds 1,100 idle
+//! A soak on loopback, bounded in time and count (issue 12, case 2): while
+//! three workers with the token run a 30-iteration experiment, the test holds 1,100 idle
 //! TCP connections against a learner limited to 1,024 open files (more than it could
 //! hold before admission was capped: it then failed to write its checkpoint), churns
 //! thousands of connections, and floods it with sessions that present a wrong token. The run
@@ -14,10 +14,7 @@ use metapolicy_tests::{
     Reaped, append, car_sd_meta_config, final_parameters, free_port, progress_without_time, run_ok,
 };
 
-/// Long enough (~12 ms an iteration here) that the run outlasts the closing of the
-/// idle connections by seconds: the honest workers get in only as the admission
-/// deadline frees slots, 10 s after the idle connections opened.
-const TRAIN: &str = "iterations = 300\ncheckpoint_every = 50";
+const TRAIN: &str = "iterations = 30\ncheckpoint_every = 5";
 const SEED: u64 = 21;
 const IDLE: usize = 1100;
 /// Peak resident memory the learner may reach (it runs in ~50 MiB).
@@ -55,7 +52,7 @@ fn idle_connections_churn_and_a_wrong_token_flood_do_not_harm_a_run() {
     append(
         &cfg,
         &format!(
-            "[service]\nlisten = \"127.0.0.1:{port}\"\nmin_workers = 2\ntoken = \"s3cret\"\nheartbeat_seconds = 0.5"
+            "[service]\nlisten = \"127.0.0.1:{port}\"\nmin_workers = 3\ntoken = \"s3cret\"\nheartbeat_seconds = 0.5"
         ),
     );
     let log = dir.path().join("learner.log");
@@ -115,24 +112,23 @@ fn idle_connections_churn_and_a_wrong_token_flood_do_not_harm_a_run() {
         std::thread::spawn(move || wrong_token_flood(url, 300, Duration::from_secs(25)))
     };
 
-    // The two honest workers.
+    // Two of the three honest workers the run waits for (min_workers = 3), so that
+    // it cannot start, let alone finish, before the checks below, however fast the
+    // machine: the learner must close the idle connections while it runs.
     let url = format!("http://{address}");
     let env = [("METAPOLICY_TOKEN", "s3cret")];
-    let _workers: Vec<Reaped> = (0..2)
-        .map(|i| {
-            Reaped::spawn(
-                "worker",
-                &["--connect", &url, "--name", &format!("honest-{i}")],
-                &env,
-                &dir.path().join(format!("worker-{i}.log")),
-            )
-        })
-        .collect();
+    let honest = |i: usize| {
+        Reaped::spawn(
+            "worker",
+            &["--connect", &url, "--name", &format!("honest-{i}")],
+            &env,
+            &dir.path().join(format!("worker-{i}.log")),
+        )
+    };
+    let mut workers: Vec<Reaped> = (0..2).map(honest).collect();
 
-    // Just past the 10 s admission deadline, with the learner still running (it waits
-    // for its workers, which get in only as these slots free up): the idle and the
-    // half-open connections alike are closed by the learner. Each check waits up to
-    // 3 s for the close.
+    // Just past the 10 s admission deadline: the idle and the half-open connections
+    // alike are closed by the learner. Each check waits up to 3 s for the close.
     std::thread::sleep(Duration::from_millis(10_500).saturating_sub(opened.elapsed()));
     let mut idle = idle;
     for (i, c) in idle.iter_mut().enumerate().step_by(25) {
@@ -142,6 +138,11 @@ fn idle_connections_churn_and_a_wrong_token_flood_do_not_harm_a_run() {
         );
     }
     assert!(learner.running(), "{}", learner.log_text());
+    assert!(
+        !run_started(&remote),
+        "the run started without its third worker"
+    );
+    workers.push(honest(2));
 
     let mut peak = 0;
     let deadline = Instant::now() + Duration::from_secs(180);
@@ -179,6 +180,11 @@ fn idle_connections_churn_and_a_wrong_token_flood_do_not_harm_a_run() {
         .filter(|l| l.contains("without the right token"))
         .count();
     assert!(wrong_lines <= 4, "{wrong_lines} wrong-token log lines");
+}
+
+/// Whether the run in `dir` has written a progress row.
+fn run_started(dir: &std::path::Path) -> bool {
+    std::fs::read_to_string(dir.join("progress.csv")).is_ok_and(|t| t.lines().count() > 1)
 }
 
 /// Whether the learner closed `c`: past its greeting, reading ends (end-of-file or

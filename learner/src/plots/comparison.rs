@@ -24,16 +24,31 @@ const COUNT_TICKS_UP_TO: usize = 12;
 
 /// Several methods' curves on shared axes: mean over seeds (line) and the range over
 /// seeds (band), with fixed baselines as dashed horizontal lines; the legend is
-/// below the plot, clear of the data. A curve of few points (a sweep) gets a marker
-/// on each, so a single point still shows; when every x is a whole number and
-/// there are few of them (counts: distractors, controllers), x has a tick at each
-/// and no other.
+/// below the plot, clear of the data. A curve of few points gets a marker on each,
+/// so a single point still shows.
 pub fn comparison_curves(
     title: &str,
     x_label: &str,
     y_label: &str,
     curves: &[SeedCurve],
     levels: &[Level],
+) -> String {
+    figure(title, x_label, y_label, curves, levels, false)
+}
+
+/// [`comparison_curves`] over a sweep of counts (distractors, controllers): when the
+/// x values are few whole numbers, x has a tick at each and none between.
+pub fn sweep_curves(title: &str, x_label: &str, y_label: &str, curves: &[SeedCurve]) -> String {
+    figure(title, x_label, y_label, curves, &[], true)
+}
+
+fn figure(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    curves: &[SeedCurve],
+    levels: &[Level],
+    sweep: bool,
 ) -> String {
     let mut svg = String::new();
     let ys = curves
@@ -48,7 +63,7 @@ pub fn comparison_curves(
         return document(760.0, 480.0, title, "");
     }
     let pad = 0.05 * (hi - lo).max(1.0);
-    let counts = count_ticks(curves);
+    let counts = if sweep { count_ticks(curves) } else { None };
     let x = match &counts {
         Some(xs) => {
             let (a, b) = (xs[0], xs[xs.len() - 1]);
@@ -136,7 +151,7 @@ pub fn comparison_curves(
             y + 4.0,
             escape(&c.label)
         );
-        if c.points.len() <= MARKED_UP_TO {
+        if !c.points.is_empty() && c.points.len() <= MARKED_UP_TO {
             let _ = write!(svg, "{}", marker(lx + 19.0, y, colour));
         }
     }
@@ -195,12 +210,11 @@ mod tests {
 
     #[test]
     fn a_sweep_over_counts_has_a_tick_at_each_count_and_a_marker_at_each_point() {
-        let svg = comparison_curves(
+        let svg = sweep_curves(
             "controllers",
             "controllers",
             "iterations",
             &[sweep(&[4.0, 8.0, 12.0, 16.0])],
-            &[],
         );
         for tick in ["4", "8", "12", "16"] {
             assert!(svg.contains(&format!(">{tick}</text>")), "no tick {tick}");
@@ -213,8 +227,12 @@ mod tests {
 
     #[test]
     fn a_single_point_still_shows_and_learning_curves_keep_round_ticks() {
-        let one = comparison_curves("one", "distractors", "it", &[sweep(&[3.0])], &[]);
+        let one = sweep_curves("one", "distractors", "it", &[sweep(&[3.0])]);
         assert_eq!(one.matches("<circle").count(), 2);
+        // A short learning curve (whole-number iterations) keeps its round ticks.
+        let short: Vec<f64> = (0..10).map(f64::from).collect();
+        let curve = comparison_curves("short", "iteration", "return", &[sweep(&short)], &[]);
+        assert!(curve.contains(">0</text>") && !curve.contains(">1</text>"));
         let long: Vec<f64> = (0..200).map(f64::from).collect();
         let curve = comparison_curves("long", "iteration", "return", &[sweep(&long)], &[]);
         assert_eq!(curve.matches("<circle").count(), 0);

@@ -17,7 +17,7 @@ mod switching_map;
 
 use std::fmt::Write;
 
-pub use comparison::{Level, SeedCurve, comparison_curves};
+pub use comparison::{Level, SeedCurve, comparison_curves, sweep_curves};
 pub use learning_curve::{CurvePoint, learning_curve};
 pub use switching_map::{MapRollout, switching_map};
 
@@ -180,6 +180,13 @@ mod tests {
         let svg = switching_map("map", &room, &[r], &["a".into(), "b".into()]);
         // One stretch per basis policy: a polyline each.
         assert_eq!(svg.matches("<polyline").count(), 2);
+        // A stretch that does not move draws nothing (no zero-length stroke).
+        let still = MapRollout {
+            positions: vec![[0.0, 0.0], [0.5, 0.0], [0.5, 0.0], [0.5, 0.0]],
+            choices: vec![0, 1, 1],
+        };
+        let svg = switching_map("map", &room, &[still], &["a".into(), "b".into()]);
+        assert_eq!(svg.matches("<polyline").count(), 1);
         assert!(svg.contains("#E69F00"));
     }
 }

@@ -53,8 +53,10 @@ pub fn switching_map(
             (by1 - by0) * scale
         );
     }
-    // One polyline per stretch of steps by the same basis policy (not one line per
-    // step): the same picture in a tenth of the bytes, and quick to render.
+    // One polyline per stretch of steps by the same basis policy, not one line per
+    // step: the same picture in 50-65% of the bytes (measured on Car-SD and Hybrid
+    // maps; a policy that switches every step saves least), quicker to render. The
+    // PNG beside it is the one to commit or share.
     for r in rollouts {
         let steps = r.choices.len().min(r.positions.len().saturating_sub(1));
         let mut k = 0;
@@ -64,17 +66,23 @@ pub fn switching_map(
             while end < steps && r.choices[end] == choice {
                 end += 1;
             }
-            let points: Vec<String> = r.positions[k..=end]
+            let mut points: Vec<String> = r.positions[k..=end]
                 .iter()
                 .map(|p| format!("{:.1},{:.1}", f.px(p[0]), f.py(p[1])))
                 .collect();
+            points.dedup();
+            k = end;
+            // A stretch that does not move on the drawing has no line to draw (and
+            // a renderer cannot stroke it).
+            if points.len() < 2 {
+                continue;
+            }
             let _ = write!(
                 svg,
                 r#"<polyline points="{}" fill="none" stroke="{}" stroke-width="1.4" stroke-opacity="0.7" stroke-linejoin="round"/>"#,
                 points.join(" "),
                 PALETTE[choice % PALETTE.len()]
             );
-            k = end;
         }
     }
     let _ = write!(

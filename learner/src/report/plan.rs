@@ -177,7 +177,13 @@ pub fn execute(
                     } else {
                         info!(experiment = %r.name, seed = r.seed, "running");
                     }
-                    let outcome = run_one(r, &basis[&r.experiment], listen, update_threads, stop);
+                    let job = JobSlot {
+                        listen,
+                        update_threads,
+                        // One port: the runs of the first slot serve the metrics.
+                        metrics: slot == 0,
+                    };
+                    let outcome = run_one(r, &basis[&r.experiment], &job, stop);
                     if outcome.is_ok() {
                         overall.inc();
                     }
@@ -206,20 +212,32 @@ pub fn execute(
     Ok(pending.len())
 }
 
+/// What a job slot gives the runs it makes.
+struct JobSlot<'a> {
+    /// Serve remote workers here (`--listen`, first slot only).
+    listen: Option<&'a str>,
+    update_threads: usize,
+    /// Serve the config's `service.metrics_listen` (first slot only: runs at once
+    /// cannot share its port).
+    metrics: bool,
+}
+
 fn run_one(
     r: &PlannedRun,
     basis: &crate::run::BasisPolicies,
-    listen: Option<&str>,
-    update_threads: usize,
+    slot: &JobSlot,
     stop: &Stop,
 ) -> Result<()> {
     let what = || format!("experiment {} seed {}", r.name, r.seed);
-    let mut experiment = r.run.clone().listening_on(listen.map(String::from))?;
+    let mut experiment = r.run.clone().listening_on(slot.listen.map(String::from))?;
     experiment
         .config
         .train
         .update_threads
-        .get_or_insert(update_threads);
+        .get_or_insert(slot.update_threads);
+    if !slot.metrics {
+        experiment.config.service.metrics_listen = None;
+    }
     // Its directory is this code's own (decided not reusable, or a scratch one).
     let options = RunOptions {
         resume: Resume::No,

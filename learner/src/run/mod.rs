@@ -242,15 +242,18 @@ pub fn run(
     );
     scheduler.close();
     let finished = result.is_ok() && state.iteration == cfg.train.iterations;
-    if let Some(server) = server {
+    // A finished run tells its workers so only once its files are written (workers
+    // with --once exit then, and a compose `up --exit-code-from learner` stops the
+    // learner with them); a stopped or failed one tells them now.
+    let mut server = server;
+    if !finished && let Some(server) = server.take() {
         let reason = match &result {
-            Ok(_) if finished => "the run is finished",
             Ok(_) => "the learner was stopped (a resumed run will pick up from its checkpoint)",
             Err(_) => "the learner stopped on an error",
         };
         server.stop(Goodbye {
             reason: reason.into(),
-            finished,
+            finished: false,
         });
     }
     let totals = result?;
@@ -274,11 +277,14 @@ pub fn run(
         evaluation: None,
         baselines: None,
     };
+    // Drawn after policy.json and summary.json are saved: a figure that fails to
+    // render does not cost the run its results.
+    let mut final_map = None;
     if finished {
         let (e, map) = evaluation::evaluate_policy(cfg, &simulation, &state.params)?;
         summary.evaluation = Some(e);
         summary.baselines = evaluation::baselines(cfg, &simulation, &basis_names)?;
-        figures::write_final(cfg, dir, &title, &map, &basis_names)?;
+        final_map = Some(map);
     }
 
     let architecture = simulation.architecture();
@@ -306,7 +312,17 @@ pub fn run(
     };
     final_file.save(&dir.join("policy.json"))?;
     SummaryFile::in_dir(dir).write(&summary)?;
-    // Served until the run's files are written (on an error, dropped on the way out).
+    if let Some(map) = &final_map {
+        figures::write_final(cfg, dir, &title, map, &basis_names)?;
+    }
+    // Both served until the run's files are written (on an error, dropped on the way
+    // out, saying so).
+    if let Some(server) = server {
+        server.stop(Goodbye {
+            reason: "the run is finished".into(),
+            finished: true,
+        });
+    }
     if let Some(m) = metrics_server {
         m.stop();
     }

@@ -18,11 +18,12 @@ use crate::error::{Error, Result};
 
 /// A running rollout server; `stop` shuts it down. One signal does it all: the
 /// service's goodbye channel, which every session watches (to tell its worker why)
-/// and so does the server (to stop accepting and close).
+/// and so does the server (to stop accepting and close). Dropped without `stop`
+/// (an error on the way out), it says the learner stopped on an error.
 pub struct RunningServer {
     pub addr: SocketAddr,
     shutdown: Arc<watch::Sender<Option<Goodbye>>>,
-    thread: std::thread::JoinHandle<()>,
+    thread: Option<std::thread::JoinHandle<()>>,
 }
 
 /// How long a stopping server waits for workers to end their sessions.
@@ -33,7 +34,21 @@ impl RunningServer {
     /// period, then closes.
     pub fn stop(self, goodbye: Goodbye) {
         let _ = self.shutdown.send(Some(goodbye));
-        let _ = self.thread.join();
+    }
+}
+
+impl Drop for RunningServer {
+    fn drop(&mut self) {
+        self.shutdown.send_if_modified(|g| {
+            g.get_or_insert_with(|| Goodbye {
+                reason: "the learner stopped on an error".into(),
+                finished: false,
+            });
+            true
+        });
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
     }
 }
 
@@ -150,6 +165,6 @@ pub fn spawn_server(
     Ok(RunningServer {
         addr: local,
         shutdown,
-        thread,
+        thread: Some(thread),
     })
 }

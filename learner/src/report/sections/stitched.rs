@@ -29,8 +29,11 @@ pub fn write(report: &mut Report, spec: &StitchedSection, results: &Results) {
         first.seed
     );
     for it in &spec.iterations {
-        // The run's PNG: its SVG draws every step of 100 rollouts (megabytes).
-        let file = format!("{dir}/switching_map_it{it}.png");
+        // The run's PNG (its SVG draws every step of 100 rollouts: megabytes); the
+        // SVG of a run made before the PNGs were.
+        let png = format!("{dir}/switching_map_it{it}.png");
+        let svg = format!("{dir}/switching_map_it{it}.svg");
+        let file = if report.has_file(&png) { png } else { svg };
         if report.has_file(&file) {
             let _ = writeln!(report.md, "![after {it} iterations]({file})\n");
         } else {

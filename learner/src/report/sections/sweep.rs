@@ -7,7 +7,7 @@ use serde_json::{Value, json};
 
 use super::Results;
 use crate::error::Result;
-use crate::plots::{SeedCurve, comparison_curves};
+use crate::plots::{SeedCurve, sweep_curves};
 use crate::report::render::Report;
 use crate::report::stats::{Estimate, Rate, RunResult, linear_fit, slope_interval};
 use crate::report::suite::SweepSection;
@@ -83,12 +83,11 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
     report.table(s.title.clone(), Value::Array(table));
     let png = report.figure(
         &s.file,
-        &comparison_curves(
+        &sweep_curves(
             &s.title,
             &s.what,
             "TRPO iterations to reach the level",
             &curves,
-            &[],
         ),
     )?;
     report.md.push_str(&format!("\n![{}]({png})\n\n", s.title));

@@ -24,6 +24,7 @@ pub mod error;
 pub mod eval;
 pub mod experiment;
 pub mod linear_baseline;
+pub mod listen;
 pub mod metrics;
 pub mod plots;
 pub mod report;

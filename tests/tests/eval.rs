@@ -31,21 +31,15 @@ fn eval_of_a_finished_run_reproduces_its_final_evaluation_and_draws_a_map() {
 
     // Another seed and count: other episodes; a switching map on request.
     let map = dir.path().join("map.svg");
-    let other = json(&run_ok(
-        "learner",
-        &[
-            "eval",
-            "--run",
-            run_arg,
-            "--seed",
-            "9",
-            "--episodes",
-            "30",
-            "--map",
-            map.to_str().unwrap(),
-            "--json",
-        ],
-    ));
+    let with_map = |map: &std::path::Path, json: bool| {
+        let mut args = vec!["eval", "--run", run_arg, "--seed", "9", "--episodes", "30"];
+        args.extend(["--map", map.to_str().unwrap()]);
+        if json {
+            args.push("--json");
+        }
+        run_ok("learner", &args)
+    };
+    let other = json(&with_map(&map, true));
     assert_eq!(other["evaluation"]["episodes"], 30);
     assert_ne!(other["evaluation"], summary["evaluation"]);
     let svg = std::fs::read_to_string(&map).unwrap();
@@ -58,20 +52,7 @@ fn eval_of_a_finished_run_reproduces_its_final_evaluation_and_draws_a_map() {
     // The same map as PNG when asked for one; and the run itself wrote its figures
     // in both formats.
     let png = dir.path().join("map.png");
-    run_ok(
-        "learner",
-        &[
-            "eval",
-            "--run",
-            run_arg,
-            "--seed",
-            "9",
-            "--episodes",
-            "30",
-            "--map",
-            png.to_str().unwrap(),
-        ],
-    );
+    with_map(&png, false);
     assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
     for figure in ["learning_curve", "switching_map"] {
         let bytes = std::fs::read(std::path::Path::new(run_arg).join(format!("{figure}.png")))

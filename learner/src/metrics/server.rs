@@ -35,18 +35,15 @@ pub struct RunningMetricsServer {
 impl RunningMetricsServer {
     /// Serves `metrics` at `http://<addr>/metrics`.
     pub fn spawn(addr: SocketAddr, metrics: Arc<RunMetrics>) -> Result<RunningMetricsServer> {
+        let crate::listen::Bound {
+            runtime,
+            listener,
+            addr: local,
+        } = crate::listen::bind(addr, tokio::runtime::Builder::new_current_thread())?;
         let serving = |e: std::io::Error| Error::Serve {
             addr: addr.to_string(),
             source: Box::new(e),
         };
-        let runtime = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .map_err(serving)?;
-        let listener = runtime
-            .block_on(tokio::net::TcpListener::bind(addr))
-            .map_err(serving)?;
-        let local = listener.local_addr().map_err(serving)?;
         let (stop, stopped) = watch::channel(false);
         let thread = std::thread::Builder::new()
             .name("metrics-server".into())

@@ -85,15 +85,13 @@ pub fn spawn_server(
         addr: addr.to_string(),
         source: Box::new(e),
     };
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(serving)?;
-    let listener = runtime
-        .block_on(tokio::net::TcpListener::bind(addr))
-        .map_err(serving)?;
-    let local = listener.local_addr().map_err(serving)?;
+    let mut threads = tokio::runtime::Builder::new_multi_thread();
+    threads.worker_threads(2);
+    let crate::listen::Bound {
+        runtime,
+        listener,
+        addr: local,
+    } = crate::listen::bind(addr, threads)?;
     let mut builder = tonic::transport::Server::builder()
         // Workers behind NAT or a dead peer: probe the connection too.
         .http2_keepalive_interval(Some(Duration::from_secs(10)))

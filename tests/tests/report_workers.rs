@@ -209,3 +209,47 @@ fn a_learner_will_not_serve_the_network_without_a_token() {
     );
     metapolicy_tests::run_ok("learner", &["--config", insecure.to_str().unwrap()]);
 }
+
+/// Runs that serve remote workers on their config's own address cannot run at once:
+/// the report says so before making anything, instead of failing on "address in use".
+#[test]
+fn runs_on_their_configs_own_address_are_refused_at_once_with_jobs() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = car_sd_meta_config(
+        dir.path(),
+        "served",
+        0,
+        "iterations = 5\nlocal_workers = 0",
+        &dir.path().join("unused-run"),
+    );
+    metapolicy_tests::append(
+        &cfg,
+        &format!("[service]\nlisten = \"127.0.0.1:{}\"", free_port()),
+    );
+    let suite = dir.path().join("suite.toml");
+    std::fs::write(
+        &suite,
+        "seeds = 2\n[[experiment]]\nname = \"served\"\nconfig = \"served.toml\"\n",
+    )
+    .unwrap();
+    let out = dir.path().join("report");
+    let result = metapolicy_tests::run(
+        "learner",
+        &[
+            "report",
+            "--config",
+            suite.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--jobs",
+            "2",
+        ],
+    );
+    assert!(!result.status.success());
+    let err = String::from_utf8_lossy(&result.stderr);
+    assert!(
+        err.contains("experiment served serves remote workers") && err.contains("--jobs 1"),
+        "{err}"
+    );
+    assert!(!out.join("runs").exists(), "it made runs before refusing");
+}

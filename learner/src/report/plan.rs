@@ -137,9 +137,27 @@ pub fn execute(
         crate::service::check_exposure(&served.config)
             .context(|| format!("experiment {} seed {}", r.name, r.seed))?;
     }
-    // Every run of the report, those reused included, so that "runs k of n" counts
-    // as the report does; its ETA is of the runs this process makes.
-    let overall = Bar::runs(plan.len(), plan.len() - pending.len());
+    let slots = jobs.min(pending.len().max(1));
+    // A run that serves remote workers on its config's own address (its `[service]
+    // listen`, or the default one of a run without local workers) cannot have it
+    // while another such run does.
+    if slots > 1
+        && let Some(r) = pending.iter().find(|r| {
+            let c = &r.run.config;
+            c.service.listen.is_some() || c.train.local_workers == 0
+        })
+    {
+        return Err(Error::invalid(
+            "--jobs",
+            format!(
+                "experiment {} serves remote workers on its config's own address, which \
+                 runs at once cannot share: run the report with --jobs 1 (or give the \
+                 experiments local workers and serve with --listen)",
+                r.name
+            ),
+        ));
+    }
+
     // Basis policies first, one experiment at a time: runs of one basis set share a
     // cache entry, and making it twice at once would race on its files.
     let mut basis = std::collections::HashMap::new();
@@ -152,9 +170,11 @@ pub fn execute(
             basis.insert(r.experiment, set);
         }
     }
+    // Every run of the report, those reused included, so that "runs k of n" counts
+    // as the report does; made after the basis policies, so its ETA is of runs.
+    let overall = Bar::runs(plan.len(), plan.len() - pending.len());
     let next = AtomicUsize::new(0);
     let failure: Mutex<Option<Error>> = Mutex::new(None);
-    let slots = jobs.min(pending.len().max(1));
     // The cores shared out between the runs at once, so their updates do not
     // oversubscribe them (the results do not depend on it).
     let cores = metapolicy_common::evaluation::available_threads();

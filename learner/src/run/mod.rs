@@ -277,8 +277,8 @@ pub fn run(
         evaluation: None,
         baselines: None,
     };
-    // Drawn after policy.json and summary.json are saved: a figure that fails to
-    // render does not cost the run its results.
+    // Drawn once policy.json is saved: a figure that fails to render does not cost
+    // the run its policy.
     let mut final_map = None;
     if finished {
         let (e, map) = evaluation::evaluate_policy(cfg, &simulation, &state.params)?;
@@ -311,10 +311,12 @@ pub fn run(
         )
     };
     final_file.save(&dir.join("policy.json"))?;
-    SummaryFile::in_dir(dir).write(&summary)?;
+    // The figures before summary.json, the mark of a finished run: a run whose
+    // figures failed is not reused without them (policy.json is kept either way).
     if let Some(map) = &final_map {
         figures::write_final(cfg, dir, &title, map, &basis_names)?;
     }
+    SummaryFile::in_dir(dir).write(&summary)?;
     // Both served until the run's files are written (on an error, dropped on the way
     // out, saying so).
     if let Some(server) = server {

@@ -262,3 +262,45 @@ pub fn append(config: &Path, lines: &str) {
     text.push('\n');
     std::fs::write(config, text).expect("writing a config");
 }
+
+/// `METHOD path` over HTTP/1.1 to `addr` (the learner's /metrics): the status code
+/// and the body, or `None` when nothing answers.
+pub fn http(addr: &str, method: &str, path: &str) -> Option<(u16, String)> {
+    use std::io::{Read, Write};
+    let mut c = std::net::TcpStream::connect(addr).ok()?;
+    c.set_read_timeout(Some(std::time::Duration::from_secs(10)))
+        .ok()?;
+    write!(
+        c,
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+    )
+    .ok()?;
+    let mut text = String::new();
+    c.read_to_string(&mut text).ok()?;
+    let status = text.split(' ').nth(1)?.parse().ok()?;
+    let body = text.split_once("\r\n\r\n")?.1.to_string();
+    Some((status, body))
+}
+
+/// The value of metric `name`'s one sample in a Prometheus scrape.
+pub fn metric_sample(scrape: &str, name: &str) -> Option<f64> {
+    scrape
+        .lines()
+        .find(|l| l.starts_with(&format!("{name}{{")))?
+        .rsplit(' ')
+        .next()?
+        .parse()
+        .ok()
+}
+
+/// Writes `dir/suite.toml`: a report suite of one experiment, `name`, whose config
+/// is `dir/<name>.toml`, over `seeds` seeds.
+pub fn one_experiment_suite(dir: &Path, name: &str, seeds: u64) -> PathBuf {
+    let path = dir.join("suite.toml");
+    std::fs::write(
+        &path,
+        format!("seeds = {seeds}\n[[experiment]]\nname = \"{name}\"\nconfig = \"{name}.toml\"\n"),
+    )
+    .expect("writing a suite");
+    path
+}

@@ -14,7 +14,8 @@ use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 use metapolicy_tests::{
-    binary, final_parameters, free_port, progress_without_time, run_ok, workspace,
+    binary, final_parameters, free_port, http, metric_sample, progress_without_time, run_ok,
+    workspace,
 };
 
 /// Writes past the test harness's output capture, so CI logs show it.
@@ -181,18 +182,14 @@ impl Cluster {
 
     /// The learner's /metrics, from the host.
     fn scrape(&self) -> Option<String> {
-        use std::io::{Read, Write};
-        let addr = format!("127.0.0.1:{}", self.metrics_port);
-        let mut c = std::net::TcpStream::connect(&addr).ok()?;
-        c.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
-        write!(
-            c,
-            "GET /metrics HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
-        )
-        .ok()?;
-        let mut text = String::new();
-        c.read_to_string(&mut text).ok()?;
-        text.starts_with("HTTP/1.1 200").then_some(text)
+        match http(
+            &format!("127.0.0.1:{}", self.metrics_port),
+            "GET",
+            "/metrics",
+        ) {
+            Some((200, body)) => Some(body),
+            _ => None,
+        }
     }
 }
 
@@ -201,17 +198,6 @@ fn owner(path: &Path) -> String {
     use std::os::unix::fs::MetadataExt;
     let m = std::fs::metadata(path).expect("the results directory");
     format!("{}:{}", m.uid(), m.gid())
-}
-
-/// The value of `name`'s sample in a scrape.
-fn sample(scrape: &str, name: &str) -> Option<f64> {
-    scrape
-        .lines()
-        .find(|l| l.starts_with(&format!("{name}{{")))?
-        .rsplit(' ')
-        .next()?
-        .parse()
-        .ok()
 }
 
 impl Drop for Cluster {
@@ -331,11 +317,11 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
     // Its metrics, scraped from the host mid-run: the iteration, both workers.
     let scrape = cluster.scrape().expect("the learner's /metrics");
     assert!(
-        sample(&scrape, "metapolicy_iteration").is_some_and(|i| i >= 2.0),
+        metric_sample(&scrape, "metapolicy_iteration").is_some_and(|i| i >= 2.0),
         "{scrape}"
     );
     assert_eq!(
-        sample(&scrape, "metapolicy_workers_connected"),
+        metric_sample(&scrape, "metapolicy_workers_connected"),
         Some(2.0),
         "{scrape}"
     );

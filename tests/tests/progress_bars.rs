@@ -109,12 +109,7 @@ fn a_report_on_a_terminal_shows_runs_done_with_an_eta_and_a_bar_per_run() {
         "iterations = 8\nlocal_workers = 1",
         &scratch,
     );
-    let suite = dir.path().join("suite.toml");
-    std::fs::write(
-        &suite,
-        "seeds = 3\n[[experiment]]\nname = \"short\"\nconfig = \"short.toml\"\n",
-    )
-    .unwrap();
+    let suite = metapolicy_tests::one_experiment_suite(dir.path(), "short", 3);
     let out = dir.path().join("report");
     let args = [
         "report",

@@ -128,12 +128,7 @@ fn a_report_serves_only_workers_with_the_experiments_token() {
         &dir.path().join("unused-run"),
     );
     metapolicy_tests::append(&cfg, "[service]\ntoken = \"s3cret\"");
-    let suite = dir.path().join("suite.toml");
-    std::fs::write(
-        &suite,
-        "seeds = 1\n[[experiment]]\nname = \"guarded\"\nconfig = \"guarded.toml\"\n",
-    )
-    .unwrap();
+    let suite = metapolicy_tests::one_experiment_suite(dir.path(), "guarded", 1);
     let address = format!("127.0.0.1:{}", free_port());
     let out = dir.path().join("out");
     let mut learner = report(
@@ -226,12 +221,7 @@ fn runs_on_their_configs_own_address_are_refused_at_once_with_jobs() {
         &cfg,
         &format!("[service]\nlisten = \"127.0.0.1:{}\"", free_port()),
     );
-    let suite = dir.path().join("suite.toml");
-    std::fs::write(
-        &suite,
-        "seeds = 2\n[[experiment]]\nname = \"served\"\nconfig = \"served.toml\"\n",
-    )
-    .unwrap();
+    let suite = metapolicy_tests::one_experiment_suite(dir.path(), "served", 2);
     let out = dir.path().join("report");
     let result = metapolicy_tests::run(
         "learner",

@@ -2,10 +2,9 @@
 //! (`service.metrics_listen`) scraped while it waits for workers and mid-run, and
 //! gRPC reflection (what grpcurl uses) listing and describing its services.
 
-use std::io::{Read, Write};
 use std::time::{Duration, Instant};
 
-use metapolicy_tests::{Reaped, append, car_sd_meta_config, free_port};
+use metapolicy_tests::{Reaped, append, car_sd_meta_config, free_port, http, metric_sample};
 use prost::Message;
 use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
 use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
@@ -15,31 +14,9 @@ use tonic_reflection::pb::v1::{ServerReflectionRequest, ServerReflectionResponse
 const ITERATIONS: u64 = 150;
 const LIMIT: Duration = Duration::from_secs(180);
 
-/// `METHOD path` over HTTP/1.1: the status code and the body, or `None` when
-/// nothing answers.
-fn http(addr: &str, method: &str, path: &str) -> Option<(u16, String)> {
-    let mut c = std::net::TcpStream::connect(addr).ok()?;
-    c.set_read_timeout(Some(Duration::from_secs(10))).ok()?;
-    write!(
-        c,
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
-    )
-    .ok()?;
-    let mut text = String::new();
-    c.read_to_string(&mut text).ok()?;
-    let status = text.split(' ').nth(1)?.parse().ok()?;
-    let body = text.split_once("\r\n\r\n")?.1.to_string();
-    Some((status, body))
-}
-
 /// The value of `name`'s one sample in a scrape.
 fn sample(scrape: &str, name: &str) -> f64 {
-    scrape
-        .lines()
-        .find(|l| l.starts_with(&format!("{name}{{")))
-        .and_then(|l| l.rsplit(' ').next())
-        .and_then(|v| v.parse().ok())
-        .unwrap_or_else(|| panic!("no {name} in\n{scrape}"))
+    metric_sample(scrape, name).unwrap_or_else(|| panic!("no {name} in\n{scrape}"))
 }
 
 fn reflect(url: &str, requests: Vec<MessageRequest>) -> Vec<MessageResponse> {

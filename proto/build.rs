@@ -1,4 +1,5 @@
-//! Compiles `metapolicy.proto` with a vendored `protoc`, so a fresh machine with only
+//! Compiles `metapolicy.proto` (the rollout protocol) and `environment.proto` (the
+//! environment protocol) with a vendored `protoc`, so a fresh machine with only
 //! the Rust toolchain can build the workspace, and records the commit the binaries are
 //! built from (`--version`).
 
@@ -6,11 +7,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // SAFETY: build scripts are single-threaded; nothing else reads the environment yet.
     unsafe { std::env::set_var("PROTOC", protoc_bin_vendored::protoc_bin_path()?) };
     println!("cargo:rerun-if-changed=metapolicy.proto");
+    println!("cargo:rerun-if-changed=environment.proto");
     // The descriptor set is what the learner's reflection service answers with.
     let out = std::path::PathBuf::from(std::env::var("OUT_DIR")?);
     tonic_prost_build::configure()
         .file_descriptor_set_path(out.join("metapolicy_descriptor.bin"))
         .compile_protos(&["metapolicy.proto"], &["."])?;
+    // The environment protocol: only its client is Rust (servers are Python).
+    tonic_prost_build::configure()
+        .build_server(false)
+        .compile_protos(&["environment.proto"], &["."])?;
     record_commit();
     Ok(())
 }

@@ -304,3 +304,43 @@ pub fn one_experiment_suite(dir: &Path, name: &str, seeds: u64) -> PathBuf {
     .expect("writing a suite");
     path
 }
+
+/// A Python venv with `python/` (metapolicy_env and its test extras) installed, made
+/// once under `target/test-venvs/metapolicy-env` and reused by later test binaries
+/// (pip re-installs the package each time, so it is the tree's). `None`, with the
+/// reason printed, when no `python3 -m venv` or no package index is reachable.
+pub fn metapolicy_env_python() -> Option<PathBuf> {
+    static VENV: std::sync::OnceLock<Option<PathBuf>> = std::sync::OnceLock::new();
+    VENV.get_or_init(|| {
+        let target = binary("learner")
+            .parent()
+            .and_then(Path::parent)
+            .expect("target directory")
+            .join("test-venvs");
+        let venv = target.join("metapolicy-env");
+        let python = venv.join("bin/python");
+        if !python.exists() {
+            std::fs::create_dir_all(&target).ok()?;
+            let made = Command::new("python3")
+                .args(["-m", "venv", venv.to_str().unwrap()])
+                .status()
+                .is_ok_and(|s| s.success());
+            if !made {
+                eprintln!("SKIPPED: `python3 -m venv` failed");
+                return None;
+            }
+        }
+        let package = format!("{}[test]", workspace().join("python").display());
+        let installed = Command::new(&python)
+            .args(["-m", "pip", "install", "-q", "--disable-pip-version-check"])
+            .arg(&package)
+            .status()
+            .is_ok_and(|s| s.success());
+        if !installed {
+            eprintln!("SKIPPED: pip could not install {package} (no package index?)");
+            return None;
+        }
+        Some(python)
+    })
+    .clone()
+}

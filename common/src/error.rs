@@ -35,6 +35,12 @@ pub enum Error {
         domain: &'static str,
         message: String,
     },
+    /// An external domain's server failed: it could not be started or reached, said
+    /// something the protocol does not allow, or did not answer in time. `lost`: the
+    /// session is gone (the process died or hung) and the next reset opens a new
+    /// one, so the episode may be run again.
+    #[error("environment server: {message}")]
+    Environment { message: String, lost: bool },
     /// A file operation; its cause is the `source` (printed by the caller's chain).
     #[error("{context}")]
     Io {

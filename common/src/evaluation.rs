@@ -53,15 +53,34 @@ where
     T: Send,
     F: Fn(usize) -> Result<T> + Sync,
 {
+    run_parallel_with(episodes, threads, || (), |_, i| run(i))
+}
+
+/// [`run_parallel`] with a state each thread makes once (`init`) and its episodes
+/// share: a domain of its own, so an external domain starts one server per thread,
+/// not one per episode. Every episode resets from its own seed, so the results are
+/// those of a fresh state per episode.
+pub fn run_parallel_with<S, T, I, F>(
+    episodes: usize,
+    threads: usize,
+    init: I,
+    run: F,
+) -> Result<Vec<T>>
+where
+    T: Send,
+    I: Fn() -> S + Sync,
+    F: Fn(&mut S, usize) -> Result<T> + Sync,
+{
     let threads = threads.clamp(1, episodes.max(1));
     let chunk = episodes.div_ceil(threads);
     let parts: Vec<Result<Vec<T>>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads)
             .map(|t| {
-                let run = &run;
+                let (run, init) = (&run, &init);
                 scope.spawn(move || {
+                    let mut state = init();
                     (t * chunk..((t + 1) * chunk).min(episodes))
-                        .map(run)
+                        .map(|i| run(&mut state, i))
                         .collect()
                 })
             })
@@ -92,10 +111,12 @@ pub fn evaluate(
     episodes: usize,
     base_seed: u64,
 ) -> Result<EvaluationSummary> {
-    let results = run_parallel(episodes, available_threads(), |i| {
-        let mut d = domain.box_clone();
-        run_episode(d.as_mut(), policy, evaluation_episode_seed(base_seed, i))
-    })?;
+    let results = run_parallel_with(
+        episodes,
+        available_threads(),
+        || domain.box_clone(),
+        |d, i| run_episode(d.as_mut(), policy, evaluation_episode_seed(base_seed, i)),
+    )?;
     Ok(EvaluationSummary::from_results(&results))
 }
 
@@ -107,24 +128,28 @@ pub fn evaluate_region_matched(
     episodes: usize,
     base_seed: u64,
 ) -> Result<EvaluationSummary> {
-    let results = run_parallel(episodes, available_threads(), |i| {
-        let mut d = domain.box_clone();
-        let s = evaluation_episode_seed(base_seed, i);
-        let mut rng = seed::rng(seed::derive(s, &[stream::POLICY]));
-        let mut memories: Vec<Memory> = policies.iter().map(|p| p.initial_memory()).collect();
-        episode::run(d.as_mut(), s, &mut |d: &dyn Domain| {
-            let chosen = d.region().min(policies.len() - 1);
-            let action = policies[chosen].act(d.observation(), &mut memories[chosen], &mut rng);
-            observe_others(
-                policies.iter().copied(),
-                &mut memories,
-                d.observation(),
-                chosen,
-                &action,
-            );
-            action
-        })
-    })?;
+    let results = run_parallel_with(
+        episodes,
+        available_threads(),
+        || domain.box_clone(),
+        |d, i| {
+            let s = evaluation_episode_seed(base_seed, i);
+            let mut rng = seed::rng(seed::derive(s, &[stream::POLICY]));
+            let mut memories: Vec<Memory> = policies.iter().map(|p| p.initial_memory()).collect();
+            episode::run(d.as_mut(), s, &mut |d: &dyn Domain| {
+                let chosen = d.region().min(policies.len() - 1);
+                let action = policies[chosen].act_in(d, &mut memories[chosen], &mut rng);
+                observe_others(
+                    policies.iter().copied(),
+                    &mut memories,
+                    d.observation(),
+                    chosen,
+                    &action,
+                );
+                action
+            })
+        },
+    )?;
     Ok(EvaluationSummary::from_results(&results))
 }
 

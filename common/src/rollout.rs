@@ -116,7 +116,8 @@ impl Actor for Recorder<'_> {
                     .sample_discrete(&dist_params, &mut self.choice_rng);
                 self.network.record_action(&mut self.memory, j);
                 self.traj.choices.push(j);
-                let action = basis[j].act(obs, &mut self.basis_memory[j], &mut self.basis_rng);
+                let action =
+                    basis[j].act_in(domain, &mut self.basis_memory[j], &mut self.basis_rng);
                 // Recurrent basis policies see every observation, chosen or not.
                 observe_others(
                     basis.iter().map(|b| b.as_ref()),

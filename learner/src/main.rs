@@ -139,6 +139,7 @@ enum Command {
 
 fn main() -> ExitCode {
     metapolicy_common::allocator::keep_large_blocks_on_heap();
+    metapolicy_proto::environment::install();
     init_tracing();
     let cli = Cli::parse();
     match dispatch(cli) {

@@ -1,4 +1,5 @@
-//! The learner <-> worker rollout protocol.
+//! The learner <-> worker rollout protocol, and the client of the environment
+//! protocol ([`environment`]).
 //!
 //! The message and service definitions live in `proto/metapolicy.proto` (so that
 //! workers in other languages can speak the protocol) and are generated into this
@@ -14,6 +15,14 @@ mod generated {
 pub use generated::*;
 
 pub mod wire;
+
+pub mod environment;
+
+/// The environment protocol's messages (`proto/environment.proto`).
+#[allow(clippy::all, missing_docs)]
+pub mod environment_v1 {
+    tonic::include_proto!("metapolicy.environment.v1");
+}
 
 /// `metapolicy.proto` compiled (a `FileDescriptorSet`), for the learner's gRPC
 /// reflection service: `grpcurl` and other clients list and call it without the file.

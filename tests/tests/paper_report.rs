@@ -9,12 +9,13 @@
 //! the episodes) and the paper's budgets were restored (Car-Barrier 500 iterations,
 //! Hybrid 1,500, the noise meta-policies 150: quick mode runs 30% of each), and
 //! when Car-SD was calibrated, Hybrid Control's observations scaled and the
-//! calibration and noise-regime tables added (issue 14).
+//! calibration and noise-regime tables added (issue 14), and when quick mode went
+//! from 30% to 15% of each budget (CI time: 218 s -> 145 s for this test's report).
 
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0xdb3d_bfd8_1330_61d9;
+const REPORT_JSON_HASH: u64 = 0xdd67_f018_3788_c6f4;
 
 #[test]
 fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {

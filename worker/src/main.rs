@@ -95,6 +95,7 @@ enum Command {
 
 fn main() -> ExitCode {
     metapolicy_common::allocator::keep_large_blocks_on_heap();
+    metapolicy_proto::environment::install();
     let filter =
         tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
     tracing_subscriber::fmt()

@@ -19,7 +19,7 @@ use crate::Result;
 use crate::domains::{Action, Domain};
 use crate::episode::{self, EpisodeResult};
 use crate::evaluation::{
-    EvaluationSummary, available_threads, evaluation_episode_seed, run_parallel,
+    EvaluationSummary, available_threads, evaluation_episode_seed, run_parallel_with,
 };
 use crate::policies::{Memory, Policy};
 use crate::seed::{self, SimRng};
@@ -31,14 +31,15 @@ pub trait CompositionRule: Sync {
         Vec::new()
     }
 
-    /// Picks this step's action. `memories` are the basis policies' own; a rule must
-    /// let every recurrent basis policy see `obs` (act or observe) exactly once.
+    /// Picks this step's action in `domain`. `memories` are the basis policies' own;
+    /// a rule must let every recurrent basis policy see the observation (act or
+    /// observe) exactly once.
     fn act(
         &self,
         basis: &[&dyn Policy],
         memories: &mut [Memory],
         state: &mut Vec<f64>,
-        obs: &[f64],
+        domain: &dyn Domain,
         rng: &mut SimRng,
     ) -> Action;
 }
@@ -54,7 +55,7 @@ pub fn run_episode(
     let mut state = rule.initial_state();
     let mut rng = seed::rng(seed::derive(seed, &[seed::stream::POLICY]));
     episode::run(domain, seed, &mut |d: &dyn Domain| {
-        rule.act(basis, &mut memories, &mut state, d.observation(), &mut rng)
+        rule.act(basis, &mut memories, &mut state, d, &mut rng)
     })
 }
 
@@ -66,15 +67,19 @@ pub fn evaluate(
     episodes: usize,
     base_seed: u64,
 ) -> Result<EvaluationSummary> {
-    let results = run_parallel(episodes, available_threads(), |i| {
-        let mut d = domain.box_clone();
-        run_episode(
-            d.as_mut(),
-            basis,
-            rule,
-            evaluation_episode_seed(base_seed, i),
-        )
-    })?;
+    let results = run_parallel_with(
+        episodes,
+        available_threads(),
+        || domain.box_clone(),
+        |d, i| {
+            run_episode(
+                d.as_mut(),
+                basis,
+                rule,
+                evaluation_episode_seed(base_seed, i),
+            )
+        },
+    )?;
     Ok(EvaluationSummary::from_results(&results))
 }
 

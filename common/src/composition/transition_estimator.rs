@@ -158,9 +158,10 @@ impl CompositionRule for TransitionEstimator {
         basis: &[&dyn Policy],
         memories: &mut [Memory],
         state: &mut Vec<f64>,
-        obs: &[f64],
+        domain: &dyn Domain,
         rng: &mut SimRng,
     ) -> Action {
+        let obs = domain.observation();
         let weights = if state[0] == 0.0 {
             vec![1.0; basis.len()]
         } else {
@@ -176,7 +177,7 @@ impl CompositionRule for TransitionEstimator {
             self.confidences(&row, action)
         };
         let chosen = draw_proportional(&weights, rng);
-        let action = basis[chosen].act(obs, &mut memories[chosen], rng);
+        let action = basis[chosen].act_in(domain, &mut memories[chosen], rng);
         observe_others(basis.iter().copied(), memories, obs, chosen, &action);
         state[0] = 1.0;
         state[1..1 + self.obs_dim].copy_from_slice(obs);
@@ -205,7 +206,7 @@ struct TransitionRecorder<'a> {
 impl Actor for TransitionRecorder<'_> {
     fn act(&mut self, domain: &dyn Domain) -> Action {
         let before = domain.observation().to_vec();
-        let action = self.policy.act(&before, &mut self.memory, &mut self.rng);
+        let action = self.policy.act_in(domain, &mut self.memory, &mut self.rng);
         self.row = before;
         match &action {
             Action::Discrete(a) => self.actions.push(*a),

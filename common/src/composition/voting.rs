@@ -2,7 +2,7 @@
 //! proportion to the number of policies that picked it (discrete actions only).
 
 use super::{CompositionRule, draw_proportional};
-use crate::domains::Action;
+use crate::domains::{Action, Domain};
 use crate::policies::{Memory, Policy};
 use crate::seed::SimRng;
 
@@ -17,12 +17,12 @@ impl CompositionRule for Voting {
         basis: &[&dyn Policy],
         memories: &mut [Memory],
         _state: &mut Vec<f64>,
-        obs: &[f64],
+        domain: &dyn Domain,
         rng: &mut SimRng,
     ) -> Action {
         let mut votes = vec![0.0; self.actions];
         for (p, memory) in basis.iter().zip(memories.iter_mut()) {
-            if let Action::Discrete(a) = p.act(obs, memory, rng)
+            if let Action::Discrete(a) = p.act_in(domain, memory, rng)
                 && a < self.actions
             {
                 votes[a] += 1.0;
@@ -70,10 +70,18 @@ mod tests {
         let mut memories = vec![Memory::new(); 3];
         let mut rng = crate::seed::rng(4);
         let mut counts = [0usize; 3];
+        // Any domain: the fixed policies do not look at it.
+        let domain = crate::domains::DomainConfig::Hybrid(Default::default())
+            .build()
+            .unwrap();
         for _ in 0..30_000 {
-            let Action::Discrete(x) =
-                Voting { actions: 3 }.act(&basis, &mut memories, &mut Vec::new(), &[0.0], &mut rng)
-            else {
+            let Action::Discrete(x) = Voting { actions: 3 }.act(
+                &basis,
+                &mut memories,
+                &mut Vec::new(),
+                domain.as_ref(),
+                &mut rng,
+            ) else {
                 unreachable!()
             };
             counts[x] += 1;

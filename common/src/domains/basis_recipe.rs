@@ -88,6 +88,7 @@ impl DomainConfig {
             DomainConfig::CarSd(c) => c.noise = None,
             DomainConfig::CarBarrier(c) => c.noise = None,
             DomainConfig::Hybrid(c) => c.noise = None,
+            DomainConfig::External(_) => {}
         }
         d
     }
@@ -99,13 +100,14 @@ impl DomainConfig {
         match &mut d {
             DomainConfig::CarSd(c) => c.exploring_starts = share,
             DomainConfig::CarBarrier(c) => c.exploring_starts = share,
-            DomainConfig::Rccar(_) | DomainConfig::Hybrid(_) => {}
+            DomainConfig::Rccar(_) | DomainConfig::Hybrid(_) | DomainConfig::External(_) => {}
         }
         d
     }
 
     /// The basis policies this domain is composed from, or `None` for a domain with
-    /// no basis-policy recipe (`rccar`, RLPy's room for cross-checks).
+    /// no basis-policy recipe (`rccar`, RLPy's room for cross-checks; `external`,
+    /// whose basis policies are its server's or the config's files).
     pub fn basis_recipe(&self) -> Option<BasisRecipe> {
         match self {
             DomainConfig::CarSd(sd) => Some(car_sd_recipe(sd)),
@@ -124,7 +126,7 @@ impl DomainConfig {
                 })
             }
             DomainConfig::Hybrid(h) => Some(hybrid_recipe(h)),
-            DomainConfig::Rccar(_) => None,
+            DomainConfig::Rccar(_) | DomainConfig::External(_) => None,
         }
     }
 
@@ -143,9 +145,11 @@ impl DomainConfig {
             .collect()
     }
 
-    /// What a switching map draws of this domain.
-    pub fn layout(&self) -> Layout {
-        match self {
+    /// What a switching map draws of this domain (`None`: the domain has no map; an
+    /// external domain's positions are drawn in the box they span).
+    pub fn layout(&self) -> Option<Layout> {
+        Some(match self {
+            DomainConfig::External(_) => return None,
             DomainConfig::CarSd(c) => Layout {
                 room: c.room.into(),
                 goal: c.goal,
@@ -180,7 +184,7 @@ impl DomainConfig {
                 region_radius: None,
                 barrier: None,
             },
-        }
+        })
     }
 }
 

@@ -6,6 +6,8 @@
 //!   car domains are configurations of it: [`rccar`], [`car_sd`], [`car_barrier`].
 //! - [`hybrid`]: Hybrid Control, a point with region-dependent linear dynamics.
 //! - [`sensing_noise`]: wraps any domain and corrupts what the policy observes.
+//! - [`external`]: a domain in another process (a Gymnasium environment, say), over
+//!   the environment protocol.
 //!
 //! - [`basis_recipe`]: what each domain says about its basis policies and drawings
 //!   (the only place outside a domain's own file that tells the domains apart).
@@ -18,6 +20,7 @@ pub mod car_barrier;
 pub mod car_dynamics;
 pub mod car_room;
 pub mod car_sd;
+pub mod external;
 pub mod hybrid;
 pub mod rccar;
 pub mod sensing_noise;
@@ -225,6 +228,13 @@ pub trait Domain: Send + Sync {
     /// Number of dynamics regions.
     fn region_count(&self) -> usize;
 
+    /// The actions the environment's own basis policies take now (an external
+    /// domain's server computes them; empty for every other domain, and once the
+    /// episode has ended).
+    fn offered_actions(&self) -> &[Action] {
+        &[]
+    }
+
     fn box_clone(&self) -> Box<dyn Domain>;
 }
 
@@ -242,6 +252,7 @@ pub enum DomainConfig {
     CarSd(car_sd::CarSdConfig),
     CarBarrier(car_barrier::CarBarrierConfig),
     Hybrid(hybrid::HybridConfig),
+    External(external::ExternalConfig),
 }
 
 impl DomainConfig {
@@ -251,6 +262,7 @@ impl DomainConfig {
             DomainConfig::CarSd(_) => "car-sd",
             DomainConfig::CarBarrier(_) => "car-barrier",
             DomainConfig::Hybrid(_) => "hybrid",
+            DomainConfig::External(_) => "external",
         }
     }
 
@@ -261,9 +273,10 @@ impl DomainConfig {
             DomainConfig::CarSd(c) => c.validate("domain"),
             DomainConfig::CarBarrier(c) => c.validate("domain"),
             DomainConfig::Hybrid(c) => c.validate("domain"),
+            DomainConfig::External(c) => c.validate("domain"),
         }?;
-        if let Some(noise) = self.noise() {
-            noise.validate("domain.noise", self.obs_dim())?;
+        if let (Some(noise), Some(dim)) = (self.noise(), self.obs_dim()) {
+            noise.validate("domain.noise", dim)?;
         }
         Ok(())
     }
@@ -274,14 +287,17 @@ impl DomainConfig {
             DomainConfig::CarSd(c) => c.noise.as_ref(),
             DomainConfig::CarBarrier(c) => c.noise.as_ref(),
             DomainConfig::Hybrid(c) => c.noise.as_ref(),
+            DomainConfig::External(_) => None,
         }
     }
 
-    /// Dimension of the observation.
-    pub fn obs_dim(&self) -> usize {
+    /// Dimension of the observation of a built-in domain (an external domain's
+    /// comes from its server: `None`).
+    pub fn obs_dim(&self) -> Option<usize> {
         match self {
-            DomainConfig::Hybrid(_) => 2,
-            _ => 4,
+            DomainConfig::Hybrid(_) => Some(2),
+            DomainConfig::External(_) => None,
+            _ => Some(4),
         }
     }
 
@@ -295,6 +311,7 @@ impl DomainConfig {
             DomainConfig::CarSd(c) => Box::new(c.build()),
             DomainConfig::CarBarrier(c) => Box::new(c.build()),
             DomainConfig::Hybrid(c) => Box::new(c.build()),
+            DomainConfig::External(c) => Box::new(c.build()?),
         };
         let domain: Box<dyn Domain> = match self.noise() {
             Some(noise) => Box::new(sensing_noise::SensingNoise::new(inner, noise.clone())),

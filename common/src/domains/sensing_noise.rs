@@ -201,6 +201,10 @@ impl Domain for SensingNoise {
         self.inner.region_count()
     }
 
+    fn offered_actions(&self) -> &[Action] {
+        self.inner.offered_actions()
+    }
+
     fn box_clone(&self) -> Box<dyn Domain> {
         Box::new(self.clone())
     }

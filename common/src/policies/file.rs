@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use super::Policy;
 use super::lqr::{LqrParameters, LqrPolicy};
 use super::network::{NetworkParameters, NetworkPolicy};
+use super::offered::{OfferedParameters, OfferedPolicy};
 use super::random::{RandomParameters, RandomPolicy};
 use super::rbf_q::{RbfQParameters, RbfQPolicy};
 use crate::domains::ActionSpace;
@@ -32,6 +33,8 @@ pub enum PolicyParameters {
     Lqr(LqrParameters),
     Random(RandomParameters),
     Trpo(NetworkParameters),
+    /// One of an external domain's own basis policies, computed by its server.
+    Environment(OfferedParameters),
 }
 
 impl PolicyParameters {
@@ -41,6 +44,7 @@ impl PolicyParameters {
             PolicyParameters::Lqr(_) => "lqr",
             PolicyParameters::Random(_) => "random",
             PolicyParameters::Trpo(_) => "trpo",
+            PolicyParameters::Environment(_) => "environment",
         }
     }
 }
@@ -145,6 +149,11 @@ impl PolicyFile {
             PolicyParameters::Trpo(p) => {
                 Box::new(NetworkPolicy::from_parameters(p).map_err(invalid)?)
             }
+            PolicyParameters::Environment(p) => Box::new(OfferedPolicy::new(
+                p.index,
+                self.obs_dim,
+                self.action_space.clone(),
+            )),
         };
         if policy.obs_dim() != self.obs_dim {
             return Err(err(format!(

@@ -5,6 +5,8 @@
 //! - [`lqr`]: a discrete-time LQR gain (Riccati iteration), for Hybrid Control.
 //! - [`random`]: uniform random actions, the distractor.
 //! - [`network`]: `trpo`, a network policy this system trained.
+//! - [`offered`]: `environment`, a basis policy that lives beside an external
+//!   domain's environment (its server computes the action).
 //! - [`file`]: the self-describing, versioned policy file every policy is saved as.
 //!
 //! The [`Policy`] interface is shaped for recurrent policies too: a policy keeps its
@@ -15,6 +17,7 @@
 pub mod file;
 pub mod lqr;
 pub mod network;
+pub mod offered;
 pub mod q_lambda;
 pub mod random;
 pub mod rbf_q;
@@ -41,6 +44,13 @@ pub trait Policy: Send + Sync {
     /// Sees `obs`, updates `memory`, and picks an action. Stochastic policies draw
     /// from `rng`, which the caller seeds per episode.
     fn act(&self, obs: &[f64], memory: &mut Memory, rng: &mut SimRng) -> Action;
+
+    /// Picks this step's action in `domain`: what every episode loop calls. A policy
+    /// acts on the observation; an environment's own basis policy ([`offered`])
+    /// takes the action the environment offers.
+    fn act_in(&self, domain: &dyn Domain, memory: &mut Memory, rng: &mut SimRng) -> Action {
+        self.act(domain.observation(), memory, rng)
+    }
 
     /// Sees `obs` on a step where another policy acted, and the action `taken` that
     /// the car (or point) executed. Memoryless policies ignore it; recurrent ones
@@ -127,6 +137,6 @@ pub fn run_episode(
     let mut memory = policy.initial_memory();
     let mut rng = crate::seed::rng(crate::seed::derive(seed, &[crate::seed::stream::POLICY]));
     crate::episode::run(domain, seed, &mut |d: &dyn Domain| {
-        policy.act(d.observation(), &mut memory, &mut rng)
+        policy.act_in(d, &mut memory, &mut rng)
     })
 }

@@ -6,6 +6,10 @@
 //! - otherwise the experiment's own: from the basis cache ([`cache`]), or made now by
 //!   the domain's recipe ([`train`]) and stored there.
 //!
+//! An external domain's server may offer basis policies of its own: they come first
+//! (as `environment` policy files, which name their place in the server's list),
+//! then `[basis] files`.
+//!
 //! `basis.distractors` random policies are appended after them.
 
 pub mod cache;
@@ -13,7 +17,10 @@ pub mod train;
 mod trainers;
 
 use metapolicy_common::config::PolicyKind;
+use metapolicy_common::domains::DomainConfig;
+use metapolicy_common::domains::external::ExternalConfig;
 use metapolicy_common::policies::file::{PolicyFile, PolicyParameters};
+use metapolicy_common::policies::offered::OfferedParameters;
 use metapolicy_common::policies::random::RandomParameters;
 
 use crate::error::Result;
@@ -30,7 +37,9 @@ pub fn obtain(experiment: &Experiment, stop: &Stop) -> Result<BasisPolicies> {
     if cfg.train.policy != PolicyKind::Meta {
         return Ok(BasisPolicies::default());
     }
-    let mut set = if let Some(source) = &experiment.basis_from {
+    let mut set = if let DomainConfig::External(external) = &cfg.domain {
+        environment_basis(external, &cfg.basis.files)?
+    } else if let Some(source) = &experiment.basis_from {
         cache::load_or_train(source, &experiment.basis_cache, stop)?
     } else if cfg.basis.files.is_empty() {
         cache::load_or_train(cfg, &experiment.basis_cache, stop)?
@@ -58,4 +67,34 @@ pub fn obtain(experiment: &Experiment, stop: &Stop) -> Result<BasisPolicies> {
         }
     }
     Ok(set)
+}
+
+/// An external domain's basis policies: the server's own, then the config's files.
+fn environment_basis(
+    external: &ExternalConfig,
+    files: &[std::path::PathBuf],
+) -> Result<BasisPolicies> {
+    use metapolicy_common::domains::Domain;
+    let domain = external.build()?;
+    let spec = domain.spec();
+    let mut set: Vec<PolicyFile> = spec
+        .basis_policies
+        .iter()
+        .enumerate()
+        .map(|(index, name)| {
+            PolicyFile::new(
+                name.clone(),
+                domain.obs_dim(),
+                domain.action_space().clone(),
+                PolicyParameters::Environment(OfferedParameters { index }),
+            )
+        })
+        .collect();
+    for f in files {
+        set.push(PolicyFile::load(f)?);
+    }
+    Ok(BasisPolicies {
+        files: set,
+        summary: None,
+    })
 }

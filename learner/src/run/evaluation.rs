@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use metapolicy_common::config::{ExperimentConfig, PolicyKind};
 use metapolicy_common::evaluation::{
-    EvaluationSummary, available_threads, evaluation_episode_seed, run_parallel,
+    EvaluationSummary, available_threads, evaluation_episode_seed, run_parallel_with,
 };
 use metapolicy_common::policies::EpisodeResult;
 use metapolicy_common::rollout::Trajectory;
@@ -45,11 +45,12 @@ pub fn evaluate_episodes(
 ) -> Result<(EvaluationSummary, Vec<Trajectory>)> {
     let base = seed::derive(seed, &[stream::EVALUATION]);
     let weights = simulation.prepare(Arc::new(params.to_vec()))?;
-    let trajectories = run_parallel(episodes, available_threads(), |i| {
-        simulation
-            .fork()
-            .episode(&weights, evaluation_episode_seed(base, i))
-    })?;
+    let trajectories = run_parallel_with(
+        episodes,
+        available_threads(),
+        || simulation.fork(),
+        |fork, i| fork.episode(&weights, evaluation_episode_seed(base, i)),
+    )?;
     let results: Vec<EpisodeResult> = trajectories
         .iter()
         .map(|t| EpisodeResult {

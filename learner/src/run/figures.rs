@@ -5,6 +5,7 @@
 use std::path::Path;
 
 use metapolicy_common::config::{ExperimentConfig, PolicyKind};
+use metapolicy_common::domains::Layout;
 use metapolicy_common::rollout::Trajectory;
 
 use super::progress::ProgressFile;
@@ -84,5 +85,38 @@ pub fn switching_map_svg(
             choices: t.choices.clone(),
         })
         .collect();
-    switching_map(title, &cfg.domain.layout(), &rollouts, basis_names)
+    // A domain without a map of its own (an external one) is drawn in the box its
+    // positions span.
+    let layout = cfg
+        .domain
+        .layout()
+        .unwrap_or_else(|| spanned_layout(&rollouts));
+    switching_map(title, &layout, &rollouts, basis_names)
+}
+
+fn spanned_layout(rollouts: &[MapRollout]) -> Layout {
+    let points = rollouts.iter().flat_map(|r| r.positions.iter());
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in points {
+        for d in 0..2 {
+            lo[d] = lo[d].min(p[d]);
+            hi[d] = hi[d].max(p[d]);
+        }
+    }
+    if !(lo[0] <= hi[0] && lo[1] <= hi[1]) {
+        (lo, hi) = ([0.0; 2], [1.0; 2]);
+    }
+    let margin = |d: usize| 0.05 * (hi[d] - lo[d]).max(1e-6);
+    Layout {
+        room: [
+            lo[0] - margin(0),
+            hi[0] + margin(0),
+            lo[1] - margin(1),
+            hi[1] + margin(1),
+        ],
+        goal: [hi[0], hi[1]],
+        goal_radius: 0.0,
+        region_radius: None,
+        barrier: None,
+    }
 }

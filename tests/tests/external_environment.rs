@@ -1,0 +1,195 @@
+//! External domains: a Gymnasium environment in Python (`tests/envs/walk.py`, served
+//! by `python/metapolicy_env`), stepped by the learner's local workers and by remote
+//! workers that each start their own server processes. The Python package's own
+//! tests run here too, in the venv this test makes.
+//!
+//! The walk is deterministic given its seed, so every run below must give the same
+//! progress.csv and final parameters: with 1 or 2 local workers, with 2 remote
+//! workers, and when a server process dies mid-episode.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use metapolicy_tests::{
+    Reaped, final_parameters, free_port, metapolicy_env_python, progress_without_time, workspace,
+};
+
+fn config(dir: &Path, name: &str, python: &Path, body: &str) -> PathBuf {
+    let walk = workspace().join("tests/envs/walk.py");
+    let path = dir.join(format!("{name}.toml"));
+    let text = format!(
+        "seed = 3\n[domain]\nkind = \"external\"\ncommand = [{python:?}, {walk:?}]\n\
+         [train]\npolicy = \"meta\"\niterations = 4\nbatch_size = 300\n{body}\n\
+         [run]\ndir = {:?}\n",
+        dir.join(name)
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn learn(cfg: &Path, env: &[(&str, &str)]) {
+    let out = Command::new(metapolicy_tests::binary("learner"))
+        .args(["--config", cfg.to_str().unwrap()])
+        .env("RUST_LOG", "warn")
+        .envs(env.iter().copied())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "learner --config {}: {}",
+        cfg.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn the_python_package_passes_its_own_tests() {
+    let Some(python) = metapolicy_env_python() else {
+        return;
+    };
+    let out = Command::new(&python)
+        .args(["-m", "pytest", "-q", "-p", "no:cacheprovider"])
+        .arg(workspace().join("python/tests"))
+        .current_dir(workspace().join("python"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "pytest:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn a_run_on_a_python_environment_is_the_same_for_any_workers_and_through_a_crash() {
+    let Some(python) = metapolicy_env_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+
+    let one = config(d, "one", &python, "local_workers = 1");
+    learn(&one, &[]);
+    let reference = (
+        progress_without_time(&d.join("one")),
+        final_parameters(&d.join("one")),
+    );
+    assert_eq!(reference.0.len(), 5, "a header and 4 iterations");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("one/summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["evaluation"]["episodes"], 200, "{summary}");
+
+    let two = config(d, "two", &python, "local_workers = 2");
+    learn(&two, &[]);
+    assert_eq!(progress_without_time(&d.join("two")), reference.0);
+    assert_eq!(final_parameters(&d.join("two")), reference.1);
+
+    // A server dies at its 50th step (mid-episode: episodes last 8-18 steps); the
+    // episode is run again on a new server and the run does not change.
+    let crash = config(d, "crash", &python, "local_workers = 2");
+    let marker = d.join("crashed");
+    learn(
+        &crash,
+        &[
+            ("WALK_CRASH_MARKER", marker.to_str().unwrap()),
+            ("WALK_CRASH_AT", "50"),
+        ],
+    );
+    assert!(marker.exists(), "no server crashed");
+    assert_eq!(progress_without_time(&d.join("crash")), reference.0);
+    assert_eq!(final_parameters(&d.join("crash")), reference.1);
+
+    // Two remote workers, each starting its servers (one per thread), one of which
+    // dies mid-episode: the learner gives its episode to a worker again.
+    let port = free_port();
+    let remote = config(
+        d,
+        "remote",
+        &python,
+        &format!("local_workers = 0\n[service]\nlisten = \"127.0.0.1:{port}\"\nmin_workers = 2\n"),
+    );
+    let marker = d.join("crashed-remote");
+    let mut learner = Reaped::spawn(
+        "learner",
+        &["--config", remote.to_str().unwrap()],
+        &[],
+        &d.join("learner.log"),
+    );
+    let url = format!("http://127.0.0.1:{port}");
+    let crash_env = [
+        ("WALK_CRASH_MARKER", marker.to_str().unwrap()),
+        ("WALK_CRASH_AT", "50"),
+    ];
+    let _workers: Vec<Reaped> = (0..2)
+        .map(|w| {
+            Reaped::spawn(
+                "worker",
+                &[
+                    "--connect",
+                    &url,
+                    "--threads",
+                    "2",
+                    "--name",
+                    &format!("w{w}"),
+                ],
+                &crash_env,
+                &d.join(format!("worker{w}.log")),
+            )
+        })
+        .collect();
+    let status = learner.wait(Duration::from_secs(120));
+    assert!(status.success(), "{}", learner.log_text());
+    assert!(marker.exists(), "no remote server crashed");
+    assert_eq!(progress_without_time(&d.join("remote")), reference.0);
+    assert_eq!(final_parameters(&d.join("remote")), reference.1);
+}
+
+#[test]
+fn a_server_that_breaks_the_protocol_is_an_error_naming_the_field() {
+    let Some(python) = metapolicy_env_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    // Observations beyond the spec's bounds (the walk says [0, 9]).
+    let server = dir.path().join("bad.py");
+    std::fs::write(
+        &server,
+        format!(
+            "import runpy, sys\nsys.argv = ['walk']\nwalk = runpy.run_path({:?}, run_name='walk')\n\
+             import numpy as np, gymnasium as gym\n\
+             class Far(walk['Walk']):\n    def reset(self, *, seed=None, options=None):\n        \
+             super().reset(seed=seed)\n        return np.array([0.0, 12.0]), {{}}\n\
+             from metapolicy_env import serve\nserve(Far, {{'east': lambda env, obs: 0}}, horizon=40)\n",
+            workspace().join("tests/envs/walk.py")
+        ),
+    )
+    .unwrap();
+    let cfg = dir.path().join("bad.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[domain]\nkind = \"external\"\ncommand = [{python:?}, {server:?}]\n\
+             [train]\npolicy = \"meta\"\niterations = 2\nbatch_size = 100\nlocal_workers = 1\n\
+             [run]\ndir = {:?}\n",
+            dir.path().join("run")
+        ),
+    )
+    .unwrap();
+    let out = metapolicy_tests::run("learner", &["--config", cfg.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("observation.values[1] = 12 is outside the spec's bounds [0, 9]"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+
+    // Neither command nor address: the config says so before anything starts.
+    std::fs::write(&cfg, "[domain]\nkind = \"external\"\n").unwrap();
+    let out = metapolicy_tests::run("learner", &["--config", cfg.to_str().unwrap(), "--check"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("needs `command = [...]`"), "{err}");
+}

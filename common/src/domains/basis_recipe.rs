@@ -130,6 +130,34 @@ impl DomainConfig {
         }
     }
 
+    /// The basis policies the domain itself offers: an external domain's server's
+    /// own (as `environment` policy files, in the server's order; connecting to the
+    /// server to read its spec); `None` for the built-in domains, whose basis
+    /// policies come from their recipe or from files.
+    pub fn offered_basis(&self) -> Result<Option<Vec<crate::policies::file::PolicyFile>>> {
+        use crate::policies::file::{PolicyFile, PolicyParameters};
+        use crate::policies::offered::OfferedParameters;
+        let DomainConfig::External(external) = self else {
+            return Ok(None);
+        };
+        let domain = external.build()?;
+        let files = domain
+            .spec()
+            .basis_policies
+            .iter()
+            .enumerate()
+            .map(|(index, name)| {
+                PolicyFile::new(
+                    name.clone(),
+                    super::Domain::obs_dim(&domain),
+                    super::Domain::action_space(&domain).clone(),
+                    PolicyParameters::Environment(OfferedParameters { index }),
+                )
+            })
+            .collect();
+        Ok(Some(files))
+    }
+
     /// The noiseless dynamics each of `policies` basis policies was made in, in the
     /// recipe's order and repeating it (the random distractors were made nowhere; they
     /// get the recipe's maps in turn).

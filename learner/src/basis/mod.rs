@@ -17,10 +17,7 @@ pub mod train;
 mod trainers;
 
 use metapolicy_common::config::PolicyKind;
-use metapolicy_common::domains::DomainConfig;
-use metapolicy_common::domains::external::ExternalConfig;
 use metapolicy_common::policies::file::{PolicyFile, PolicyParameters};
-use metapolicy_common::policies::offered::OfferedParameters;
 use metapolicy_common::policies::random::RandomParameters;
 
 use crate::error::Result;
@@ -37,8 +34,15 @@ pub fn obtain(experiment: &Experiment, stop: &Stop) -> Result<BasisPolicies> {
     if cfg.train.policy != PolicyKind::Meta {
         return Ok(BasisPolicies::default());
     }
-    let mut set = if let DomainConfig::External(external) = &cfg.domain {
-        environment_basis(external, &cfg.basis.files)?
+    let mut set = if let Some(offered) = cfg.domain.offered_basis()? {
+        let mut files = offered;
+        for f in &cfg.basis.files {
+            files.push(PolicyFile::load(f)?);
+        }
+        BasisPolicies {
+            files,
+            summary: None,
+        }
     } else if let Some(source) = &experiment.basis_from {
         cache::load_or_train(source, &experiment.basis_cache, stop)?
     } else if cfg.basis.files.is_empty() {
@@ -67,34 +71,4 @@ pub fn obtain(experiment: &Experiment, stop: &Stop) -> Result<BasisPolicies> {
         }
     }
     Ok(set)
-}
-
-/// An external domain's basis policies: the server's own, then the config's files.
-fn environment_basis(
-    external: &ExternalConfig,
-    files: &[std::path::PathBuf],
-) -> Result<BasisPolicies> {
-    use metapolicy_common::domains::Domain;
-    let domain = external.build()?;
-    let spec = domain.spec();
-    let mut set: Vec<PolicyFile> = spec
-        .basis_policies
-        .iter()
-        .enumerate()
-        .map(|(index, name)| {
-            PolicyFile::new(
-                name.clone(),
-                domain.obs_dim(),
-                domain.action_space().clone(),
-                PolicyParameters::Environment(OfferedParameters { index }),
-            )
-        })
-        .collect();
-    for f in files {
-        set.push(PolicyFile::load(f)?);
-    }
-    Ok(BasisPolicies {
-        files: set,
-        summary: None,
-    })
 }

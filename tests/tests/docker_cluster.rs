@@ -212,9 +212,13 @@ impl Drop for Cluster {
 /// ~25 s on the faster host.
 const ITERATIONS: usize = 200;
 
+/// Iterations of the fault-free run: it shows the documented `up` and the results
+/// matching, for which a few iterations do (it was 200, ~40 s of CI).
+const PLAIN_ITERATIONS: usize = 20;
+
 /// The experiment: Car-SD meta-policy, long rollouts (batch 20,000) so faults land
 /// mid-iteration, checkpoints every iteration, quick fault detection.
-fn experiment(run_dir: &str, remote: bool, basis_cache: &str) -> String {
+fn experiment(run_dir: &str, remote: bool, basis_cache: &str, iterations: usize) -> String {
     let service = if remote {
         "[service]\nlisten = \"0.0.0.0:50051\"\nmin_workers = 2\nepisode_timeout_seconds = 2.0\nheartbeat_seconds = 0.5\nmetrics_listen = \"0.0.0.0:9464\"\n"
     } else {
@@ -222,7 +226,7 @@ fn experiment(run_dir: &str, remote: bool, basis_cache: &str) -> String {
     };
     let workers = if remote { 0 } else { 2 };
     format!(
-        "seed = 5\n[domain]\nkind = \"car-sd\"\n[basis.q_lambda]\nseed = 1\n[train]\npolicy = \"meta\"\niterations = {ITERATIONS}\nbatch_size = 20000\ncheckpoint_every = 1\nlocal_workers = {workers}\n[run]\ndir = {run_dir:?}\nbasis_cache = {basis_cache:?}\n{service}"
+        "seed = 5\n[domain]\nkind = \"car-sd\"\n[basis.q_lambda]\nseed = 1\n[train]\npolicy = \"meta\"\niterations = {iterations}\nbatch_size = 20000\ncheckpoint_every = 1\nlocal_workers = {workers}\n[run]\ndir = {run_dir:?}\nbasis_cache = {basis_cache:?}\n{service}"
     )
 }
 
@@ -258,17 +262,35 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
     let host_config = dir.path().join("local.toml");
     std::fs::write(
         &host_config,
-        experiment(local.to_str().unwrap(), false, cache.to_str().unwrap()),
+        experiment(
+            local.to_str().unwrap(),
+            false,
+            cache.to_str().unwrap(),
+            ITERATIONS,
+        ),
     )
     .unwrap();
     run_ok("learner", &["--config", host_config.to_str().unwrap()]);
+    let local_plain = dir.path().join("local-plain");
+    let plain_config = dir.path().join("local-plain.toml");
+    std::fs::write(
+        &plain_config,
+        experiment(
+            local_plain.to_str().unwrap(),
+            false,
+            cache.to_str().unwrap(),
+            PLAIN_ITERATIONS,
+        ),
+    )
+    .unwrap();
+    run_ok("learner", &["--config", plain_config.to_str().unwrap()]);
 
     // The cluster trains its own basis policies in the learner container: the same
     // bits, or nothing below matches.
     let config = dir.path().join("cluster.toml");
     std::fs::write(
         &config,
-        experiment("/runs/plain", true, "/runs/basis-cache"),
+        experiment("/runs/plain", true, "/runs/basis-cache", PLAIN_ITERATIONS),
     )
     .unwrap();
     let runs = dir.path().join("runs");
@@ -291,8 +313,11 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
         assert_eq!(exited(&worker), "exited 0", "worker {worker}");
     }
     let plain = cluster.on_host("/runs/plain");
-    assert_eq!(progress_without_time(&plain), progress_without_time(&local));
-    assert_eq!(final_parameters(&plain), final_parameters(&local));
+    assert_eq!(
+        progress_without_time(&plain),
+        progress_without_time(&local_plain)
+    );
+    assert_eq!(final_parameters(&plain), final_parameters(&local_plain));
     say(&format!(
         "docker cluster: fault-free run matched after {:?}",
         started.elapsed()
@@ -302,7 +327,7 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
     // background: each container must exit 0 by itself.
     std::fs::write(
         &config,
-        experiment("/runs/faults", true, "/runs/basis-cache"),
+        experiment("/runs/faults", true, "/runs/basis-cache", ITERATIONS),
     )
     .unwrap();
     let workers = cluster.containers("worker");

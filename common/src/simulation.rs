@@ -56,6 +56,13 @@ impl Simulation {
                 Ok(p)
             })
             .collect::<Result<_>>()?;
+        if cfg.train.policy == PolicyKind::Meta && basis.is_empty() {
+            return Err(Error::invalid(
+                "basis",
+                "a meta-policy needs at least one basis policy (none came from the domain, \
+                 [basis] files or distractors)",
+            ));
+        }
         let architecture =
             Architecture::for_experiment(cfg, domain.obs_dim(), domain.action_space(), basis.len());
         let input_scaling = if cfg.train.normalize_observations {

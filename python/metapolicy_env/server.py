@@ -103,6 +103,10 @@ class _Session:
 
     def reset(self, seed: int) -> Any:
         observation, info = self.env.reset(seed=seed)
+        # A basis policy that samples a space must draw the same in every session
+        # (episodes run wherever the scheduler puts them).
+        self.env.action_space.seed(seed)
+        self.env.observation_space.seed(seed)
         self.ended = False
         return self._observation(observation, info, 0.0, False, False)
 
@@ -279,9 +283,10 @@ def serve(
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    parent = os.environ.get(PARENT_VARIABLE)
-    if parent is not None:
-        threading.Thread(target=_watch_parent, args=(int(parent), stop), daemon=True).start()
+    if os.environ.get(PARENT_VARIABLE) is not None:
+        # The process that started us: the worker, or a wrapper it started (bash,
+        # uv run) that does not exec us.
+        threading.Thread(target=_watch_parent, args=(os.getppid(), stop), daemon=True).start()
     running.wait()
     sys.stdout.flush()
 

@@ -22,15 +22,26 @@ fn on_a_terminal(args: &[&str], dir: &Path) -> Option<String> {
         line.push(' ');
         line.push_str(&quote(a));
     }
+    // The terminal stays open a moment after the learner exits: script copies what
+    // is left in it only while its child lives (seen without this: a typescript cut
+    // mid-line although the learner exited 0).
+    line = format!("{line}; rc=$?; sleep 0.5; exit $rc");
     let typescript = dir.join("typescript");
-    let out = Command::new("script")
+    // script's stdin stays open (and silent) until the learner is done.
+    let mut child = Command::new("script")
         .args(["-q", "-f", "-e", "-c", &line, typescript.to_str().unwrap()])
         .env_remove("RUST_LOG")
         .env_remove("METAPOLICY_PROGRESS")
-        .output()
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
         .expect("running script");
+    let stdin = child.stdin.take();
+    let status = child.wait().expect("waiting for script");
+    drop(stdin);
     let text = std::fs::read_to_string(&typescript).unwrap_or_default();
-    assert!(out.status.success(), "{text}");
+    assert!(status.success(), "{text}");
     Some(text)
 }
 
@@ -49,7 +60,12 @@ fn a_run_on_a_terminal_shows_a_labelled_bar_and_keeps_iteration_lines_at_debug()
         return;
     };
     assert!(text.contains("barred seed 4 ["), "{text}");
-    assert!(text.contains("] 12/12"), "{text}");
+    // The bar moved (indicatif redraws at most every few ms, so which counts are
+    // drawn before the finished bar is cleared depends on the machine's speed).
+    assert!(
+        (1..=12).any(|k| text.contains(&format!("] {k}/12"))),
+        "{text}"
+    );
     assert!(text.contains("success"), "{text}");
     assert!(
         !text.contains("mean_kl"),

@@ -83,8 +83,10 @@ impl ExternalConfig {
         Duration::from_secs_f64(s)
     }
 
-    /// Connects (starting the server if the config says to), reads its spec and
-    /// builds the domain on that first session.
+    /// Connects (starting the server if the config says to) and reads its spec;
+    /// the session ends there, so a domain that is only a template for its clones
+    /// (one per rollout thread) holds no server: each opens its own at its first
+    /// reset.
     pub fn build(&self) -> Result<ExternalDomain> {
         self.validate("domain")?;
         let client = client()?;
@@ -108,7 +110,7 @@ impl ExternalConfig {
             spec,
             horizon,
             action_space: session.spec().action.clone(),
-            session: Some(Mutex::new(session)),
+            session: None,
             now: None,
             elapsed: 0,
             ended: true,
@@ -411,6 +413,10 @@ impl Domain for ExternalDomain {
             Some(s) if !self.ended => &s.basis_actions,
             _ => &[],
         }
+    }
+
+    fn offered_policies(&self) -> &[String] {
+        &self.spec.basis_policies
     }
 
     fn box_clone(&self) -> Box<dyn Domain> {

@@ -235,6 +235,12 @@ pub trait Domain: Send + Sync {
         &[]
     }
 
+    /// The names of the basis policies the environment offers, in the order of
+    /// [`Domain::offered_actions`] (empty for every domain but an external one).
+    fn offered_policies(&self) -> &[String] {
+        &[]
+    }
+
     fn box_clone(&self) -> Box<dyn Domain>;
 }
 

@@ -205,6 +205,10 @@ impl Domain for SensingNoise {
         self.inner.offered_actions()
     }
 
+    fn offered_policies(&self) -> &[String] {
+        self.inner.offered_policies()
+    }
+
     fn box_clone(&self) -> Box<dyn Domain> {
         Box::new(self.clone())
     }

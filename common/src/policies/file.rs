@@ -151,6 +151,7 @@ impl PolicyFile {
             }
             PolicyParameters::Environment(p) => Box::new(OfferedPolicy::new(
                 p.index,
+                self.name.clone(),
                 self.obs_dim,
                 self.action_space.clone(),
             )),

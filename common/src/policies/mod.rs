@@ -96,6 +96,15 @@ pub enum Misfit {
         policy: ActionSpace,
         domain: ActionSpace,
     },
+    #[error(
+        "the environment's basis policy {index} is {offered:?}, not `{name}` (another server, \
+         or its policies in another order?)"
+    )]
+    NotOffered {
+        name: String,
+        index: usize,
+        offered: Option<String>,
+    },
 }
 
 /// Largest magnitude of any parameter in a policy file: far beyond what training

@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Memory, Policy};
+use super::{Memory, Misfit, Policy};
 use crate::domains::{Action, ActionSpace, Domain};
 use crate::seed::SimRng;
 
@@ -19,14 +19,18 @@ pub struct OfferedParameters {
 #[derive(Clone, Debug)]
 pub struct OfferedPolicy {
     index: usize,
+    /// The policy's name in the server's spec: a server that lists its policies in
+    /// another order (another version of it, on another worker) is refused.
+    name: String,
     obs_dim: usize,
     action_space: ActionSpace,
 }
 
 impl OfferedPolicy {
-    pub fn new(index: usize, obs_dim: usize, action_space: ActionSpace) -> Self {
+    pub fn new(index: usize, name: String, obs_dim: usize, action_space: ActionSpace) -> Self {
         OfferedPolicy {
             index,
+            name,
             obs_dim,
             action_space,
         }
@@ -54,6 +58,26 @@ impl Policy for OfferedPolicy {
 
     fn action_space(&self) -> &ActionSpace {
         &self.action_space
+    }
+
+    fn fits(&self, domain: &dyn Domain) -> Result<(), Misfit> {
+        match domain.offered_policies().get(self.index) {
+            Some(name) if *name == self.name => {}
+            offered => {
+                return Err(Misfit::NotOffered {
+                    name: self.name.clone(),
+                    index: self.index,
+                    offered: offered.cloned(),
+                });
+            }
+        }
+        if self.obs_dim != domain.obs_dim() || self.action_space != *domain.action_space() {
+            return Err(Misfit::Actions {
+                policy: self.action_space.clone(),
+                domain: domain.action_space().clone(),
+            });
+        }
+        Ok(())
     }
 
     fn act(&self, _obs: &[f64], _memory: &mut Memory, _rng: &mut SimRng) -> Action {

@@ -7,6 +7,13 @@ use metapolicy_common::domains::{Action, ActionSpace};
 use super::PROTOCOL_VERSION;
 use crate::environment_v1 as pb;
 
+/// The longest episode a spec may declare (a config's horizon has the same limit).
+const MAX_HORIZON: u32 = 10_000_000;
+/// The most discrete actions a spec may declare (a network's output layer).
+const MAX_ACTIONS: u32 = 65_536;
+/// The largest observation a spec may declare (values, flattened).
+const MAX_OBSERVATION_DIM: usize = 1 << 20;
+
 pub fn action_to_message(action: &Action) -> pb::Action {
     pb::Action {
         kind: Some(match action {
@@ -58,13 +65,21 @@ pub fn spec_from_message(spec: &pb::Spec) -> std::result::Result<EnvironmentSpec
         .as_ref()
         .ok_or("spec.observation is missing")?;
     check_bounds("spec.observation", &observation.low, &observation.high)?;
+    if observation.low.len() > MAX_OBSERVATION_DIM {
+        return Err(format!(
+            "spec.observation has {} dimensions: at most {MAX_OBSERVATION_DIM}",
+            observation.low.len()
+        ));
+    }
     let (action, action_low, action_high) = match spec.action.as_ref().and_then(|a| a.kind.as_ref())
     {
-        Some(pb::action_space::Kind::Discrete(n)) if *n >= 1 => {
+        Some(pb::action_space::Kind::Discrete(n)) if (1..=MAX_ACTIONS).contains(n) => {
             (ActionSpace::Discrete { n: *n as usize }, vec![], vec![])
         }
         Some(pb::action_space::Kind::Discrete(n)) => {
-            return Err(format!("spec.action.discrete is {n}: at least 1 action"));
+            return Err(format!(
+                "spec.action.discrete is {n}: between 1 and {MAX_ACTIONS} actions"
+            ));
         }
         Some(pb::action_space::Kind::Continuous(b)) => {
             check_bounds("spec.action.continuous", &b.low, &b.high)?;
@@ -89,8 +104,11 @@ pub fn spec_from_message(spec: &pb::Spec) -> std::result::Result<EnvironmentSpec
         }
         None => return Err("spec.action is missing".into()),
     };
-    if spec.horizon == 0 {
-        return Err("spec.horizon is 0: at least 1 step".into());
+    if !(1..=MAX_HORIZON).contains(&spec.horizon) {
+        return Err(format!(
+            "spec.horizon is {}: between 1 and {MAX_HORIZON} steps",
+            spec.horizon
+        ));
     }
     if !(spec.reward_bound.is_finite() && spec.reward_bound >= 0.0) {
         return Err(format!(
@@ -127,12 +145,17 @@ pub fn state_from_message(
             o.values.len()
         ));
     }
+    // Held to the bounds the learner holds remote trajectories to: the spec's,
+    // with unbounded sides at the largest observation the statistics take.
+    let limit = metapolicy_common::domains::MAX_OBSERVATION;
     for (i, x) in o.values.iter().enumerate() {
-        let (lo, hi) = (spec.observation_low[i], spec.observation_high[i]);
-        let slack = 1e-9 * (1.0 + lo.abs().max(hi.abs()).min(1e300));
-        if !x.is_finite() || *x < lo - slack || *x > hi + slack {
+        let lo = spec.observation_low[i].clamp(-limit, limit);
+        let hi = spec.observation_high[i].clamp(-limit, limit);
+        let inside = *x >= lo - 1e-9 * (1.0 + lo.abs()) && *x <= hi + 1e-9 * (1.0 + hi.abs());
+        if !x.is_finite() || !inside {
             return Err(format!(
-                "observation.values[{i}] = {x} is outside the spec's bounds [{lo}, {hi}]"
+                "observation.values[{i}] = {x} is outside the spec's bounds [{}, {}]",
+                spec.observation_low[i], spec.observation_high[i]
             ));
         }
     }

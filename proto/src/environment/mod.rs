@@ -123,9 +123,14 @@ impl GrpcSession {
             )));
         }
         match self.connection.replies.recv_timeout(self.timeout) {
+            // The environment itself raised: a new server would raise again, so the
+            // episode fails (not `lost`: no rerun).
             Ok(Ok(pb::EnvironmentReply {
                 body: Some(pb::environment_reply::Body::Error(e)),
-            })) => Err(lost(format!("the {what} failed on the server: {e}"))),
+            })) => Err(Error::Environment {
+                message: format!("{server}: the {what} failed on the server: {e}"),
+                lost: false,
+            }),
             Ok(Ok(pb::EnvironmentReply { body: Some(reply) })) => Ok(reply),
             Ok(Ok(pb::EnvironmentReply { body: None })) => Err(protocol_error(
                 &self.address,

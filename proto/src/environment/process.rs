@@ -1,10 +1,14 @@
 //! A server process a session started: its ready line read, its stdout drained,
-//! killed and reaped when the session ends.
+//! stopped and reaped when the session ends. It runs in a process group of its own,
+//! so a wrapper (`bash`, `uv run`, `xvfb-run`) and whatever the server started go
+//! with it: SIGTERM first (the Python server then closes its environments), SIGKILL
+//! after a grace period.
 
 use std::io::{BufRead, BufReader};
+use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use metapolicy_common::{Error, Result};
 
@@ -29,6 +33,7 @@ impl ServerProcess {
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
+            .process_group(0)
             .spawn()
             .map_err(|e| failed(format!("cannot start it: {e}")))?;
         let stdout = child.stdout.take().expect("stdout is piped");
@@ -39,8 +44,17 @@ impl ServerProcess {
         let reader = std::thread::Builder::new().name("environment-stdout".into());
         let _ = reader.spawn(move || {
             let mut announced = false;
-            for line in BufReader::new(stdout).lines() {
-                let Ok(line) = line else { break };
+            let mut reader = BufReader::new(stdout);
+            let mut bytes = Vec::new();
+            loop {
+                bytes.clear();
+                // Raw lines: a print that is not UTF-8 must not stop the draining.
+                match reader.read_until(b'\n', &mut bytes) {
+                    Ok(0) | Err(_) => break,
+                    Ok(_) => {}
+                }
+                let line = String::from_utf8_lossy(&bytes);
+                let line = line.trim_end();
                 match line.strip_prefix(READY_PREFIX) {
                     Some(address) if !announced => {
                         announced = true;
@@ -60,25 +74,60 @@ impl ServerProcess {
                 )))
             }
             Err(mpsc::RecvTimeoutError::Disconnected) => {
-                let status = process
-                    .child
-                    .wait()
-                    .map_or("unknown".into(), |s| s.to_string());
+                // Its stdout closed: it exited, or closed stdout and runs on.
+                let status = process.stop();
                 Err(failed(format!(
-                    "exited ({status}) before it listened (its stderr is above)"
+                    "closed its output ({status}) before it listened (its stderr is above)"
                 )))
             }
         }
     }
 
+    /// Kills the process group at once (a hung server).
     pub(super) fn kill(&mut self) {
-        let _ = self.child.kill();
+        self.signal_group(libc::SIGKILL);
         let _ = self.child.wait();
+    }
+
+    /// SIGTERM to the group, SIGKILL if it has not exited within the grace period;
+    /// says how it ended.
+    fn stop(&mut self) -> String {
+        if let Ok(Some(status)) = self.child.try_wait() {
+            self.signal_group(libc::SIGKILL);
+            return status.to_string();
+        }
+        self.signal_group(libc::SIGTERM);
+        let deadline = Instant::now() + STOP_GRACE;
+        while Instant::now() < deadline {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                // Anything it left in its group goes too.
+                self.signal_group(libc::SIGKILL);
+                return status.to_string();
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        self.kill();
+        "killed after it ignored SIGTERM".into()
+    }
+
+    fn signal_group(&self, signal: libc::c_int) {
+        // The group id is the child's pid (process_group(0)); a group already gone
+        // gives ESRCH, which is fine.
+        if let Ok(pid) = libc::pid_t::try_from(self.child.id()) {
+            // SAFETY: kill(2) with a negative pid signals that process group; no memory
+            // is involved.
+            unsafe {
+                libc::kill(-pid, signal);
+            }
+        }
     }
 }
 
+/// How long a server has to exit after SIGTERM (its environments' close()).
+const STOP_GRACE: Duration = Duration::from_secs(2);
+
 impl Drop for ServerProcess {
     fn drop(&mut self) {
-        self.kill();
+        self.stop();
     }
 }

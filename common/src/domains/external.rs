@@ -17,10 +17,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use super::{
-    Action, ActionSpace, Domain, MAX_OBSERVATION, MAX_REWARD, ObservationBounds, StepOutcome,
-    ValueRanges,
-};
+use super::{Action, ActionSpace, Domain, MAX_REWARD, ObservationBounds, StepOutcome, ValueRanges};
 use crate::{Error, Result};
 
 /// `[domain] kind = "external"`.
@@ -89,9 +86,7 @@ impl ExternalConfig {
     /// reset.
     pub fn build(&self) -> Result<ExternalDomain> {
         self.validate("domain")?;
-        let client = client()?;
-        let session = client.open(self)?;
-        let spec = Arc::new(session.spec().clone());
+        let spec = client()?.open(self)?.spec().clone();
         let horizon = match self.horizon {
             Some(h) if h as usize > spec.horizon => {
                 return Err(Error::invalid(
@@ -105,17 +100,11 @@ impl ExternalConfig {
             Some(h) => h as usize,
             None => spec.horizon,
         };
-        Ok(ExternalDomain {
-            config: Arc::new(self.clone()),
-            spec,
+        Ok(ExternalDomain::unopened(
+            Arc::new(self.clone()),
+            Arc::new(spec),
             horizon,
-            action_space: session.spec().action.clone(),
-            session: None,
-            now: None,
-            elapsed: 0,
-            ended: true,
-            broken: None,
-        })
+        ))
     }
 }
 
@@ -124,7 +113,8 @@ impl ExternalConfig {
 #[derive(Clone, Debug, PartialEq)]
 pub struct EnvironmentSpec {
     pub name: String,
-    /// Observation bounds, flattened; infinite where the server's space is unbounded.
+    /// Observation bounds, flattened; where the server's space is unbounded, the
+    /// largest observation the learner's statistics take (`MAX_OBSERVATION`).
     pub observation_low: Vec<f64>,
     pub observation_high: Vec<f64>,
     pub action: ActionSpace,
@@ -213,7 +203,6 @@ pub struct ExternalDomain {
     config: Arc<ExternalConfig>,
     spec: Arc<EnvironmentSpec>,
     horizon: usize,
-    action_space: ActionSpace,
     /// Opened on the first reset of a clone; dropped when it fails, and opened again
     /// (a new process, for `command`) at the next reset. (In a mutex only to make
     /// the domain `Sync`; reached through `&mut self`, it is never locked.)
@@ -227,13 +216,22 @@ pub struct ExternalDomain {
 }
 
 impl ExternalDomain {
-    pub fn spec(&self) -> &EnvironmentSpec {
-        &self.spec
+    /// A domain with no session yet: it opens its own at its first reset.
+    fn unopened(config: Arc<ExternalConfig>, spec: Arc<EnvironmentSpec>, horizon: usize) -> Self {
+        ExternalDomain {
+            config,
+            spec,
+            horizon,
+            session: None,
+            now: None,
+            elapsed: 0,
+            ended: true,
+            broken: None,
+        }
     }
 
-    /// The measures the server reported with the current observation.
-    pub fn measures(&self) -> &[f64] {
-        self.now.as_ref().map_or(&[], |s| &s.measures)
+    pub fn spec(&self) -> &EnvironmentSpec {
+        &self.spec
     }
 
     fn session(&mut self) -> Result<&mut dyn EnvironmentSession> {
@@ -266,12 +264,6 @@ impl ExternalDomain {
     }
 }
 
-/// Observations the server leaves unbounded are held to the largest value the
-/// learner's statistics take.
-fn clamp_bound(x: f64) -> f64 {
-    x.clamp(-MAX_OBSERVATION, MAX_OBSERVATION)
-}
-
 impl Domain for ExternalDomain {
     fn name(&self) -> &'static str {
         "external"
@@ -282,7 +274,7 @@ impl Domain for ExternalDomain {
     }
 
     fn action_space(&self) -> &ActionSpace {
-        &self.action_space
+        &self.spec.action
     }
 
     fn horizon(&self) -> usize {
@@ -291,18 +283,8 @@ impl Domain for ExternalDomain {
 
     fn observation_bounds(&self) -> ObservationBounds {
         ObservationBounds {
-            low: self
-                .spec
-                .observation_low
-                .iter()
-                .map(|&x| clamp_bound(x))
-                .collect(),
-            high: self
-                .spec
-                .observation_high
-                .iter()
-                .map(|&x| clamp_bound(x))
-                .collect(),
+            low: self.spec.observation_low.clone(),
+            high: self.spec.observation_high.clone(),
             angular: vec![false; self.obs_dim()],
         }
     }
@@ -421,16 +403,10 @@ impl Domain for ExternalDomain {
 
     fn box_clone(&self) -> Box<dyn Domain> {
         // A clone opens its own session at its first reset (one per thread).
-        Box::new(ExternalDomain {
-            config: self.config.clone(),
-            spec: self.spec.clone(),
-            horizon: self.horizon,
-            action_space: self.action_space.clone(),
-            session: None,
-            now: None,
-            elapsed: 0,
-            ended: true,
-            broken: None,
-        })
+        Box::new(ExternalDomain::unopened(
+            self.config.clone(),
+            self.spec.clone(),
+            self.horizon,
+        ))
     }
 }

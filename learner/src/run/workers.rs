@@ -46,7 +46,7 @@ impl LocalWorkers {
                 // A panic is a bug, but it ends the batch with an error naming the
                 // episode, like a failed one, instead of unwinding through the pool.
                 let episode = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    run_with_retries(&mut simulation, &a.params, a.iteration, a.episode)
+                    simulation.training_episode(&a.params, a.iteration, a.episode)
                 }));
                 match episode {
                     Ok(Ok(t)) => {
@@ -63,35 +63,5 @@ impl LocalWorkers {
                 }
             }
         });
-    }
-}
-
-/// An external domain's server that died or hung mid-episode is started again at the
-/// next reset; the episode (a function of its seed and the weights) is run again
-/// from the start, so a retried episode is the one that would have been.
-const ENVIRONMENT_RETRIES: usize = 2;
-
-fn run_with_retries(
-    simulation: &mut Simulation,
-    params: &std::sync::Arc<Vec<f64>>,
-    iteration: u64,
-    episode: u64,
-) -> metapolicy_common::Result<metapolicy_common::rollout::Trajectory> {
-    let mut attempt = 0;
-    loop {
-        match simulation.training_episode(params, iteration, episode) {
-            Err(metapolicy_common::Error::Environment {
-                message,
-                lost: true,
-            }) if attempt < ENVIRONMENT_RETRIES => {
-                attempt += 1;
-                tracing::warn!(
-                    episode,
-                    attempt,
-                    "environment lost, running the episode again: {message}"
-                );
-            }
-            other => return other,
-        }
     }
 }

@@ -2,7 +2,7 @@
 //! environment, and every observation must fit its spec (errors name the field).
 
 use metapolicy_common::domains::external::{EnvironmentSpec, EnvironmentState};
-use metapolicy_common::domains::{Action, ActionSpace};
+use metapolicy_common::domains::{Action, ActionSpace, MAX_OBSERVATION};
 
 use super::PROTOCOL_VERSION;
 use crate::environment_v1 as pb;
@@ -121,8 +121,19 @@ pub fn spec_from_message(spec: &pb::Spec) -> std::result::Result<EnvironmentSpec
     }
     Ok(EnvironmentSpec {
         name: spec.name.clone(),
-        observation_low: observation.low.clone(),
-        observation_high: observation.high.clone(),
+        // Held to the bounds the learner holds remote trajectories to: unbounded
+        // sides at the largest observation its statistics take, so local and
+        // remote workers refuse the same values.
+        observation_low: observation
+            .low
+            .iter()
+            .map(|&x| x.clamp(-MAX_OBSERVATION, MAX_OBSERVATION))
+            .collect(),
+        observation_high: observation
+            .high
+            .iter()
+            .map(|&x| x.clamp(-MAX_OBSERVATION, MAX_OBSERVATION))
+            .collect(),
         action,
         action_low,
         action_high,
@@ -145,17 +156,12 @@ pub fn state_from_message(
             o.values.len()
         ));
     }
-    // Held to the bounds the learner holds remote trajectories to: the spec's,
-    // with unbounded sides at the largest observation the statistics take.
-    let limit = metapolicy_common::domains::MAX_OBSERVATION;
     for (i, x) in o.values.iter().enumerate() {
-        let lo = spec.observation_low[i].clamp(-limit, limit);
-        let hi = spec.observation_high[i].clamp(-limit, limit);
+        let (lo, hi) = (spec.observation_low[i], spec.observation_high[i]);
         let inside = *x >= lo - 1e-9 * (1.0 + lo.abs()) && *x <= hi + 1e-9 * (1.0 + hi.abs());
         if !x.is_finite() || !inside {
             return Err(format!(
-                "observation.values[{i}] = {x} is outside the spec's bounds [{}, {}]",
-                spec.observation_low[i], spec.observation_high[i]
+                "observation.values[{i}] = {x} is outside the spec's bounds [{lo}, {hi}]"
             ));
         }
     }

@@ -101,14 +101,10 @@ struct GrpcSession {
 
 impl GrpcSession {
     fn call(&mut self, body: pb::environment_request::Body) -> Result<pb::environment_reply::Body> {
-        let what = match &body {
-            pb::environment_request::Body::Hello(_) => "hello",
-            pb::environment_request::Body::Reset(_) => "reset",
-            pb::environment_request::Body::Step(_) => "step",
-        };
-        let server = self.server();
-        let lost = |message: String| Error::Environment {
-            message: format!("{server}: {message}"),
+        let what = request_name(&body);
+        // Named only on an error: this is every step's path.
+        let lost = |session: &Self, message: String| Error::Environment {
+            message: format!("{}: {message}", session.server()),
             lost: true,
         };
         if self
@@ -117,10 +113,13 @@ impl GrpcSession {
             .send(pb::EnvironmentRequest { body: Some(body) })
             .is_err()
         {
-            return Err(lost(format!(
-                "the session ended before the {what}: {}",
-                self.connection.why_closed()
-            )));
+            return Err(lost(
+                self,
+                format!(
+                    "the session ended before the {what}: {}",
+                    self.connection.why_closed()
+                ),
+            ));
         }
         match self.connection.replies.recv_timeout(self.timeout) {
             // The environment itself raised: a new server would raise again, so the
@@ -128,7 +127,7 @@ impl GrpcSession {
             Ok(Ok(pb::EnvironmentReply {
                 body: Some(pb::environment_reply::Body::Error(e)),
             })) => Err(Error::Environment {
-                message: format!("{server}: the {what} failed on the server: {e}"),
+                message: format!("{}: the {what} failed on the server: {e}", self.server()),
                 lost: false,
             }),
             Ok(Ok(pb::EnvironmentReply { body: Some(reply) })) => Ok(reply),
@@ -136,21 +135,31 @@ impl GrpcSession {
                 &self.address,
                 format!("answered the {what} with an empty message"),
             )),
-            Ok(Err(e)) => Err(lost(format!("the session broke during the {what}: {e}"))),
+            Ok(Err(e)) => Err(lost(
+                self,
+                format!("the session broke during the {what}: {e}"),
+            )),
             Err(mpsc::RecvTimeoutError::Timeout) => {
                 // A hung server: killed (if ours), so the next session starts afresh.
+                let error = lost(
+                    self,
+                    format!(
+                        "no answer to the {what} within {:.1} s",
+                        self.timeout.as_secs_f64()
+                    ),
+                );
                 if let Some(p) = self.process.as_mut() {
                     p.kill();
                 }
-                Err(lost(format!(
-                    "no answer to the {what} within {:.1} s",
-                    self.timeout.as_secs_f64()
-                )))
+                Err(error)
             }
-            Err(mpsc::RecvTimeoutError::Disconnected) => Err(lost(format!(
-                "the session ended during the {what}: {}",
-                self.connection.why_closed()
-            ))),
+            Err(mpsc::RecvTimeoutError::Disconnected) => Err(lost(
+                self,
+                format!(
+                    "the session ended during the {what}: {}",
+                    self.connection.why_closed()
+                ),
+            )),
         }
     }
 
@@ -162,10 +171,7 @@ impl GrpcSession {
     }
 
     fn observation(&mut self, body: pb::environment_request::Body) -> Result<EnvironmentState> {
-        let what = match &body {
-            pb::environment_request::Body::Reset(_) => "reset",
-            _ => "step",
-        };
+        let what = request_name(&body);
         match self.call(body)? {
             pb::environment_reply::Body::Observation(o) => {
                 let spec = self
@@ -207,6 +213,14 @@ fn protocol_error(address: &str, message: String) -> Error {
     Error::Environment {
         message: format!("server {address}: {message}"),
         lost: false,
+    }
+}
+
+fn request_name(body: &pb::environment_request::Body) -> &'static str {
+    match body {
+        pb::environment_request::Body::Hello(_) => "hello",
+        pb::environment_request::Body::Reset(_) => "reset",
+        pb::environment_request::Body::Step(_) => "step",
     }
 }
 

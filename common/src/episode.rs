@@ -24,7 +24,7 @@ impl<F: FnMut(&dyn Domain) -> Action> Actor for F {
 }
 
 /// The outcome of one episode.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct EpisodeResult {
     pub undiscounted_return: f64,
     pub steps: usize,
@@ -32,6 +32,8 @@ pub struct EpisodeResult {
     pub success: bool,
     /// Ended inside the task (goal or crash) rather than at the horizon.
     pub terminated: bool,
+    /// The domain's measures after the last step ([`Domain::measures`]).
+    pub measures: Vec<f64>,
 }
 
 /// Runs one episode of `domain` from `seed` with `actor`.
@@ -49,6 +51,7 @@ pub fn run(domain: &mut dyn Domain, seed: u64, actor: &mut dyn Actor) -> Result<
                 steps: domain.elapsed(),
                 success: domain.succeeded(),
                 terminated: out.terminated,
+                measures: domain.measures().to_vec(),
             });
         }
     }

@@ -54,7 +54,8 @@ pub enum Error {
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
-    pub(crate) fn invalid(key: impl Into<String>, message: impl Into<String>) -> Self {
+    /// A value that is not allowed, named by its config key.
+    pub fn invalid(key: impl Into<String>, message: impl Into<String>) -> Self {
         Error::InvalidValue {
             key: key.into(),
             message: message.into(),

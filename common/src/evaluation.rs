@@ -20,10 +20,23 @@ pub struct EvaluationSummary {
     pub average_return: f64,
     pub std_return: f64,
     pub average_steps: f64,
+    /// The mean of each of the domain's per-episode measures (none for the built-in
+    /// domains).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub measures: Vec<MeasureMean>,
+}
+
+/// One per-episode measure averaged over an evaluation's episodes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MeasureMean {
+    pub name: String,
+    pub mean: f64,
 }
 
 impl EvaluationSummary {
-    pub fn from_results(results: &[EpisodeResult]) -> Self {
+    /// The summary of `results`, whose measures are named `measure_names` (the
+    /// domain's [`Domain::measure_names`]).
+    pub fn from_results(results: &[EpisodeResult], measure_names: &[String]) -> Self {
         let n = results.len().max(1) as f64;
         let mean = results.iter().map(|r| r.undiscounted_return).sum::<f64>() / n;
         let var = results
@@ -37,6 +50,18 @@ impl EvaluationSummary {
             average_return: mean,
             std_return: var.sqrt(),
             average_steps: results.iter().map(|r| r.steps as f64).sum::<f64>() / n,
+            measures: measure_names
+                .iter()
+                .enumerate()
+                .map(|(k, name)| MeasureMean {
+                    name: name.clone(),
+                    mean: results
+                        .iter()
+                        .map(|r| r.measures.get(k).copied().unwrap_or(f64::NAN))
+                        .sum::<f64>()
+                        / n,
+                })
+                .collect(),
         }
     }
 }
@@ -117,7 +142,10 @@ pub fn evaluate(
         || domain.box_clone(),
         |d, i| run_episode(d.as_mut(), policy, evaluation_episode_seed(base_seed, i)),
     )?;
-    Ok(EvaluationSummary::from_results(&results))
+    Ok(EvaluationSummary::from_results(
+        &results,
+        domain.measure_names(),
+    ))
 }
 
 /// Evaluates the oracle composition that lets `policies[domain.region()]` act: the
@@ -150,7 +178,10 @@ pub fn evaluate_region_matched(
             })
         },
     )?;
-    Ok(EvaluationSummary::from_results(&results))
+    Ok(EvaluationSummary::from_results(
+        &results,
+        domain.measure_names(),
+    ))
 }
 
 /// Threads to use for CPU-bound work: the machine's cores.

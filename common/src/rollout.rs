@@ -36,6 +36,9 @@ pub struct Trajectory {
     pub positions: Vec<[f64; 2]>,
     pub terminated: bool,
     pub success: bool,
+    /// The domain's measures after the last step. Like `positions`, kept by the
+    /// simulation that ran the episode (the final evaluation's own) and not shipped.
+    pub measures: Vec<f64>,
 }
 
 impl Trajectory {
@@ -87,6 +90,7 @@ pub fn rollout(
     let mut traj = recorder.traj;
     traj.terminated = end.terminated;
     traj.success = end.success;
+    traj.measures = end.measures;
     Ok(traj)
 }
 
@@ -107,7 +111,8 @@ impl Actor for Recorder<'_> {
     fn act(&mut self, domain: &dyn Domain) -> Action {
         let obs = domain.observation();
         let s = domain.state();
-        self.traj.positions.push([s[0], s[1]]);
+        let at = |k: usize| s.get(k).copied().unwrap_or(0.0);
+        self.traj.positions.push([at(0), at(1)]);
         let dist_params = self.network.step(self.acting, &mut self.memory, obs);
         let action = match (self.dist, self.controller) {
             (Distribution::Categorical { .. }, Controller::Meta { basis }) => {

@@ -89,6 +89,10 @@ fn honest_episodes_of_every_shipped_config_stay_inside_their_domains_ranges() {
     let mut steps = 0;
     for path in shipped_configs() {
         let cfg = ExperimentConfig::load(&path).unwrap();
+        if cfg.domain.kind() == "external" {
+            // Its server checks every step against its spec (tests/tests/external_environment.rs).
+            continue;
+        }
         let name = path.display().to_string();
         steps += run_episodes(&mut *cfg.domain.build().unwrap(), &name);
         // The domains basis policies are trained on (no noise, exploring starts).

@@ -17,7 +17,7 @@ use crate::error::{Error, Result};
 use crate::experiment::Experiment;
 use crate::report::stats::{Estimate, wilson};
 use crate::run::checkpoint::{CheckpointFile, RunShape};
-use crate::run::evaluation::{FINAL_EVALUATION_EPISODES, MAP_ROLLOUTS, evaluate_episodes};
+use crate::run::evaluation::{MAP_ROLLOUTS, evaluate_episodes};
 use crate::run::figures::switching_map_svg;
 use crate::run::progress::ProgressFile;
 use crate::stop::Stop;
@@ -103,7 +103,7 @@ pub fn run(request: &EvalRequest, stop: &Stop) -> Result<EvalResult> {
         )
     };
     let seed = request.seed.unwrap_or(cfg.seed);
-    let episodes = request.episodes.unwrap_or(FINAL_EVALUATION_EPISODES);
+    let episodes = request.episodes.unwrap_or(cfg.train.evaluation_episodes);
     if episodes == 0 {
         return Err(Error::invalid("--episodes", "must be at least 1"));
     }

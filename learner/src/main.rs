@@ -103,13 +103,13 @@ enum Command {
         #[arg(long)]
         check: bool,
     },
-    /// Evaluate a run's policy on seeded episodes (with the run's seed and 200
-    /// episodes: the run's own final evaluation).
+    /// Evaluate a run's policy on seeded episodes (by default the run's seed and its
+    /// `train.evaluation_episodes`: the run's own final evaluation).
     Eval {
         /// The run directory.
         #[arg(long)]
         run: PathBuf,
-        /// Episodes (default 200).
+        /// Episodes (default: the run's `train.evaluation_episodes`).
         #[arg(long)]
         episodes: Option<usize>,
         /// Seed of the episodes (default: the run's).

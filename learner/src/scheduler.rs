@@ -357,6 +357,7 @@ mod tests {
             positions: vec![[0.0, 0.0]],
             terminated: true,
             success: false,
+            ..Default::default()
         }
     }
 

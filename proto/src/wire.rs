@@ -218,6 +218,7 @@ pub fn trajectory_from_message(
         continuous_actions: t.continuous_actions,
         rewards: t.rewards,
         positions: Vec::new(),
+        measures: Vec::new(),
         terminated: t.terminated,
         success: t.success,
     })

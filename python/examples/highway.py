@@ -2,20 +2,24 @@
 basis controllers over its discrete meta-actions (0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT,
 3 FASTER, 4 SLOWER). Each is competent somewhere and fails somewhere:
 
-- ``keep-lane``: holds its lane at a safe time gap: never crashes into the car in
-  front, but crawls behind it;
-- ``overtake-left`` / ``overtake-right``: change lane towards a free side lane when the
-  car ahead is close, else speed up: fast, but blind to cars coming up the other lane;
-- ``slow-down``: brakes: safe, and slow.
+- ``keep-lane``: holds its lane at a safe time gap: it does not crash into the car
+  in front, but stays behind it;
+- ``overtake-left`` / ``overtake-right``: pass on their side when the car ahead is
+  close and that side is free; where it is not (no lane there, or a car ahead there
+  too) they hold their speed and brake late: fast, and a crash risk;
+- ``slow-down``: brakes: safe, and the slowest.
 
-Run: ``python python/examples/highway.py`` (a worker starts it when the config's
-``[domain] command`` names it). ``HIGHWAY_VEHICLES`` and ``HIGHWAY_DURATION`` shrink
-the scene (defaults 20 vehicles, 30 s: highway-fast-v0's own).
+Run: ``python python/examples/highway.py [--vehicles N] [--duration S]`` (a worker
+starts it when the config's ``[domain] command`` names it; configs/highway_meta.toml
+does). The defaults are highway-fast-v0's own (20 vehicles, 30 s); the example's
+configs use 10 vehicles and 20 s, which this machine steps about twice as fast.
+Each episode reports two measures: ``crashed`` (0 or 1) and ``distance`` (metres the
+ego car travelled).
 """
 
 from __future__ import annotations
 
-import os
+import argparse
 
 import gymnasium as gym
 import highway_env  # noqa: F401  (registers the environments)
@@ -26,15 +30,27 @@ from metapolicy_env import serve
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
 #: Seconds of headway below which a controller will not follow closer.
 SAFE_GAP_S = 1.5
+#: Seconds of headway at which an overtaking controller that cannot pass brakes.
+LATE_GAP_S = 1.0
 
 
-def make_env() -> gym.Env:
-    return gym.make(
-        "highway-fast-v0",
-        config={
-            "vehicles_count": int(os.environ.get("HIGHWAY_VEHICLES", "20")),
-            "duration": int(os.environ.get("HIGHWAY_DURATION", "30")),
-        },
+class Odometer(gym.Wrapper):
+    """Remembers where the ego car started, for the distance it travels."""
+
+    start_x = 0.0
+
+    def reset(self, **kwargs):
+        out = super().reset(**kwargs)
+        self.start_x = float(self.unwrapped.vehicle.position[0])
+        return out
+
+
+def make_env(vehicles: int, duration: int) -> gym.Env:
+    return Odometer(
+        gym.make(
+            "highway-fast-v0",
+            config={"vehicles_count": vehicles, "duration": duration},
+        )
     )
 
 
@@ -69,13 +85,18 @@ def keep_lane(env: gym.Env, obs) -> int:
 
 
 def _overtake(offset: int, action: int):
+    """Passes on one side when blocked, and presses on when it cannot (no lane on
+    that side, or the car ahead there is close too): fast where that side is open,
+    a crash risk where it is not."""
+
     def controller(env: gym.Env, obs) -> int:
         ego = _ego(env)
         if _gap_s(env, ego.lane_index) < 2 * SAFE_GAP_S:
             side = _side_lane(env, offset)
             if side is not None and _gap_s(env, side) > 2 * SAFE_GAP_S:
                 return action
-            return SLOWER
+            # Brakes late: only once the gap is below a second.
+            return SLOWER if _gap_s(env, ego.lane_index) < LATE_GAP_S else IDLE
         return FASTER
 
     return controller
@@ -91,8 +112,12 @@ def _position(env: gym.Env) -> tuple[float, float]:
 
 
 if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--vehicles", type=int, default=20, help="other vehicles")
+    parser.add_argument("--duration", type=int, default=30, help="episode seconds")
+    args = parser.parse_args()
     serve(
-        make_env,
+        lambda: make_env(args.vehicles, args.duration),
         {
             "keep-lane": keep_lane,
             "overtake-left": _overtake(-1, LANE_LEFT),
@@ -100,13 +125,13 @@ if __name__ == "__main__":
             "slow-down": slow_down,
         },
         # highway-fast-v0: 1 decision a second for `duration` seconds.
-        horizon=int(os.environ.get("HIGHWAY_DURATION", "30")),
+        horizon=args.duration,
         reward_bound=1.0,
         success=lambda env, info, terminated, truncated: not info["crashed"],
+        # An episode's measure is its value after the last step.
         measures={
             "crashed": lambda env, info: float(info["crashed"]),
-            "distance": lambda env, info: float(_ego(env).position[0]),
-            "speed": lambda env, info: float(info["speed"]),
+            "distance": lambda env, info: float(_ego(env).position[0]) - env.start_x,
         },
         position=_position,
     )

@@ -80,7 +80,10 @@ pub fn evaluate(
             )
         },
     )?;
-    Ok(EvaluationSummary::from_results(&results))
+    Ok(EvaluationSummary::from_results(
+        &results,
+        domain.measure_names(),
+    ))
 }
 
 /// Draws an index with probability proportional to `weights` (all >= 0, some > 0).

@@ -63,7 +63,8 @@ impl ExperimentConfig {
     }
 
     /// Reads, checks and resolves a config file: every relative path in it
-    /// (`basis.files`, `basis.from`, `service.tls.*`) is made absolute against the
+    /// (`basis.files`, `basis.from`, `service.tls.*`, and the words of an external
+    /// domain's `command` that begin with `./` or `../`) is made absolute against the
     /// file's directory, and `run.dir` and `run.basis_cache` against the current
     /// directory, their defaults (`runs/<file stem>-<hash>-seed<seed>`, `runs/basis-cache`)
     /// filled in. Nothing downstream sees a relative path.
@@ -130,6 +131,15 @@ impl ExperimentConfig {
         }
         if let Some(from) = &mut self.basis.from {
             *from = beside(from, "basis.from")?;
+        }
+        if let crate::domains::DomainConfig::External(external) = &mut self.domain {
+            // A program named bare (`python3`) is looked up on PATH, as a shell would;
+            // a script beside the config is written `./` or `../`.
+            for word in &mut external.command {
+                if word.starts_with("./") || word.starts_with("../") {
+                    *word = config_dir.join(&*word).to_string_lossy().into_owned();
+                }
+            }
         }
         if let Some(tls) = &mut self.service.tls {
             tls.cert = beside(&tls.cert, "service.tls.cert")?;

@@ -145,6 +145,18 @@ pub struct TrainConfig {
     /// After these iterations, draw the switching map of the policy so far
     /// (`switching_map_it<N>.svg`; the paper's stitched figure uses 10, 50, 100, 500).
     pub map_at: Vec<usize>,
+    /// Episodes of the final evaluation, and of the `[compare]` baselines on the same
+    /// seeds (fewer for a slow external simulator). Left out of a resolved config
+    /// at its default, as `normalize_observations` is.
+    #[serde(skip_serializing_if = "is_default_evaluation_episodes")]
+    pub evaluation_episodes: usize,
+}
+
+/// The final evaluation's episodes unless a config says otherwise.
+pub const DEFAULT_EVALUATION_EPISODES: usize = 200;
+
+fn is_default_evaluation_episodes(n: &usize) -> bool {
+    *n == DEFAULT_EVALUATION_EPISODES
 }
 
 impl Default for TrainConfig {
@@ -164,6 +176,7 @@ impl Default for TrainConfig {
             checkpoint_every: 10,
             map_at: Vec::new(),
             initial_log_std: 0.0,
+            evaluation_episodes: DEFAULT_EVALUATION_EPISODES,
         }
     }
 }

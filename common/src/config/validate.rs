@@ -74,6 +74,11 @@ impl ExperimentConfig {
             ("train.batch_size", t.batch_size, MAX_BATCH),
             ("train.gru_hidden", t.gru_hidden, MAX_UNITS),
             ("train.checkpoint_every", t.checkpoint_every, MAX_ITERATIONS),
+            (
+                "train.evaluation_episodes",
+                t.evaluation_episodes,
+                MAX_BATCH,
+            ),
             ("trpo.cg_iterations", self.trpo.cg_iterations, 10_000),
             ("trpo.max_backtracks", self.trpo.max_backtracks, 1000),
         ];

@@ -88,7 +88,7 @@ impl DomainConfig {
             DomainConfig::CarSd(c) => c.noise = None,
             DomainConfig::CarBarrier(c) => c.noise = None,
             DomainConfig::Hybrid(c) => c.noise = None,
-            DomainConfig::External(_) => {}
+            DomainConfig::External(_) | DomainConfig::Registered(_) => {}
         }
         d
     }
@@ -100,7 +100,10 @@ impl DomainConfig {
         match &mut d {
             DomainConfig::CarSd(c) => c.exploring_starts = share,
             DomainConfig::CarBarrier(c) => c.exploring_starts = share,
-            DomainConfig::Rccar(_) | DomainConfig::Hybrid(_) | DomainConfig::External(_) => {}
+            DomainConfig::Rccar(_)
+            | DomainConfig::Hybrid(_)
+            | DomainConfig::External(_)
+            | DomainConfig::Registered(_) => {}
         }
         d
     }
@@ -126,31 +129,34 @@ impl DomainConfig {
                 })
             }
             DomainConfig::Hybrid(h) => Some(hybrid_recipe(h)),
-            DomainConfig::Rccar(_) | DomainConfig::External(_) => None,
+            DomainConfig::Rccar(_) | DomainConfig::External(_) | DomainConfig::Registered(_) => {
+                None
+            }
         }
     }
 
     /// The basis policies the domain itself offers: an external domain's server's
-    /// own (as `environment` policy files, in the server's order; connecting to the
-    /// server to read its spec); `None` for the built-in domains, whose basis
-    /// policies come from their recipe or from files.
+    /// own, or a registered domain's (as `environment` policy files, in the
+    /// domain's order; an external domain connects to its server to read its spec);
+    /// `None` for the built-in domains, whose basis policies come from their recipe
+    /// or from files.
     pub fn offered_basis(&self) -> Result<Option<Vec<crate::policies::file::PolicyFile>>> {
         use crate::policies::file::{PolicyFile, PolicyParameters};
         use crate::policies::offered::OfferedParameters;
-        let DomainConfig::External(external) = self else {
-            return Ok(None);
+        let domain: Box<dyn super::Domain> = match self {
+            DomainConfig::External(external) => Box::new(external.build()?),
+            DomainConfig::Registered(registered) => registered.build()?,
+            _ => return Ok(None),
         };
-        let domain = external.build()?;
         let files = domain
-            .spec()
-            .basis_policies
+            .offered_policies()
             .iter()
             .enumerate()
             .map(|(index, name)| {
                 PolicyFile::new(
                     name.clone(),
-                    super::Domain::obs_dim(&domain),
-                    super::Domain::action_space(&domain).clone(),
+                    domain.obs_dim(),
+                    domain.action_space().clone(),
                     PolicyParameters::Environment(OfferedParameters { index }),
                 )
             })
@@ -177,7 +183,7 @@ impl DomainConfig {
     /// external domain's positions are drawn in the box they span).
     pub fn layout(&self) -> Option<Layout> {
         Some(match self {
-            DomainConfig::External(_) => return None,
+            DomainConfig::External(_) | DomainConfig::Registered(_) => return None,
             DomainConfig::CarSd(c) => Layout {
                 room: c.room.into(),
                 goal: c.goal,

@@ -25,8 +25,8 @@ use crate::{Error, Result};
 #[serde(default, deny_unknown_fields)]
 pub struct ExternalConfig {
     /// The server's command line (program and arguments), started once per rollout
-    /// thread; relative paths in it are the user's business (it runs in the worker's
-    /// working directory).
+    /// thread. Words beginning with `./` or `../` are paths beside the config file
+    /// (made absolute when it is loaded); a bare program name is looked up on PATH.
     pub command: Vec<String>,
     /// The address (`host:port`) of a server already running.
     pub address: Option<String>,
@@ -399,6 +399,14 @@ impl Domain for ExternalDomain {
 
     fn offered_policies(&self) -> &[String] {
         &self.spec.basis_policies
+    }
+
+    fn measure_names(&self) -> &[String] {
+        &self.spec.measures
+    }
+
+    fn measures(&self) -> &[f64] {
+        self.now.as_ref().map_or(&[], |s| &s.measures)
     }
 
     fn box_clone(&self) -> Box<dyn Domain> {

@@ -8,6 +8,8 @@
 //! - [`sensing_noise`]: wraps any domain and corrupts what the policy observes.
 //! - [`external`]: a domain in another process (a Gymnasium environment, say), over
 //!   the environment protocol.
+//! - [`registered`]: a domain another crate defines against [`Domain`] and registers
+//!   by name (`examples/corridor/`).
 //!
 //! - [`basis_recipe`]: what each domain says about its basis policies and drawings
 //!   (the only place outside a domain's own file that tells the domains apart).
@@ -23,6 +25,7 @@ pub mod car_sd;
 pub mod external;
 pub mod hybrid;
 pub mod rccar;
+pub mod registered;
 pub mod sensing_noise;
 
 use serde::{Deserialize, Serialize};
@@ -209,24 +212,34 @@ pub trait Domain: Send + Sync {
     /// Starts an episode whose randomness comes from `seed` alone.
     fn reset(&mut self, seed: u64) -> &[f64];
     /// Starts an episode from a random state anywhere in the domain (exploring starts
-    /// for basis-policy training); `seed` drives the rest of the episode.
-    fn reset_anywhere(&mut self, seed: u64) -> &[f64];
+    /// for basis-policy training); `seed` drives the rest of the episode. A domain
+    /// without exploring starts resets as usual.
+    fn reset_anywhere(&mut self, seed: u64) -> &[f64] {
+        self.reset(seed)
+    }
     /// Advances one step; an invalid action or a step after the end is an error and
     /// leaves the state unchanged.
     fn step(&mut self, action: &Action) -> Result<StepOutcome>;
 
     /// What a policy sees now.
     fn observation(&self) -> &[f64];
-    /// The true state (never shown to a policy when sensing noise is on).
-    fn state(&self) -> &[f64];
+    /// The true state (never shown to a policy when sensing noise is on); its first
+    /// two values are the position switching maps draw. Default: the observation.
+    fn state(&self) -> &[f64] {
+        self.observation()
+    }
     /// Steps taken in this episode.
     fn elapsed(&self) -> usize;
     /// Whether the episode has ended by reaching the goal (not by a crash or the horizon).
     fn succeeded(&self) -> bool;
     /// The dynamics region the true state is in (0 where there is only one).
-    fn region(&self) -> usize;
+    fn region(&self) -> usize {
+        0
+    }
     /// Number of dynamics regions.
-    fn region_count(&self) -> usize;
+    fn region_count(&self) -> usize {
+        1
+    }
 
     /// The actions the environment's own basis policies take now (an external
     /// domain's server computes them; empty for every other domain, and once the
@@ -238,6 +251,18 @@ pub trait Domain: Send + Sync {
     /// The names of the basis policies the environment offers, in the order of
     /// [`Domain::offered_actions`] (empty for every domain but an external one).
     fn offered_policies(&self) -> &[String] {
+        &[]
+    }
+
+    /// The names of the per-episode measures the domain reports (collisions,
+    /// distance travelled, ...), in the order of [`Domain::measures`].
+    fn measure_names(&self) -> &[String] {
+        &[]
+    }
+
+    /// The measures now; an episode's are their values after its last step (so a
+    /// domain reports what the episode did, e.g. "crashed" or "distance so far").
+    fn measures(&self) -> &[f64] {
         &[]
     }
 
@@ -259,6 +284,7 @@ pub enum DomainConfig {
     CarBarrier(car_barrier::CarBarrierConfig),
     Hybrid(hybrid::HybridConfig),
     External(external::ExternalConfig),
+    Registered(registered::RegisteredConfig),
 }
 
 impl DomainConfig {
@@ -269,6 +295,7 @@ impl DomainConfig {
             DomainConfig::CarBarrier(_) => "car-barrier",
             DomainConfig::Hybrid(_) => "hybrid",
             DomainConfig::External(_) => "external",
+            DomainConfig::Registered(_) => "registered",
         }
     }
 
@@ -280,6 +307,7 @@ impl DomainConfig {
             DomainConfig::CarBarrier(c) => c.validate("domain"),
             DomainConfig::Hybrid(c) => c.validate("domain"),
             DomainConfig::External(c) => c.validate("domain"),
+            DomainConfig::Registered(c) => c.validate("domain"),
         }?;
         if let (Some(noise), Some(dim)) = (self.noise(), self.obs_dim()) {
             noise.validate("domain.noise", dim)?;
@@ -293,16 +321,16 @@ impl DomainConfig {
             DomainConfig::CarSd(c) => c.noise.as_ref(),
             DomainConfig::CarBarrier(c) => c.noise.as_ref(),
             DomainConfig::Hybrid(c) => c.noise.as_ref(),
-            DomainConfig::External(_) => None,
+            DomainConfig::External(_) | DomainConfig::Registered(_) => None,
         }
     }
 
     /// Dimension of the observation of a built-in domain (an external domain's
-    /// comes from its server: `None`).
+    /// comes from its server, a registered one's from its program: `None`).
     pub fn obs_dim(&self) -> Option<usize> {
         match self {
             DomainConfig::Hybrid(_) => Some(2),
-            DomainConfig::External(_) => None,
+            DomainConfig::External(_) | DomainConfig::Registered(_) => None,
             _ => Some(4),
         }
     }
@@ -318,6 +346,7 @@ impl DomainConfig {
             DomainConfig::CarBarrier(c) => Box::new(c.build()),
             DomainConfig::Hybrid(c) => Box::new(c.build()),
             DomainConfig::External(c) => Box::new(c.build()?),
+            DomainConfig::Registered(c) => c.build()?,
         };
         let domain: Box<dyn Domain> = match self.noise() {
             Some(noise) => Box::new(sensing_noise::SensingNoise::new(inner, noise.clone())),

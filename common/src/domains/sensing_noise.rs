@@ -209,6 +209,14 @@ impl Domain for SensingNoise {
         self.inner.offered_policies()
     }
 
+    fn measure_names(&self) -> &[String] {
+        self.inner.measure_names()
+    }
+
+    fn measures(&self) -> &[f64] {
+        self.inner.measures()
+    }
+
     fn box_clone(&self) -> Box<dyn Domain> {
         Box::new(self.clone())
     }

@@ -69,6 +69,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
     std::fs::create_dir_all(out)
         .map_err(|e| Error::io(format!("creating {}", out.display()), e))?;
     let jobs = options.jobs.max(1);
+    let (plan, skipped) = plan::without_unavailable(plan);
     let made = plan::execute(&plan, jobs, options.listen.as_deref(), stop)?;
 
     let mut results = Results(
@@ -104,15 +105,31 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
         reused: plan.len() - made,
     };
     let mut report = Report::new(out, options.quick);
-    report.md.push_str(&header.markdown());
+    report.md.push_str(&header.markdown(&suite.title));
     if !options.quick {
         report.md.push_str(&more_seeds(&suite));
     }
+    report.md.push_str(&skipped_experiments(&skipped));
     report.md.push_str(DEFINITIONS);
     sections::write_all(&mut report, &suite, &results)?;
     report.write(header)?;
     info!(report = %out.join("report.md").display(), seconds = header.seconds, "report written");
     Ok(())
+}
+
+/// What the report could not run here, and why.
+fn skipped_experiments(skipped: &[plan::Skipped]) -> String {
+    if skipped.is_empty() {
+        return String::new();
+    }
+    let mut text = String::from(
+        "**Skipped** (their domain cannot be made on this machine; an external domain's server needs its Python side installed and on PATH, e.g. `pip install './python[highway]'`):\n\n",
+    );
+    for s in skipped {
+        text.push_str(&format!("- {}: {}\n", s.experiment, s.reason));
+    }
+    text.push('\n');
+    text
 }
 
 /// The experiments a full report runs over another number of seeds than the suite's.

@@ -91,6 +91,38 @@ pub fn plan(
     Ok(plan)
 }
 
+/// An experiment left out of a report because its domain cannot be made here.
+pub struct Skipped {
+    pub experiment: String,
+    pub reason: String,
+}
+
+/// Leaves out the runs still to make of each experiment whose domain cannot be made
+/// on this machine (an external environment whose server does not start: its Python
+/// side not installed, say), so the rest of the report goes on and says what it
+/// skipped and why. Finished runs are kept: reading them needs no domain.
+pub fn without_unavailable(plan: Vec<PlannedRun>) -> (Vec<PlannedRun>, Vec<Skipped>) {
+    let mut skipped: Vec<Skipped> = Vec::new();
+    let mut probed: HashSet<usize> = HashSet::new();
+    for r in plan.iter().filter(|r| !r.reusable) {
+        if !probed.insert(r.experiment) {
+            continue;
+        }
+        if let Err(e) = r.run.config.domain.build() {
+            tracing::warn!(experiment = %r.name, "skipped: its domain cannot be made here: {e}");
+            skipped.push(Skipped {
+                experiment: r.name.clone(),
+                reason: e.to_string(),
+            });
+        }
+    }
+    let plan = plan
+        .into_iter()
+        .filter(|r| r.reusable || !skipped.iter().any(|s| s.experiment == r.name))
+        .collect();
+    (plan, skipped)
+}
+
 /// `--check`: what the plan would run, experiment by experiment.
 pub fn describe(plan: &[PlannedRun], out: &Path) -> String {
     let mut experiments: Vec<(&str, usize, usize)> = Vec::new();

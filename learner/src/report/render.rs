@@ -164,9 +164,10 @@ pub struct ReportHeader {
 }
 
 impl ReportHeader {
-    pub fn markdown(&self) -> String {
+    /// The header under the suite's `title`.
+    pub fn markdown(&self, title: &str) -> String {
         format!(
-            "# metapolicy: the paper's experiments, re-run\n\n{} mode, {} seed(s) per experiment; this invocation made {} run(s) and reused {} finished ones in {:.0} s wall clock, {} run(s) at once. Summed over all runs (reused ones included): {:.0} s of rollouts and {:.0} s of TRPO updates; the rest is basis training and evaluation.\n\n",
+            "# {title}\n\n{} mode, {} seed(s) per experiment; this invocation made {} run(s) and reused {} finished ones in {:.0} s wall clock, {} run(s) at once. Summed over all runs (reused ones included): {:.0} s of rollouts and {:.0} s of TRPO updates; the rest is basis training and evaluation.\n\n",
             if self.quick { "Quick" } else { "Full" },
             self.seeds,
             self.made,
@@ -181,7 +182,7 @@ impl ReportHeader {
 
 /// The definitions every table uses.
 pub const DEFINITIONS: &str = "## Definitions (used for every method)\n\n\
-- **Return**: undiscounted return of an episode; a method's return is the mean over the 200 seeded evaluation episodes of its final policy (the same episodes for the meta-policy and the fixed baselines of a seed).\n\
+- **Return**: undiscounted return of an episode; a method's return is the mean over the seeded evaluation episodes of its final policy (`train.evaluation_episodes`: 200 unless the experiment's config says otherwise) (the same episodes for the meta-policy and the fixed baselines of a seed).\n\
 - **Iterations / env steps to reach R**: the first TRPO iteration whose training batch's average return is >= R, and the environment steps used up to and including it (the exploration it took).\n\
 - **Converged**: reached 90% of the way from the first iteration's batch return to the final level (mean batch return of the last 10 iterations).\n\
 - **±**: 95% confidence interval of the mean over seeds (Student's t); the bands in plots are the seeds' range. A run that never reaches a level counts at its budget (censored: the true count is higher), and the row says how many did.\n\

@@ -13,6 +13,9 @@ use crate::error::{Error, Result};
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Suite {
+    /// The report's heading.
+    #[serde(default = "default_title")]
+    pub title: String,
     /// Seeds per experiment (0, 1, ...).
     #[serde(default = "default_seeds")]
     pub seeds: u64,
@@ -32,6 +35,13 @@ pub struct Suite {
     pub stitched: Option<StitchedSection>,
     /// Car-SD settings set against the paper's numbers (`[car_sd.paper]`).
     pub calibration: Option<CalibrationSection>,
+    /// A meta-policy against every alternative, on any domain (the highway example).
+    #[serde(default)]
+    pub comparison: Vec<ComparisonSection>,
+}
+
+fn default_title() -> String {
+    "metapolicy: the paper's experiments, re-run".into()
 }
 
 fn default_seeds() -> u64 {
@@ -111,6 +121,39 @@ pub struct CarSdClaims {
     /// The meta-policy must reach the new policy's final level with at least this
     /// share less exploration (env steps).
     pub exploration_saving: f64,
+}
+
+/// `[[comparison]]`: a meta-policy experiment (with `[compare] baselines = true`)
+/// against each basis policy alone, voting, the transition estimator, UCB1's choice
+/// and a new policy, in return, success and the domain's per-episode measures.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ComparisonSection {
+    pub title: String,
+    /// What the claims call the setting ("highway-env").
+    pub name: String,
+    /// The learning curves' figure file.
+    pub file: String,
+    /// The setting, as the report states it.
+    pub setting: String,
+    pub meta: String,
+    pub new: Option<String>,
+    /// The domain's measures to show, in this order.
+    #[serde(default)]
+    pub measures: Vec<MeasureColumn>,
+}
+
+/// One per-episode measure as a column of the comparison table.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeasureColumn {
+    /// The domain's name for it (an external domain's spec names its measures).
+    pub name: String,
+    /// The column's heading.
+    pub label: String,
+    /// Shown in percent (a 0/1 measure's mean is a rate).
+    #[serde(default)]
+    pub percent: bool,
 }
 
 /// `[calibration]`: the Car-SD comparison under several settings.
@@ -344,6 +387,10 @@ impl Suite {
                 names.push(&c.meta);
                 names.push(&c.new);
             }
+        }
+        for c in &self.comparison {
+            names.push(&c.meta);
+            names.extend(c.new.as_deref());
         }
         names.extend(self.ucb.as_ref().map(|u| u.experiment.as_str()));
         names.extend(self.stitched.as_ref().map(|s| s.experiment.as_str()));

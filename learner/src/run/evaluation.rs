@@ -1,5 +1,5 @@
 //! The final evaluation of a run: the trained policy, acting as it was trained
-//! (sampling), over `FINAL_EVALUATION_EPISODES` fresh seeded episodes on every core,
+//! (sampling), over `train.evaluation_episodes` fresh seeded episodes on every core,
 //! and the fixed composition baselines on the same episodes.
 
 use std::sync::Arc;
@@ -16,9 +16,6 @@ use metapolicy_common::simulation::Simulation;
 use crate::compare::{Baselines, evaluate_baselines};
 use crate::error::Result;
 
-/// Episodes of the final evaluation.
-pub const FINAL_EVALUATION_EPISODES: usize = 200;
-
 /// Rollouts drawn on a switching map.
 pub const MAP_ROLLOUTS: usize = 100;
 
@@ -30,7 +27,7 @@ pub fn evaluate_policy(
     params: &[f64],
 ) -> Result<(EvaluationSummary, Vec<Trajectory>)> {
     let (summary, trajectories) =
-        evaluate_episodes(simulation, params, cfg.seed, FINAL_EVALUATION_EPISODES)?;
+        evaluate_episodes(simulation, params, cfg.seed, cfg.train.evaluation_episodes)?;
     let map = trajectories.into_iter().take(MAP_ROLLOUTS).collect();
     Ok((summary, map))
 }
@@ -58,9 +55,11 @@ pub fn evaluate_episodes(
             steps: t.len(),
             success: t.success,
             terminated: t.terminated,
+            measures: t.measures.clone(),
         })
         .collect();
-    Ok((EvaluationSummary::from_results(&results), trajectories))
+    let summary = EvaluationSummary::from_results(&results, simulation.domain().measure_names());
+    Ok((summary, trajectories))
 }
 
 /// The composition baselines of a meta-policy run that asks for them (`[compare]`).
@@ -77,7 +76,7 @@ pub fn baselines(
         simulation.domain(),
         simulation.basis(),
         basis_names,
-        FINAL_EVALUATION_EPISODES,
+        cfg.train.evaluation_episodes,
     )
     .map(Some)
 }

@@ -25,7 +25,7 @@ pub struct RunSummary {
     pub seconds: f64,
     pub rollout_seconds: f64,
     pub update_seconds: f64,
-    /// The final policy over `FINAL_EVALUATION_EPISODES` fresh seeded episodes.
+    /// The final policy over `train.evaluation_episodes` fresh seeded episodes.
     pub evaluation: Option<EvaluationSummary>,
     /// The fixed composition baselines on the same episodes (`[compare]`).
     #[serde(default, skip_serializing_if = "Option::is_none")]

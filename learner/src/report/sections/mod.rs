@@ -3,6 +3,7 @@
 
 mod calibration;
 mod car_sd;
+mod comparison;
 mod noise;
 mod noise_regime;
 mod shaping;
@@ -94,6 +95,9 @@ pub fn write_all(report: &mut Report, suite: &Suite, results: &Results) -> Resul
     }
     if let Some(spec) = &suite.stitched {
         stitched::write(report, spec, results);
+    }
+    for spec in &suite.comparison {
+        comparison::write(report, spec, results)?;
     }
     let named = suite.section_experiments();
     for (name, runs) in results

@@ -150,6 +150,7 @@ mod tests {
                     average_return: 100.0 * s,
                     std_return: 0.0,
                     average_steps: 100.0,
+                    measures: Vec::new(),
                 });
                 r
             })

@@ -102,6 +102,7 @@ mod tests {
                     average_return: ret,
                     std_return: 0.0,
                     average_steps: 100.0,
+                    measures: Vec::new(),
                 }),
                 baselines: None,
             },

@@ -1,0 +1,277 @@
+//! `[comparison]`: a meta-policy against every alternative a user would try on their
+//! own domain (each basis policy alone, voting, the transition estimator, UCB1's
+//! choice, a new policy trained as long), in return, success rate and the domain's
+//! own per-episode measures (an external domain's collisions, distance, ...), with
+//! the learning curves, the wall time, and verdicts on whether composing paid off.
+//! Nothing in it is particular to one domain: the highway-env example's suite uses it.
+
+use serde_json::json;
+
+use super::Results;
+use crate::compare::Baselines;
+use crate::error::Result;
+use crate::plots::{Level, comparison_curves};
+use crate::report::render::{Report, seed_curve};
+use crate::report::stats::{Estimate, Rate, RunResult};
+use crate::report::suite::{ComparisonSection, MeasureColumn};
+use crate::report::verdict::Finding;
+use metapolicy_common::evaluation::EvaluationSummary;
+
+/// One method's evaluations, seed by seed (`None` where a seed has none).
+struct Method {
+    name: String,
+    seeds: Vec<Option<EvaluationSummary>>,
+}
+
+impl Method {
+    fn of_baseline(
+        name: impl Into<String>,
+        meta: &[RunResult],
+        pick: impl Fn(&Baselines) -> Option<&EvaluationSummary>,
+    ) -> Method {
+        Method {
+            name: name.into(),
+            seeds: meta
+                .iter()
+                .map(|r| r.summary.baselines.as_ref().and_then(&pick).cloned())
+                .collect(),
+        }
+    }
+
+    fn of_runs(name: impl Into<String>, runs: &[RunResult]) -> Method {
+        Method {
+            name: name.into(),
+            seeds: runs.iter().map(|r| r.summary.evaluation.clone()).collect(),
+        }
+    }
+
+    /// Per seed: `f` of its evaluation, NaN where it has none.
+    fn per_seed(&self, f: impl Fn(&EvaluationSummary) -> f64) -> Vec<f64> {
+        self.seeds
+            .iter()
+            .map(|e| e.as_ref().map_or(f64::NAN, &f))
+            .collect()
+    }
+
+    fn returns(&self) -> Vec<f64> {
+        self.per_seed(|e| e.average_return)
+    }
+
+    fn measure(&self, name: &str) -> Vec<f64> {
+        self.per_seed(|e| {
+            e.measures
+                .iter()
+                .find(|m| m.name == name)
+                .map_or(f64::NAN, |m| m.mean)
+        })
+    }
+
+    fn rate(&self) -> Rate {
+        let seeds: Vec<(f64, usize)> = self
+            .seeds
+            .iter()
+            .flatten()
+            .map(|e| (e.success_rate, e.episodes))
+            .collect();
+        Rate::of(&seeds)
+    }
+
+    fn ran(&self) -> bool {
+        self.seeds.iter().any(Option::is_some)
+    }
+}
+
+/// A measure's estimate as its column shows it (a rate in percent).
+fn show_measure(column: &MeasureColumn, values: &[f64]) -> String {
+    let scale = if column.percent { 100.0 } else { 1.0 };
+    let scaled: Vec<f64> = values.iter().map(|v| scale * v).collect();
+    let e = Estimate::of(&scaled);
+    if column.percent && e.mean.is_finite() {
+        format!("{} %", e.show())
+    } else {
+        e.show()
+    }
+}
+
+pub fn write(report: &mut Report, spec: &ComparisonSection, results: &Results) -> Result<()> {
+    let Some(meta) = results.get(&spec.meta) else {
+        return Ok(());
+    };
+    let new = spec.new.as_deref().and_then(|n| results.get(n));
+    let basis_names: Vec<String> = meta
+        .iter()
+        .find_map(|r| r.summary.baselines.as_ref())
+        .map(|b| b.basis_alone.iter().map(|a| a.name.clone()).collect())
+        .unwrap_or_default();
+    let basis: Vec<Method> = basis_names
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            Method::of_baseline(format!("{name} alone"), meta, |b| {
+                b.basis_alone.get(i).map(|a| &a.evaluation)
+            })
+        })
+        .collect();
+    let voting = Method::of_baseline("voting", meta, |b| b.voting.as_ref());
+    let estimator = Method::of_baseline("transition estimator", meta, |b| {
+        Some(&b.transition_estimator)
+    });
+    let ucb = Method::of_baseline("UCB1 best-in-set (its choice)", meta, |b| {
+        b.ucb_choice.as_ref()
+    });
+    let iterations = |runs: &[RunResult]| runs.first().map_or(0, |r| r.progress.len());
+    let new_method =
+        new.map(|n| Method::of_runs(format!("new policy, {} iterations", iterations(n)), n));
+    let meta_method = Method::of_runs(
+        format!("meta-policy, {} iterations", iterations(meta)),
+        meta,
+    );
+
+    // The table: one row per method, its columns over the seeds.
+    let mut md = format!(
+        "## {}\n\n{}\n\n| method | return | success rate |",
+        spec.title, spec.setting
+    );
+    for c in &spec.measures {
+        md.push_str(&format!(" {} |", c.label));
+    }
+    md.push_str(&format!(
+        "\n|---|---|---|{}\n",
+        "---|".repeat(spec.measures.len())
+    ));
+    let rows: Vec<&Method> = basis
+        .iter()
+        .chain([&voting, &estimator, &ucb])
+        .chain(new_method.as_ref())
+        .chain([&meta_method])
+        .filter(|m| m.ran())
+        .collect();
+    for m in &rows {
+        let ret = Estimate::of(&m.returns());
+        let rate = m.rate();
+        md.push_str(&format!(
+            "| {} | {} | {} |",
+            m.name,
+            ret.show(),
+            rate.show()
+        ));
+        let mut measures = serde_json::Map::new();
+        for c in &spec.measures {
+            let v = m.measure(&c.name);
+            md.push_str(&format!(" {} |", show_measure(c, &v)));
+            measures.insert(c.name.clone(), json!(Estimate::of(&v)));
+        }
+        md.push('\n');
+        report.table(
+            format!("{}: {}", spec.title, m.name),
+            json!({ "return": ret, "success_rate": rate, "measures": measures }),
+        );
+    }
+    md.push_str(&format!(
+        "\nMeans over {} seeds with 95% t intervals (each seed: {} evaluation episodes, the same episodes for every method of that seed); success rates pooled over the episodes with Wilson intervals.\n\n",
+        meta.len(),
+        meta.first()
+            .and_then(|r| r.summary.evaluation.as_ref())
+            .map_or(0, |e| e.episodes)
+    ));
+    report.md.push_str(&md);
+
+    // The learning curves, with the fixed compositions as levels.
+    let mut curves = vec![seed_curve("meta-policy", meta)];
+    if let Some(n) = new {
+        curves.push(seed_curve("new policy", n));
+    }
+    let best = basis.iter().max_by(|a, b| {
+        Estimate::of(&a.returns())
+            .mean
+            .total_cmp(&Estimate::of(&b.returns()).mean)
+    });
+    let mut levels: Vec<Level> = Vec::new();
+    for m in best.into_iter().chain([&voting]) {
+        let value = Estimate::of(&m.returns()).mean;
+        if value.is_finite() {
+            levels.push(Level {
+                label: m.name.clone(),
+                value,
+            });
+        }
+    }
+    let png = report.figure(
+        &spec.file,
+        &comparison_curves(
+            &spec.title,
+            "TRPO iteration",
+            "batch average return per episode (undiscounted)",
+            &curves,
+            &levels,
+        ),
+    )?;
+    report.md.push_str(&format!("![{}]({png})\n\n", spec.title));
+
+    // Where the time went.
+    let seconds = |runs: &[RunResult]| {
+        Estimate::of(&runs.iter().map(|r| r.summary.seconds).collect::<Vec<_>>())
+    };
+    let steps = |runs: &[RunResult]| {
+        Estimate::of(
+            &runs
+                .iter()
+                .map(|r| r.summary.env_steps as f64)
+                .collect::<Vec<_>>(),
+        )
+    };
+    report.md.push_str(&format!(
+        "Training took {} s per meta-policy run ({} env steps){}; the final evaluation and the baselines come after it (the report's total time is at its top).\n\n",
+        seconds(meta).show(),
+        steps(meta).show(),
+        new.map_or(String::new(), |n| format!(
+            " and {} s per new-policy run ({} env steps)",
+            seconds(n).show(),
+            steps(n).show()
+        ))
+    ));
+
+    // The verdicts: did composing pay off, seed by seed on the same episodes?
+    let meta_returns = meta_method.returns();
+    if let Some(best) = best {
+        report.verdict(
+            format!(
+                "{}: the meta-policy's return > the best basis policy alone ({})",
+                spec.name, best.name
+            ),
+            Finding::greater(&meta_returns, &best.returns()),
+            format!(
+                "{} vs {}",
+                Estimate::of(&meta_returns).show(),
+                Estimate::of(&best.returns()).show()
+            ),
+        );
+    }
+    for other in [&voting, &ucb].into_iter().filter(|m| m.ran()) {
+        report.verdict(
+            format!("{}: the meta-policy's return > {}", spec.name, other.name),
+            Finding::greater(&meta_returns, &other.returns()),
+            format!(
+                "{} vs {}",
+                Estimate::of(&meta_returns).show(),
+                Estimate::of(&other.returns()).show()
+            ),
+        );
+    }
+    if let Some(n) = &new_method {
+        // Different experiments: their seeds are not pairs.
+        report.verdict(
+            format!(
+                "{}: the meta-policy's return > the new policy's, trained as long",
+                spec.name
+            ),
+            Finding::greater_unpaired(&meta_returns, &n.returns()),
+            format!(
+                "{} vs {}",
+                Estimate::of(&meta_returns).show(),
+                Estimate::of(&n.returns()).show()
+            ),
+        );
+    }
+    Ok(())
+}

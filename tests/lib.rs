@@ -330,7 +330,8 @@ pub fn metapolicy_env_python() -> Option<PathBuf> {
                 return None;
             }
         }
-        let package = format!("{}[test]", workspace().join("python").display());
+        // The test extras and highway-env, for the worked example.
+        let package = format!("{}[test,highway]", workspace().join("python").display());
         let installed = Command::new(&python)
             .args(["-m", "pip", "install", "-q", "--disable-pip-version-check"])
             .arg(&package)

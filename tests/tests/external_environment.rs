@@ -193,3 +193,98 @@ fn a_server_that_breaks_the_protocol_is_an_error_naming_the_field() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("needs `command = [...]`"), "{err}");
 }
+
+/// The worked example as a user runs it: configs/highway_meta.toml, with the venv's
+/// `python3` first on PATH (an activated venv), on highway-env itself; each of the two
+/// local workers starts its own server, and the final evaluation's per-episode
+/// measures (collisions, distance) reach summary.json.
+#[test]
+fn the_highway_example_learns_on_two_local_workers_and_measures_its_episodes() {
+    let Some(python) = metapolicy_env_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let path = format!(
+        "{}:{}",
+        python.parent().unwrap().display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let out = Command::new(metapolicy_tests::binary("learner"))
+        .arg("--config")
+        .arg(workspace().join("configs/highway_meta.toml"))
+        .args([
+            "--set",
+            "train.iterations=2",
+            "--set",
+            "train.batch_size=30",
+        ])
+        .args(["--set", "train.evaluation_episodes=4"])
+        .args(["--set", "compare.baselines=false", "--run-dir"])
+        .arg(&run)
+        .env("PATH", &path)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let progress = std::fs::read_to_string(run.join("progress.csv")).unwrap();
+    assert_eq!(progress.lines().count(), 3, "{progress}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    let evaluation = &summary["evaluation"];
+    assert_eq!(evaluation["episodes"], 4);
+    let measure = |name: &str| {
+        evaluation["measures"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|m| m["name"] == name)
+            .and_then(|m| m["mean"].as_f64())
+            .unwrap_or_else(|| panic!("no measure {name}: {evaluation}"))
+    };
+    let crashed = measure("crashed");
+    assert!((0.0..=1.0).contains(&crashed), "collision rate {crashed}");
+    // About 20 m/s for up to 20 s, unless it crashes at once.
+    let distance = measure("distance");
+    assert!(distance > 20.0 && distance < 1000.0, "distance {distance}");
+}
+
+/// Without the Python side (no `python3` on PATH at all here), the highway report
+/// still writes its report, saying which experiments it skipped and why.
+#[test]
+fn a_report_whose_environment_cannot_start_skips_it_saying_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("report");
+    let empty_path = dir.path().join("bin");
+    std::fs::create_dir_all(&empty_path).unwrap();
+    let out = Command::new(metapolicy_tests::binary("learner"))
+        .args(["report", "--quick", "--config"])
+        .arg(workspace().join("configs/highway/all.toml"))
+        .arg("--out")
+        .arg(&out_dir)
+        .env("PATH", &empty_path)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = std::fs::read_to_string(out_dir.join("report.md")).unwrap();
+    assert!(report.contains("**Skipped**"), "{report}");
+    for experiment in ["highway-meta", "highway-new"] {
+        assert!(
+            report.contains(&format!("- {experiment}: ")),
+            "{experiment} not listed: {report}"
+        );
+    }
+    assert!(
+        report.contains("python3"),
+        "the command is not named: {report}"
+    );
+}

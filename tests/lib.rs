@@ -305,6 +305,26 @@ pub fn one_experiment_suite(dir: &Path, name: &str, seeds: u64) -> PathBuf {
     path
 }
 
+/// `python` (the venv of [`metapolicy_env_python`]) with highway-env installed too,
+/// for the worked example; `None`, with the reason printed, when pip cannot install
+/// it (the other Python tests do not need it, so they still run).
+pub fn with_highway_env(python: &Path) -> Option<PathBuf> {
+    static HIGHWAY: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let package = format!("{}[highway]", workspace().join("python").display());
+    let installed = *HIGHWAY.get_or_init(|| {
+        Command::new(python)
+            .args(["-m", "pip", "install", "-q", "--disable-pip-version-check"])
+            .arg(&package)
+            .status()
+            .is_ok_and(|s| s.success())
+    });
+    if !installed {
+        eprintln!("SKIPPED: pip could not install {package}");
+        return None;
+    }
+    Some(python.to_path_buf())
+}
+
 /// A Python venv with `python/` (metapolicy_env and its test extras) installed, made
 /// once under `target/test-venvs/metapolicy-env` and reused by later test binaries
 /// (pip re-installs the package each time, so it is the tree's). `None`, with the
@@ -330,8 +350,7 @@ pub fn metapolicy_env_python() -> Option<PathBuf> {
                 return None;
             }
         }
-        // The test extras and highway-env, for the worked example.
-        let package = format!("{}[test,highway]", workspace().join("python").display());
+        let package = format!("{}[test]", workspace().join("python").display());
         let installed = Command::new(&python)
             .args(["-m", "pip", "install", "-q", "--disable-pip-version-check"])
             .arg(&package)

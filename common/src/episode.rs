@@ -36,6 +36,35 @@ pub struct EpisodeResult {
     pub measures: Vec<f64>,
 }
 
+/// How many times an episode whose environment server was lost is run again.
+pub const ENVIRONMENT_RETRIES: usize = 2;
+
+/// Runs `episode` (one whole episode from `seed`, its actor made afresh inside) and,
+/// when an external domain's server died or hung, again: the server is started again
+/// at the next reset and the episode, a function of its seed alone, is the one that
+/// would have been. Every caller that makes an episode's actor comes through here
+/// (training and remote rollouts, evaluations, the composition baselines), so a lost
+/// server costs an episode's time and never a result.
+pub fn retrying_lost<T>(seed: u64, mut episode: impl FnMut() -> Result<T>) -> Result<T> {
+    let mut attempt = 0;
+    loop {
+        match episode() {
+            Err(crate::Error::Environment {
+                message,
+                lost: true,
+            }) if attempt < ENVIRONMENT_RETRIES => {
+                attempt += 1;
+                tracing::warn!(
+                    seed,
+                    attempt,
+                    "environment lost, running the episode again: {message}"
+                );
+            }
+            other => return other,
+        }
+    }
+}
+
 /// Runs one episode of `domain` from `seed` with `actor`.
 pub fn run(domain: &mut dyn Domain, seed: u64, actor: &mut dyn Actor) -> Result<EpisodeResult> {
     let mut total = 0.0;
@@ -51,10 +80,35 @@ pub fn run(domain: &mut dyn Domain, seed: u64, actor: &mut dyn Actor) -> Result<
                 steps: domain.elapsed(),
                 success: domain.succeeded(),
                 terminated: out.terminated,
-                measures: domain.measures().to_vec(),
+                measures: checked_measures(domain)?,
             });
         }
     }
+}
+
+/// The domain's measures after an episode, one finite value per name (a domain
+/// defined elsewhere is held to it here, as an external server is by its client).
+fn checked_measures(domain: &dyn Domain) -> Result<Vec<f64>> {
+    let (names, values) = (domain.measure_names(), domain.measures());
+    let bad = |message: String| crate::Error::Domain {
+        domain: domain.name(),
+        message,
+    };
+    if values.len() != names.len() {
+        return Err(bad(format!(
+            "{} measure values for the {} names it reports ({})",
+            values.len(),
+            names.len(),
+            names.join(", ")
+        )));
+    }
+    if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+        return Err(bad(format!(
+            "measure `{}` is {} at the end of an episode",
+            names[k], values[k]
+        )));
+    }
+    Ok(values.to_vec())
 }
 
 /// Lets every recurrent basis policy but `acting` see `obs` and the action that was

@@ -162,19 +162,22 @@ pub fn evaluate_region_matched(
         || domain.box_clone(),
         |d, i| {
             let s = evaluation_episode_seed(base_seed, i);
-            let mut rng = seed::rng(seed::derive(s, &[stream::POLICY]));
-            let mut memories: Vec<Memory> = policies.iter().map(|p| p.initial_memory()).collect();
-            episode::run(d.as_mut(), s, &mut |d: &dyn Domain| {
-                let chosen = d.region().min(policies.len() - 1);
-                let action = policies[chosen].act_in(d, &mut memories[chosen], &mut rng);
-                observe_others(
-                    policies.iter().copied(),
-                    &mut memories,
-                    d.observation(),
-                    chosen,
-                    &action,
-                );
-                action
+            episode::retrying_lost(s, || {
+                let mut rng = seed::rng(seed::derive(s, &[stream::POLICY]));
+                let mut memories: Vec<Memory> =
+                    policies.iter().map(|p| p.initial_memory()).collect();
+                episode::run(d.as_mut(), s, &mut |d: &dyn Domain| {
+                    let chosen = d.region().min(policies.len() - 1);
+                    let action = policies[chosen].act_in(d, &mut memories[chosen], &mut rng);
+                    observe_others(
+                        policies.iter().copied(),
+                        &mut memories,
+                        d.observation(),
+                        chosen,
+                        &action,
+                    );
+                    action
+                })
             })
         },
     )?;

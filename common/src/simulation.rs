@@ -16,9 +16,6 @@ use crate::policies::network::Architecture;
 use crate::rollout::{Controller, Trajectory, rollout, training_episode_seed};
 use crate::{Error, Result};
 
-/// How many times an episode whose environment server was lost is run again.
-const ENVIRONMENT_RETRIES: usize = 2;
-
 /// An experiment's simulation; [`Simulation::fork`] gives each rollout thread its own
 /// domain (policies and network are shared, read-only).
 pub struct Simulation {
@@ -157,33 +154,10 @@ impl Simulation {
             PolicyKind::Meta => Controller::Meta { basis: &self.basis },
             PolicyKind::New => Controller::Direct,
         };
-        // An external domain's server that died or hung is started again at the next
-        // reset, and the episode (a function of the weights and its seed alone) is
-        // run again from its start: the retried episode is the one that would have
-        // been. Training, evaluation and remote workers all come through here.
-        let mut attempt = 0;
-        loop {
-            match rollout(
-                self.domain.as_mut(),
-                self.network.as_ref(),
-                &weights.acting,
-                &controller,
-                seed,
-            ) {
-                Err(Error::Environment {
-                    message,
-                    lost: true,
-                }) if attempt < ENVIRONMENT_RETRIES => {
-                    attempt += 1;
-                    tracing::warn!(
-                        seed,
-                        attempt,
-                        "environment lost, running the episode again: {message}"
-                    );
-                }
-                other => return other,
-            }
-        }
+        let (domain, network) = (&mut self.domain, self.network.as_ref());
+        crate::episode::retrying_lost(seed, || {
+            rollout(domain.as_mut(), network, &weights.acting, &controller, seed)
+        })
     }
 
     pub fn domain(&self) -> &dyn Domain {

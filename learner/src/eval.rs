@@ -1,7 +1,8 @@
 //! `learner eval --run DIR`: a finished (or checkpointed) run's policy on seeded
 //! episodes, the way SB3's `evaluate_policy` or rl-zoo's `enjoy` replay a saved
-//! agent. With the run's own seed and 200 episodes it reproduces the run's final
-//! evaluation (summary.json) bit for bit; other seeds give fresh episodes.
+//! agent. With the run's own seed and episode count (`train.evaluation_episodes`,
+//! the default) it reproduces the run's final evaluation (summary.json) bit for bit;
+//! other seeds give fresh episodes.
 
 use std::path::{Path, PathBuf};
 

@@ -12,7 +12,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use metapolicy_tests::{
-    Reaped, final_parameters, free_port, metapolicy_env_python, progress_without_time, workspace,
+    Reaped, final_parameters, free_port, metapolicy_env_python, progress_without_time,
+    with_highway_env, workspace,
 };
 
 fn config(dir: &Path, name: &str, python: &Path, body: &str) -> PathBuf {
@@ -77,14 +78,31 @@ fn a_run_on_a_python_environment_is_the_same_for_any_workers_and_through_a_crash
         final_parameters(&d.join("one")),
     );
     assert_eq!(reference.0.len(), 5, "a header and 4 iterations");
-    let summary: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(d.join("one/summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["evaluation"]["episodes"], 200, "{summary}");
+    let evaluation = |run: &str| -> serde_json::Value {
+        let summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.join(run).join("summary.json")).unwrap())
+                .unwrap();
+        summary["evaluation"].clone()
+    };
+    let reference_evaluation = evaluation("one");
+    assert_eq!(
+        reference_evaluation["episodes"], 200,
+        "{reference_evaluation}"
+    );
+    // The walk's measures, averaged over the episodes, the same for every run below.
+    assert!(
+        !reference_evaluation["measures"]
+            .as_array()
+            .unwrap()
+            .is_empty(),
+        "{reference_evaluation}"
+    );
 
     let two = config(d, "two", &python, "local_workers = 2");
     learn(&two, &[]);
     assert_eq!(progress_without_time(&d.join("two")), reference.0);
     assert_eq!(final_parameters(&d.join("two")), reference.1);
+    assert_eq!(evaluation("two"), reference_evaluation);
 
     // A server dies at its 50th step (mid-episode: episodes last 8-18 steps); the
     // episode is run again on a new server and the run does not change.
@@ -100,6 +118,7 @@ fn a_run_on_a_python_environment_is_the_same_for_any_workers_and_through_a_crash
     assert!(marker.exists(), "no server crashed");
     assert_eq!(progress_without_time(&d.join("crash")), reference.0);
     assert_eq!(final_parameters(&d.join("crash")), reference.1);
+    assert_eq!(evaluation("crash"), reference_evaluation);
 
     // Two remote workers, each starting its servers (one per thread), one of which
     // dies mid-episode: the learner gives its episode to a worker again.
@@ -144,6 +163,7 @@ fn a_run_on_a_python_environment_is_the_same_for_any_workers_and_through_a_crash
     assert!(marker.exists(), "no remote server crashed");
     assert_eq!(progress_without_time(&d.join("remote")), reference.0);
     assert_eq!(final_parameters(&d.join("remote")), reference.1);
+    assert_eq!(evaluation("remote"), reference_evaluation);
 }
 
 #[test]
@@ -200,7 +220,7 @@ fn a_server_that_breaks_the_protocol_is_an_error_naming_the_field() {
 /// measures (collisions, distance) reach summary.json.
 #[test]
 fn the_highway_example_learns_on_two_local_workers_and_measures_its_episodes() {
-    let Some(python) = metapolicy_env_python() else {
+    let Some(python) = metapolicy_env_python().and_then(|p| with_highway_env(&p)) else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -246,8 +266,14 @@ fn the_highway_example_learns_on_two_local_workers_and_measures_its_episodes() {
             .and_then(|m| m["mean"].as_f64())
             .unwrap_or_else(|| panic!("no measure {name}: {evaluation}"))
     };
+    // The example's success is "did not crash": the two must agree, episode by
+    // episode, so their means do (names matched to the right values, averaged).
     let crashed = measure("crashed");
-    assert!((0.0..=1.0).contains(&crashed), "collision rate {crashed}");
+    let success = evaluation["success_rate"].as_f64().unwrap();
+    assert!(
+        (crashed - (1.0 - success)).abs() < 1e-12,
+        "collision rate {crashed}, success rate {success}"
+    );
     // About 20 m/s for up to 20 s, unless it crashes at once.
     let distance = measure("distance");
     assert!(distance > 20.0 && distance < 1000.0, "distance {distance}");
@@ -279,7 +305,7 @@ fn a_report_whose_environment_cannot_start_skips_it_saying_why() {
     assert!(report.contains("**Skipped**"), "{report}");
     for experiment in ["highway-meta", "highway-new"] {
         assert!(
-            report.contains(&format!("- {experiment}: ")),
+            report.contains(&format!("- {experiment} (2 run(s) not made): ")),
             "{experiment} not listed: {report}"
         );
     }
@@ -287,4 +313,32 @@ fn a_report_whose_environment_cannot_start_skips_it_saying_why() {
         report.contains("python3"),
         "the command is not named: {report}"
     );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("report.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["skipped"].as_array().map(Vec::len), Some(2), "{json}");
+}
+
+/// A report whose experiment has a bad domain stops, naming it: only an environment
+/// that does not start is skipped.
+#[test]
+fn a_report_with_a_bad_domain_stops_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("bad.toml"),
+        "[domain]\nkind = \"registered\"\nname = \"nowhere\"\n[train]\niterations = 5\n",
+    )
+    .unwrap();
+    let suite = metapolicy_tests::one_experiment_suite(dir.path(), "bad", 1);
+    let out = Command::new(metapolicy_tests::binary("learner"))
+        .args(["report", "--config"])
+        .arg(&suite)
+        .arg("--out")
+        .arg(dir.path().join("report"))
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no domain `nowhere` is registered"), "{err}");
 }

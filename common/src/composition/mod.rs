@@ -51,11 +51,13 @@ pub fn run_episode(
     rule: &dyn CompositionRule,
     seed: u64,
 ) -> Result<EpisodeResult> {
-    let mut memories: Vec<Memory> = basis.iter().map(|p| p.initial_memory()).collect();
-    let mut state = rule.initial_state();
-    let mut rng = seed::rng(seed::derive(seed, &[seed::stream::POLICY]));
-    episode::run(domain, seed, &mut |d: &dyn Domain| {
-        rule.act(basis, &mut memories, &mut state, d, &mut rng)
+    episode::retrying_lost(seed, || {
+        let mut memories: Vec<Memory> = basis.iter().map(|p| p.initial_memory()).collect();
+        let mut state = rule.initial_state();
+        let mut rng = seed::rng(seed::derive(seed, &[seed::stream::POLICY]));
+        episode::run(domain, seed, &mut |d: &dyn Domain| {
+            rule.act(basis, &mut memories, &mut state, d, &mut rng)
+        })
     })
 }
 

@@ -134,10 +134,13 @@ impl ExperimentConfig {
         }
         if let crate::domains::DomainConfig::External(external) = &mut self.domain {
             // A program named bare (`python3`) is looked up on PATH, as a shell would;
-            // a script beside the config is written `./` or `../`.
+            // a script beside the config is written `./` or `../`. Remote workers get
+            // the resolved path: the script must be there on their machine too.
             for word in &mut external.command {
                 if word.starts_with("./") || word.starts_with("../") {
-                    *word = config_dir.join(&*word).to_string_lossy().into_owned();
+                    *word = lexically_joined(&config_dir, word)
+                        .to_string_lossy()
+                        .into_owned();
                 }
             }
         }
@@ -195,5 +198,44 @@ impl ExperimentConfig {
         cfg.train.update_threads = defaults.update_threads;
         cfg.train.checkpoint_every = defaults.checkpoint_every;
         cfg.to_toml()
+    }
+}
+
+/// `dir` joined with `relative`, every `.` and `..` taken away by name (links are not
+/// followed; `dir` may hold some too, as a config reached as `a/../b.toml` does), so
+/// that one script reached from two config directories is one path.
+fn lexically_joined(dir: &Path, relative: &str) -> PathBuf {
+    use std::path::Component;
+    let mut out = PathBuf::new();
+    for part in dir.join(relative).components() {
+        match part {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                out.pop();
+            }
+            other => out.push(other),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::lexically_joined;
+    use std::path::Path;
+
+    #[test]
+    fn a_script_beside_the_config_has_one_path_however_the_config_was_reached() {
+        for dir in ["/w/configs", "/w/configs/highway/..", "/w/./configs/"] {
+            assert_eq!(
+                lexically_joined(Path::new(dir), "../python/x.py"),
+                Path::new("/w/python/x.py"),
+                "{dir}"
+            );
+        }
+        assert_eq!(
+            lexically_joined(Path::new("/w/configs"), "./x.py"),
+            Path::new("/w/configs/x.py")
+        );
     }
 }

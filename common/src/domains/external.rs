@@ -26,7 +26,9 @@ use crate::{Error, Result};
 pub struct ExternalConfig {
     /// The server's command line (program and arguments), started once per rollout
     /// thread. Words beginning with `./` or `../` are paths beside the config file
-    /// (made absolute when it is loaded); a bare program name is looked up on PATH.
+    /// (made absolute when it is loaded, on the learner's machine: a remote worker
+    /// must have the script at that path too); a bare program name is looked up on
+    /// the PATH of the process that starts it.
     pub command: Vec<String>,
     /// The address (`host:port`) of a server already running.
     pub address: Option<String>,

@@ -143,9 +143,11 @@ pub fn run_episode(
     policy: &dyn Policy,
     seed: u64,
 ) -> crate::Result<EpisodeResult> {
-    let mut memory = policy.initial_memory();
-    let mut rng = crate::seed::rng(crate::seed::derive(seed, &[crate::seed::stream::POLICY]));
-    crate::episode::run(domain, seed, &mut |d: &dyn Domain| {
-        policy.act_in(d, &mut memory, &mut rng)
+    crate::episode::retrying_lost(seed, || {
+        let mut memory = policy.initial_memory();
+        let mut rng = crate::seed::rng(crate::seed::derive(seed, &[crate::seed::stream::POLICY]));
+        crate::episode::run(domain, seed, &mut |d: &dyn Domain| {
+            policy.act_in(d, &mut memory, &mut rng)
+        })
     })
 }

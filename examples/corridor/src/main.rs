@@ -7,8 +7,8 @@
 //! other (drawn from its seed), and the observation says which. The domain offers
 //! two basis policies of its own, `walk-left` and `walk-right`: each reaches the goal
 //! when it is on its side and walks into the wall when it is not, so either alone
-//! succeeds in about half the episodes; a meta-policy that reads the goal's side
-//! composes them into one that always does.
+//! succeeds only in the episodes whose goal is on its side; a meta-policy that reads
+//! the goal's side composes them into one that always does.
 //!
 //! Run: `cargo run --release -p metapolicy-example-corridor -- [RUN_DIR]`
 //! (default `runs/corridor`).
@@ -49,6 +49,12 @@ struct Corridor {
 impl Corridor {
     /// From `[domain.settings]`: `length` (cells, 2 to 1000; default 8).
     fn from_settings(settings: &toml::Table) -> Result<Box<dyn Domain>> {
+        if let Some(unknown) = settings.keys().find(|k| *k != "length") {
+            return Err(metapolicy_common::Error::invalid(
+                format!("domain.settings.{unknown}"),
+                "unknown setting (the corridor has `length`)",
+            ));
+        }
         let length = match settings.get("length") {
             None => 8,
             Some(toml::Value::Integer(n)) if (2..=1000).contains(n) => *n as usize,
@@ -257,8 +263,9 @@ mod tests {
     #[test]
     fn the_meta_policy_composes_the_two_walks_where_neither_alone_can() {
         let dir = std::env::temp_dir().join(format!("corridor-test-{}", std::process::id()));
-        let summary = learn(&dir).unwrap();
+        let summary = learn(&dir);
         let _ = std::fs::remove_dir_all(&dir);
+        let summary = summary.unwrap();
         let meta = summary.evaluation.unwrap().success_rate;
         let baselines = summary.baselines.unwrap();
         assert!(meta >= 0.95, "meta-policy {meta}");
@@ -281,5 +288,9 @@ mod tests {
             .unwrap()
             .to_string();
         assert!(err.contains("domain.settings.length"), "{err}");
+        let mut typo = toml::Table::new();
+        typo.insert("lenght".into(), toml::Value::Integer(8));
+        let err = Corridor::from_settings(&typo).err().unwrap().to_string();
+        assert!(err.contains("domain.settings.lenght"), "{err}");
     }
 }

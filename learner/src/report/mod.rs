@@ -69,7 +69,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
     std::fs::create_dir_all(out)
         .map_err(|e| Error::io(format!("creating {}", out.display()), e))?;
     let jobs = options.jobs.max(1);
-    let (plan, skipped) = plan::without_unavailable(plan);
+    let (plan, skipped) = plan::without_unavailable(plan)?;
     let made = plan::execute(&plan, jobs, options.listen.as_deref(), stop)?;
 
     let mut results = Results(
@@ -112,7 +112,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
     report.md.push_str(&skipped_experiments(&skipped));
     report.md.push_str(DEFINITIONS);
     sections::write_all(&mut report, &suite, &results)?;
-    report.write(header)?;
+    report.write(header, &skipped)?;
     info!(report = %out.join("report.md").display(), seconds = header.seconds, "report written");
     Ok(())
 }
@@ -123,10 +123,13 @@ fn skipped_experiments(skipped: &[plan::Skipped]) -> String {
         return String::new();
     }
     let mut text = String::from(
-        "**Skipped** (their domain cannot be made on this machine; an external domain's server needs its Python side installed and on PATH, e.g. `pip install './python[highway]'`):\n\n",
+        "**Skipped**: experiments whose environment's server did not start on this machine (is its Python side installed, and its `python3` on PATH?); their other seeds, if any finished earlier, are reported below.\n\n",
     );
     for s in skipped {
-        text.push_str(&format!("- {}: {}\n", s.experiment, s.reason));
+        text.push_str(&format!(
+            "- {} ({} run(s) not made): {}\n",
+            s.experiment, s.runs, s.reason
+        ));
     }
     text.push('\n');
     text

@@ -91,36 +91,52 @@ pub fn plan(
     Ok(plan)
 }
 
-/// An experiment left out of a report because its domain cannot be made here.
+/// An experiment left out of a report because its environment's server does not
+/// start on this machine.
+#[derive(Clone, Debug, serde::Serialize)]
 pub struct Skipped {
     pub experiment: String,
+    /// Its runs left unmade (finished ones are still reported).
+    pub runs: usize,
     pub reason: String,
 }
 
-/// Leaves out the runs still to make of each experiment whose domain cannot be made
-/// on this machine (an external environment whose server does not start: its Python
-/// side not installed, say), so the rest of the report goes on and says what it
-/// skipped and why. Finished runs are kept: reading them needs no domain.
-pub fn without_unavailable(plan: Vec<PlannedRun>) -> (Vec<PlannedRun>, Vec<Skipped>) {
+/// Leaves out the runs still to make of each experiment whose external environment
+/// cannot be started or reached here (its Python side not installed, say), so the
+/// rest of the report goes on and says what it skipped and why. Any other error
+/// (a bad setting, an unknown registered domain) stops the report. Finished runs
+/// are kept: reading them needs no environment.
+pub fn without_unavailable(plan: Vec<PlannedRun>) -> Result<(Vec<PlannedRun>, Vec<Skipped>)> {
     let mut skipped: Vec<Skipped> = Vec::new();
     let mut probed: HashSet<usize> = HashSet::new();
     for r in plan.iter().filter(|r| !r.reusable) {
         if !probed.insert(r.experiment) {
             continue;
         }
-        if let Err(e) = r.run.config.domain.build() {
-            tracing::warn!(experiment = %r.name, "skipped: its domain cannot be made here: {e}");
-            skipped.push(Skipped {
-                experiment: r.name.clone(),
-                reason: e.to_string(),
-            });
+        match r.run.config.domain.build() {
+            Ok(_) => {}
+            Err(e @ metapolicy_common::Error::Environment { .. }) => {
+                tracing::warn!(experiment = %r.name, "skipped: its environment does not start here: {e}");
+                skipped.push(Skipped {
+                    experiment: r.name.clone(),
+                    runs: 0,
+                    reason: e.to_string(),
+                });
+            }
+            Err(e) => return Err(Error::from(e)).context(|| format!("experiment {}", r.name)),
         }
+    }
+    for s in &mut skipped {
+        s.runs = plan
+            .iter()
+            .filter(|r| !r.reusable && r.name == s.experiment)
+            .count();
     }
     let plan = plan
         .into_iter()
         .filter(|r| r.reusable || !skipped.iter().any(|s| s.experiment == r.name))
         .collect();
-    (plan, skipped)
+    Ok((plan, skipped))
 }
 
 /// `--check`: what the plan would run, experiment by experiment.

@@ -122,7 +122,7 @@ impl Report {
     }
 
     /// Appends the claims table, then writes `report.md` and `report.json`.
-    pub fn write(mut self, header: ReportHeader) -> Result<()> {
+    pub fn write(mut self, header: ReportHeader, skipped: &[super::plan::Skipped]) -> Result<()> {
         self.md
             .push_str("## Claims\n\n| claim | verdict | measured |\n|---|---|---|\n");
         for v in &self.verdicts {
@@ -143,6 +143,10 @@ impl Report {
             "tables": self.tables,
             "claims": self.verdicts,
         });
+        let mut json = json;
+        if !skipped.is_empty() {
+            json["skipped"] = json!(skipped);
+        }
         let text = serde_json::to_string_pretty(&json)
             .map_err(|e| Error::parse("encoding report.json", e))?;
         write_atomically(&self.out.join("report.json"), text.as_bytes())?;
@@ -182,7 +186,7 @@ impl ReportHeader {
 
 /// The definitions every table uses.
 pub const DEFINITIONS: &str = "## Definitions (used for every method)\n\n\
-- **Return**: undiscounted return of an episode; a method's return is the mean over the seeded evaluation episodes of its final policy (`train.evaluation_episodes`: 200 unless the experiment's config says otherwise) (the same episodes for the meta-policy and the fixed baselines of a seed).\n\
+- **Return**: undiscounted return of an episode; a method's return is the mean over the seeded evaluation episodes of its final policy, the same episodes for the meta-policy and the fixed baselines of a seed (200 unless the experiment's `train.evaluation_episodes` says otherwise).\n\
 - **Iterations / env steps to reach R**: the first TRPO iteration whose training batch's average return is >= R, and the environment steps used up to and including it (the exploration it took).\n\
 - **Converged**: reached 90% of the way from the first iteration's batch return to the final level (mean batch return of the last 10 iterations).\n\
 - **±**: 95% confidence interval of the mean over seeds (Student's t); the bands in plots are the seeds' range. A run that never reaches a level counts at its budget (censored: the true count is higher), and the row says how many did.\n\

@@ -93,6 +93,14 @@ fn show_measure(column: &MeasureColumn, values: &[f64]) -> String {
     }
 }
 
+/// The measures the runs' final evaluations report.
+fn measure_names(runs: &[RunResult]) -> Vec<String> {
+    runs.iter()
+        .find_map(|r| r.summary.evaluation.as_ref())
+        .map(|e| e.measures.iter().map(|m| m.name.clone()).collect())
+        .unwrap_or_default()
+}
+
 pub fn write(report: &mut Report, spec: &ComparisonSection, results: &Results) -> Result<()> {
     let Some(meta) = results.get(&spec.meta) else {
         return Ok(());
@@ -174,6 +182,18 @@ pub fn write(report: &mut Report, spec: &ComparisonSection, results: &Results) -
             .and_then(|r| r.summary.evaluation.as_ref())
             .map_or(0, |e| e.episodes)
     ));
+    for c in &spec.measures {
+        if rows
+            .iter()
+            .all(|m| m.measure(&c.name).iter().all(|v| !v.is_finite()))
+        {
+            md.push_str(&format!(
+                "No run reports a measure named `{}` (the domain's names: {}).\n\n",
+                c.name,
+                measure_names(meta).join(", ")
+            ));
+        }
+    }
     report.md.push_str(&md);
 
     // The learning curves, with the fixed compositions as levels.
@@ -181,11 +201,13 @@ pub fn write(report: &mut Report, spec: &ComparisonSection, results: &Results) -
     if let Some(n) = new {
         curves.push(seed_curve("new policy", n));
     }
-    let best = basis.iter().max_by(|a, b| {
-        Estimate::of(&a.returns())
-            .mean
-            .total_cmp(&Estimate::of(&b.returns()).mean)
-    });
+    // The best by mean return, of those that returned anything.
+    let best = basis
+        .iter()
+        .map(|m| (Estimate::of(&m.returns()).mean, m))
+        .filter(|(mean, _)| mean.is_finite())
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, m)| m);
     let mut levels: Vec<Level> = Vec::new();
     for m in best.into_iter().chain([&voting]) {
         let value = Estimate::of(&m.returns()).mean;

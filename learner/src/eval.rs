@@ -55,8 +55,14 @@ pub struct EvalResult {
 impl EvalResult {
     pub fn show(&self) -> String {
         let e = &self.evaluation;
+        // The domain's own measures, if it has any (an external domain's collisions...).
+        let measures: String = e
+            .measures
+            .iter()
+            .map(|m| format!(", {} {:.4} (mean)", m.name, m.mean))
+            .collect();
         format!(
-            "{} ({}), {} episodes of seed {}: success {:.1}% [{:.1}, {:.1}], return {:.2} ± {:.2} (std {:.2}), {:.1} steps per episode",
+            "{} ({}), {} episodes of seed {}: success {:.1}% [{:.1}, {:.1}], return {:.2} ± {:.2} (std {:.2}), {:.1} steps per episode{measures}",
             self.run.display(),
             self.policy,
             e.episodes,

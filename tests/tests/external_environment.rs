@@ -277,6 +277,23 @@ fn the_highway_example_learns_on_two_local_workers_and_measures_its_episodes() {
     // About 20 m/s for up to 20 s, unless it crashes at once.
     let distance = measure("distance");
     assert!(distance > 20.0 && distance < 1000.0, "distance {distance}");
+
+    // `learner eval` with the run's own seed and episodes replays that evaluation,
+    // measures and all, on servers of its own.
+    let replay = Command::new(metapolicy_tests::binary("learner"))
+        .args(["eval", "--json", "--run"])
+        .arg(&run)
+        .env("PATH", &path)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(
+        replay.status.success(),
+        "{}",
+        String::from_utf8_lossy(&replay.stderr)
+    );
+    let replayed: serde_json::Value = serde_json::from_slice(&replay.stdout).unwrap();
+    assert_eq!(&replayed["evaluation"], evaluation);
 }
 
 /// Without the Python side (no `python3` on PATH at all here), the highway report

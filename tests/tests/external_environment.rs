@@ -7,8 +7,9 @@
 //! progress.csv and final parameters: with 1 or 2 local workers, with 2 remote
 //! workers, and when a server process dies mid-episode.
 
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 use std::time::Duration;
 
 use metapolicy_tests::{
@@ -29,19 +30,36 @@ fn config(dir: &Path, name: &str, python: &Path, body: &str) -> PathBuf {
     path
 }
 
-fn learn(cfg: &Path, env: &[(&str, &str)]) {
-    let out = Command::new(metapolicy_tests::binary("learner"))
-        .args(["--config", cfg.to_str().unwrap()])
-        .env("RUST_LOG", "warn")
-        .envs(env.iter().copied())
-        .output()
-        .unwrap();
+/// `learner ARGS` with `env` set (and the log at warn), its output.
+fn learner(args: &[&dyn AsRef<OsStr>], env: &[(&str, &dyn AsRef<OsStr>)]) -> Output {
+    let mut command = Command::new(metapolicy_tests::binary("learner"));
+    command
+        .args(args.iter().map(|a| a.as_ref()))
+        .env("RUST_LOG", "warn");
+    for (key, value) in env {
+        command.env(key, value.as_ref());
+    }
+    command.output().unwrap()
+}
+
+/// [`learner`], asserted to succeed; its stdout.
+fn learner_ok(args: &[&dyn AsRef<OsStr>], env: &[(&str, &dyn AsRef<OsStr>)]) -> Vec<u8> {
+    let out = learner(args, env);
     assert!(
         out.status.success(),
-        "learner --config {}: {}",
-        cfg.display(),
+        "learner {:?}: {}",
+        args.iter().map(|a| a.as_ref()).collect::<Vec<_>>(),
         String::from_utf8_lossy(&out.stderr)
     );
+    out.stdout
+}
+
+fn learn(cfg: &Path, env: &[(&str, &str)]) {
+    let env: Vec<(&str, &dyn AsRef<OsStr>)> = env
+        .iter()
+        .map(|(k, v)| (*k, v as &dyn AsRef<OsStr>))
+        .collect();
+    learner_ok(&[&"--config", &cfg], &env);
 }
 
 #[test]
@@ -230,26 +248,22 @@ fn the_highway_example_learns_on_two_local_workers_and_measures_its_episodes() {
         python.parent().unwrap().display(),
         std::env::var("PATH").unwrap_or_default()
     );
-    let out = Command::new(metapolicy_tests::binary("learner"))
-        .arg("--config")
-        .arg(workspace().join("configs/highway_meta.toml"))
-        .args([
-            "--set",
-            "train.iterations=2",
-            "--set",
-            "train.batch_size=30",
-        ])
-        .args(["--set", "train.evaluation_episodes=4"])
-        .args(["--set", "compare.baselines=false", "--run-dir"])
-        .arg(&run)
-        .env("PATH", &path)
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    learner_ok(
+        &[
+            &"--config",
+            &workspace().join("configs/highway_meta.toml"),
+            &"--set",
+            &"train.iterations=2",
+            &"--set",
+            &"train.batch_size=30",
+            &"--set",
+            &"train.evaluation_episodes=4",
+            &"--set",
+            &"compare.baselines=false",
+            &"--run-dir",
+            &run,
+        ],
+        &[("PATH", &path)],
     );
     let progress = std::fs::read_to_string(run.join("progress.csv")).unwrap();
     assert_eq!(progress.lines().count(), 3, "{progress}");
@@ -280,19 +294,8 @@ fn the_highway_example_learns_on_two_local_workers_and_measures_its_episodes() {
 
     // `learner eval` with the run's own seed and episodes replays that evaluation,
     // measures and all, on servers of its own.
-    let replay = Command::new(metapolicy_tests::binary("learner"))
-        .args(["eval", "--json", "--run"])
-        .arg(&run)
-        .env("PATH", &path)
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
-    assert!(
-        replay.status.success(),
-        "{}",
-        String::from_utf8_lossy(&replay.stderr)
-    );
-    let replayed: serde_json::Value = serde_json::from_slice(&replay.stdout).unwrap();
+    let replay = learner_ok(&[&"eval", &"--json", &"--run", &run], &[("PATH", &path)]);
+    let replayed: serde_json::Value = serde_json::from_slice(&replay).unwrap();
     assert_eq!(&replayed["evaluation"], evaluation);
 }
 
@@ -304,19 +307,16 @@ fn a_report_whose_environment_cannot_start_skips_it_saying_why() {
     let out_dir = dir.path().join("report");
     let empty_path = dir.path().join("bin");
     std::fs::create_dir_all(&empty_path).unwrap();
-    let out = Command::new(metapolicy_tests::binary("learner"))
-        .args(["report", "--quick", "--config"])
-        .arg(workspace().join("configs/highway/all.toml"))
-        .arg("--out")
-        .arg(&out_dir)
-        .env("PATH", &empty_path)
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    learner_ok(
+        &[
+            &"report",
+            &"--quick",
+            &"--config",
+            &workspace().join("configs/highway/all.toml"),
+            &"--out",
+            &out_dir,
+        ],
+        &[("PATH", &empty_path)],
     );
     let report = std::fs::read_to_string(out_dir.join("report.md")).unwrap();
     assert!(report.contains("**Skipped**"), "{report}");
@@ -347,14 +347,16 @@ fn a_report_with_a_bad_domain_stops_naming_it() {
     )
     .unwrap();
     let suite = metapolicy_tests::one_experiment_suite(dir.path(), "bad", 1);
-    let out = Command::new(metapolicy_tests::binary("learner"))
-        .args(["report", "--config"])
-        .arg(&suite)
-        .arg("--out")
-        .arg(dir.path().join("report"))
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
+    let out = learner(
+        &[
+            &"report",
+            &"--config",
+            &suite,
+            &"--out",
+            &dir.path().join("report"),
+        ],
+        &[],
+    );
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no domain `nowhere` is registered"), "{err}");

@@ -119,18 +119,15 @@ pub fn without_unavailable(plan: Vec<PlannedRun>) -> Result<(Vec<PlannedRun>, Ve
                 tracing::warn!(experiment = %r.name, "skipped: its environment does not start here: {e}");
                 skipped.push(Skipped {
                     experiment: r.name.clone(),
-                    runs: 0,
+                    runs: plan
+                        .iter()
+                        .filter(|p| !p.reusable && p.experiment == r.experiment)
+                        .count(),
                     reason: e.to_string(),
                 });
             }
             Err(e) => return Err(Error::from(e)).context(|| format!("experiment {}", r.name)),
         }
-    }
-    for s in &mut skipped {
-        s.runs = plan
-            .iter()
-            .filter(|r| !r.reusable && r.name == s.experiment)
-            .count();
     }
     let plan = plan
         .into_iter()

@@ -134,7 +134,7 @@ impl Report {
             ));
         }
         write_atomically(&self.out.join("report.md"), self.md.as_bytes())?;
-        let json = json!({
+        let mut json = json!({
             "quick": header.quick,
             "seeds": header.seeds,
             "seconds": header.seconds,
@@ -143,7 +143,6 @@ impl Report {
             "tables": self.tables,
             "claims": self.verdicts,
         });
-        let mut json = json;
         if !skipped.is_empty() {
             json["skipped"] = json!(skipped);
         }

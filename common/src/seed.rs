@@ -19,6 +19,8 @@ pub mod stream {
     pub const TRAINING: u64 = 0x5452_4149;
     pub const EVALUATION: u64 = 0x4556_414c;
     pub const EXPLORING: u64 = 0x4558_504c;
+    pub const BANDIT: u64 = 0x4241_4e44;
+    pub const DISTILL: u64 = 0x4449_5354;
 }
 
 /// SplitMix64 finaliser: a bijective mix with good avalanche.

@@ -37,6 +37,13 @@ pub struct PreparedWeights {
     acting: Vec<f64>,
 }
 
+impl PreparedWeights {
+    /// The acting form of the weights.
+    pub fn acting(&self) -> &[f64] {
+        &self.acting
+    }
+}
+
 impl Simulation {
     /// Builds the simulation of `cfg` over the basis policies in `files` (none for a
     /// new-policy experiment); each must fit the domain.

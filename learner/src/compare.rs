@@ -4,7 +4,7 @@
 //! final meta-policy, into summary.json's `baselines`.
 
 use metapolicy_common::composition::transition_estimator::TransitionEstimator;
-use metapolicy_common::composition::ucb::{UcbTrace, best_in_set};
+use metapolicy_common::composition::ucb::{UcbBudget, UcbTrace, best_in_set};
 use metapolicy_common::composition::voting::Voting;
 use metapolicy_common::composition::{self, CompositionRule};
 use metapolicy_common::config::ExperimentConfig;
@@ -86,7 +86,7 @@ pub fn evaluate_baselines(
     let ucb = best_in_set(
         d.as_mut(),
         &policies,
-        cfg.compare.ucb_episodes,
+        UcbBudget::Episodes(cfg.compare.ucb_episodes),
         seed::derive(cfg.seed, &[stream::EVALUATION, 0x5543_4231]),
     )?;
     let ucb_choice = match ucb.settled_on {

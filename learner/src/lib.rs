@@ -6,7 +6,8 @@
 //!   made by the domain's recipe on a miss): `learner train-basis`.
 //! - [`run`]: one experiment trained to the end (`learner --config`): the training
 //!   loop, progress.csv, checkpoints, the final evaluation and figures.
-//! - [`trpo`], [`advantages`], [`linear_baseline`]: the algorithm, one file each.
+//! - [`trpo`], [`advantages`], [`linear_baseline`]: the algorithm, one file each;
+//!   [`distill`]: behaviour cloning of a composite, fine-tuning's first step.
 //! - [`scheduler`]: which worker simulates which episode; batches in index order.
 //! - [`service`]: the gRPC rollout service for remote workers.
 //! - [`metrics`]: the run's Prometheus metrics at `/metrics`.
@@ -20,6 +21,7 @@ pub mod advantages;
 pub mod basis;
 pub mod compare;
 pub mod compute_pool;
+pub mod distill;
 pub mod error;
 pub mod eval;
 pub mod experiment;

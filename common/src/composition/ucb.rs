@@ -22,14 +22,28 @@ pub struct UcbTrace {
     pub settled_on: Option<usize>,
 }
 
-/// Runs `episodes` episodes of UCB1 over `basis` on `domain`.
+/// How long UCB1 plays.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum UcbBudget {
+    /// This many episodes.
+    Episodes(usize),
+    /// Whole episodes until at least this many env steps (the last one ends past it).
+    Steps(usize),
+}
+
+/// Runs UCB1 over `basis` on `domain` for `budget`.
 pub fn best_in_set(
     domain: &mut dyn Domain,
     basis: &[&dyn Policy],
-    episodes: usize,
+    budget: UcbBudget,
     base_seed: u64,
 ) -> Result<UcbTrace> {
     let k = basis.len();
+    let mut steps_so_far = 0usize;
+    let more = |t: usize, steps: usize| match budget {
+        UcbBudget::Episodes(n) => t < n,
+        UcbBudget::Steps(n) => steps < n,
+    };
     let (mut sums, mut counts) = (vec![0.0; k], vec![0usize; k]);
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     let mut trace = UcbTrace {
@@ -39,7 +53,8 @@ pub fn best_in_set(
         steps_to_settle: None,
         settled_on: None,
     };
-    for t in 0..episodes {
+    let mut t = 0;
+    while more(t, steps_so_far) {
         let arm = match counts.iter().position(|&c| c == 0) {
             Some(untried) => untried,
             None => {
@@ -61,6 +76,8 @@ pub fn best_in_set(
         trace.chosen.push(arm);
         trace.returns.push(r.undiscounted_return);
         trace.steps.push(r.steps);
+        steps_so_far += r.steps;
+        t += 1;
     }
     // The policy with the best mean return, and the first episode from which UCB1
     // plays it in >= 90% of the remaining episodes.
@@ -102,7 +119,7 @@ mod tests {
         let mut domain = cfg.domain.build().unwrap();
         let a = RandomPolicy::new(domain.obs_dim(), domain.action_space().clone());
         let b = RandomPolicy::new(domain.obs_dim(), ActionSpace::Discrete { n: 9 });
-        let trace = best_in_set(domain.as_mut(), &[&a, &b], 200, 3).unwrap();
+        let trace = best_in_set(domain.as_mut(), &[&a, &b], UcbBudget::Episodes(200), 3).unwrap();
         assert_eq!(trace.chosen.len(), 200);
         assert_eq!(&trace.chosen[..2], &[0, 1], "each policy is tried first");
         let settled = trace.settled_on.unwrap();
@@ -121,5 +138,20 @@ mod tests {
         let rest = &trace.chosen[t..];
         let share = rest.iter().filter(|&&c| c == settled).count() as f64 / rest.len() as f64;
         assert!(share >= 0.9, "{share}");
+    }
+
+    #[test]
+    fn a_step_budget_ends_with_the_episode_that_crosses_it() {
+        let cfg = ExperimentConfig::from_toml(
+            "[domain]\nkind = \"car-sd\"\nhorizon = 60\n",
+            std::path::Path::new("test"),
+        )
+        .unwrap();
+        let mut domain = cfg.domain.build().unwrap();
+        let a = RandomPolicy::new(domain.obs_dim(), domain.action_space().clone());
+        let trace = best_in_set(domain.as_mut(), &[&a, &a], UcbBudget::Steps(500), 1).unwrap();
+        let total: usize = trace.steps.iter().sum();
+        let before_last = total - trace.steps.last().unwrap();
+        assert!(total >= 500 && before_last < 500, "{total} {before_last}");
     }
 }

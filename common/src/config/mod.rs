@@ -150,6 +150,96 @@ pub struct TrainConfig {
     /// at its default, as `normalize_observations` is.
     #[serde(skip_serializing_if = "is_default_evaluation_episodes")]
     pub evaluation_episodes: usize,
+    /// How the policy's parameters start (`random`: seeded Glorot weights, as the
+    /// paper). Left out of a resolved config at `random`, so workers of a build before
+    /// it take the runs that do not use it; so are `bandit` and `fine_tune`.
+    #[serde(skip_serializing_if = "InitKind::is_random")]
+    pub init: InitKind,
+    /// `[train.bandit]`: the bandit of `init = "bandit"`.
+    #[serde(skip_serializing_if = "BanditInitConfig::is_default")]
+    pub bandit: BanditInitConfig,
+    /// `[train.fine_tune]`: after the meta-policy's iterations, distil the composite
+    /// into one network over the domain's actions and go on training it with TRPO
+    /// (the run's `fine-tune/` directory).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fine_tune: Option<FineTuneConfig>,
+}
+
+/// How a run's policy parameters start.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InitKind {
+    /// Seeded Glorot weights and zero biases.
+    #[default]
+    Random,
+    /// A meta-policy: UCB1 best-in-set plays whole episodes for `train.bandit.steps`
+    /// env steps first; the network then starts leaning on the bandit's choice with
+    /// `train.bandit.probability` (the paper's future work: begin no worse than the
+    /// best basis policy).
+    Bandit,
+    /// A new policy fine-tuning distils from a meta-policy (set by fine-tuning for
+    /// its `fine-tune/` run, never needed in a config of one's own).
+    Distilled,
+}
+
+impl InitKind {
+    fn is_random(&self) -> bool {
+        *self == InitKind::Random
+    }
+}
+
+/// `[train.bandit]`: the bandit before TRPO of `init = "bandit"`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BanditInitConfig {
+    /// Env steps UCB1 plays (whole episodes: the last one ends past it), counted in
+    /// the run's env steps.
+    pub steps: usize,
+    /// The probability of the bandit's choice at every state in the first
+    /// iteration; the rest is spread evenly over the other basis policies, the
+    /// entropy TRPO needs to leave the choice where another policy is better.
+    pub probability: f64,
+}
+
+impl Default for BanditInitConfig {
+    fn default() -> Self {
+        BanditInitConfig {
+            steps: 5_000,
+            probability: 0.9,
+        }
+    }
+}
+
+impl BanditInitConfig {
+    fn is_default(&self) -> bool {
+        *self == BanditInitConfig::default()
+    }
+}
+
+/// `[train.fine_tune]`: the optimality gap's third run, after the meta-policy's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FineTuneConfig {
+    /// TRPO iterations of the distilled network (the run's `[trpo]` and batch size).
+    pub iterations: usize,
+    /// Env steps of the composite (the final meta-policy sampling its choices over
+    /// the basis policies) whose states and actions the network learns.
+    pub distill_steps: usize,
+    /// Full-batch Adam steps maximising the network's log-likelihood of those
+    /// actions.
+    pub distill_epochs: usize,
+    pub learning_rate: f64,
+}
+
+impl Default for FineTuneConfig {
+    fn default() -> Self {
+        FineTuneConfig {
+            iterations: 100,
+            distill_steps: 20_000,
+            distill_epochs: 300,
+            learning_rate: 0.01,
+        }
+    }
 }
 
 /// The final evaluation's episodes unless a config says otherwise.
@@ -177,6 +267,9 @@ impl Default for TrainConfig {
             map_at: Vec::new(),
             initial_log_std: 0.0,
             evaluation_episodes: DEFAULT_EVALUATION_EPISODES,
+            init: InitKind::Random,
+            bandit: BanditInitConfig::default(),
+            fine_tune: None,
         }
     }
 }

@@ -1,6 +1,6 @@
 //! The range of every config value; each error names its dotted key.
 
-use super::{BasisKind, ExperimentConfig, PolicyKind, TrpoBasisConfig};
+use super::{BasisKind, ExperimentConfig, InitKind, PolicyKind, TrpoBasisConfig};
 use crate::domains::{DomainConfig, check};
 use crate::networks::NetworkKind;
 use crate::{Error, Result};
@@ -64,7 +64,54 @@ impl ExperimentConfig {
             100_000,
         )?;
         count("compare.ucb_episodes", self.compare.ucb_episodes, 1_000_000)?;
-        self.validate_training()
+        self.validate_training()?;
+        self.validate_initialisation()
+    }
+
+    /// `train.init`, `[train.bandit]` and `[train.fine_tune]`.
+    fn validate_initialisation(&self) -> Result<()> {
+        let t = &self.train;
+        if t.init == InitKind::Bandit {
+            if t.policy != PolicyKind::Meta {
+                return Err(Error::invalid(
+                    "train.init",
+                    "\"bandit\" picks among basis policies: it needs train.policy = \"meta\"",
+                ));
+            }
+            count("train.bandit.steps", t.bandit.steps, MAX_BATCH)?;
+            let p = t.bandit.probability;
+            if !(p > 0.0 && p < 1.0) {
+                return Err(Error::invalid(
+                    "train.bandit.probability",
+                    format!(
+                        "must lie strictly between 0 and 1 (the other basis policies keep the rest), got {p}"
+                    ),
+                ));
+            }
+        }
+        if t.init == InitKind::Distilled && t.policy != PolicyKind::New {
+            return Err(Error::invalid(
+                "train.init",
+                "\"distilled\" is the new policy that fine-tuning distils; it needs train.policy = \"new\"",
+            ));
+        }
+        if let Some(f) = &t.fine_tune {
+            if t.policy != PolicyKind::Meta {
+                return Err(Error::invalid(
+                    "train.fine_tune",
+                    "fine-tunes a meta-policy's composite: it needs train.policy = \"meta\"",
+                ));
+            }
+            count("train.fine_tune.iterations", f.iterations, MAX_ITERATIONS)?;
+            count("train.fine_tune.distill_steps", f.distill_steps, MAX_BATCH)?;
+            count(
+                "train.fine_tune.distill_epochs",
+                f.distill_epochs,
+                1_000_000,
+            )?;
+            check::positive("train.fine_tune", "learning_rate", f.learning_rate)?;
+        }
+        Ok(())
     }
 
     fn validate_training(&self) -> Result<()> {

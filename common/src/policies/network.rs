@@ -117,6 +117,42 @@ impl Architecture {
         }
     }
 
+    /// Changes `params` of a categorical network so that it picks `choice` with
+    /// about `probability` at every input, the rest spread evenly: the output layer's
+    /// weights (its state-dependent part, still learned) shrunk a hundredfold, its
+    /// biases log(p (k - 1) / (1 - p)) for `choice` and 0 for the others. Both
+    /// categorical networks end with that layer, W_o (k x n) then b_o (k). Returns
+    /// the probability the biases alone give (1 for a single choice), or `None` for
+    /// a Gaussian network or a choice out of range.
+    pub fn lean_towards(&self, params: &mut [f64], choice: usize, probability: f64) -> Option<f64> {
+        let (n, k) = match self {
+            Architecture::CategoricalMlp {
+                obs_dim,
+                hidden,
+                choices,
+            } => (hidden.last().copied().unwrap_or(*obs_dim), *choices),
+            Architecture::CategoricalGru {
+                hidden, choices, ..
+            } => (*hidden, *choices),
+            Architecture::GaussianMlp { .. } => return None,
+        };
+        if choice >= k || params.len() < k * n + k {
+            return None;
+        }
+        if k == 1 {
+            return Some(1.0);
+        }
+        let start = params.len() - (k * n + k);
+        let (weights, biases) = params[start..].split_at_mut(k * n);
+        weights.iter_mut().for_each(|w| *w *= 0.01);
+        let lean = crate::math::ln(probability * (k - 1) as f64 / (1.0 - probability));
+        for (j, b) in biases.iter_mut().enumerate() {
+            *b = if j == choice { lean } else { 0.0 };
+        }
+        let e = crate::math::exp(lean);
+        Some(e / (e + (k - 1) as f64))
+    }
+
     /// The network with its observations scaled first, when `scaling` is given.
     pub fn build_scaled(&self, scaling: Option<&InputScaling>) -> Box<dyn PolicyNetwork> {
         match scaling {

@@ -66,6 +66,10 @@ pub fn plan(
             if quick {
                 let scaled = (cfg.train.iterations as f64 * suite.quick.iterations_scale).round();
                 cfg.train.iterations = (scaled as usize).max(5);
+                if let Some(f) = cfg.train.fine_tune.as_mut() {
+                    let scaled = (f.iterations as f64 * suite.quick.iterations_scale).round();
+                    f.iterations = (scaled as usize).max(5);
+                }
             }
             let run_dir = out.join("runs").join(&e.name).join(format!("seed-{seed}"));
             cfg.run.dir = Some(

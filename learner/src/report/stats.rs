@@ -318,6 +318,8 @@ pub(crate) mod tests {
                 update_seconds: 0.0,
                 evaluation: None,
                 baselines: None,
+                bandit: None,
+                fine_tune: None,
             },
             progress: returns
                 .iter()

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+pub use super::sections::{BanditSection, GapSection};
 use crate::error::{Error, Result};
 
 /// A suite of experiments and the report's sections over them.
@@ -38,6 +39,11 @@ pub struct Suite {
     /// A meta-policy against every alternative, on any domain (the highway example).
     #[serde(default)]
     pub comparison: Vec<ComparisonSection>,
+    /// Future work: bandit-initialised meta-policies against plain ones.
+    pub bandit: Option<BanditSection>,
+    /// Future work: the optimality gap, per domain.
+    #[serde(default)]
+    pub gap: Vec<GapSection>,
 }
 
 fn default_title() -> String {
@@ -393,6 +399,13 @@ impl Suite {
             names.extend(c.new.as_deref());
         }
         names.extend(self.ucb.as_ref().map(|u| u.experiment.as_str()));
+        if let Some(b) = &self.bandit {
+            names.extend(b.experiments());
+        }
+        for g in &self.gap {
+            names.push(&g.fine_tune);
+            names.push(&g.new);
+        }
         names.extend(self.stitched.as_ref().map(|s| s.experiment.as_str()));
         if let Some(c) = &self.calibration {
             for p in &c.points {

@@ -13,9 +13,11 @@
 //! A resumed run continues from its checkpoint with the results of an uninterrupted
 //! one.
 
+pub mod bandit_init;
 pub mod checkpoint;
 pub mod evaluation;
 pub mod figures;
+pub mod fine_tune;
 mod guard;
 pub mod progress;
 pub mod summary;
@@ -29,7 +31,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
-use metapolicy_common::config::PolicyKind;
+use metapolicy_common::config::{ExperimentConfig, InitKind, PolicyKind};
 use metapolicy_common::files::write_atomically;
 use metapolicy_common::policies::file::{PolicyFile, PolicyParameters};
 use metapolicy_common::policies::network::NetworkParameters;
@@ -37,6 +39,7 @@ use metapolicy_common::seed::{self, stream};
 use metapolicy_common::simulation::Simulation;
 use tracing::info;
 
+use self::bandit_init::BanditFile;
 use self::checkpoint::{Checkpoint, CheckpointFile, RunShape};
 use self::progress::ProgressFile;
 use self::summary::{RunSummary, SummaryFile};
@@ -94,6 +97,17 @@ pub fn run(
     basis: &BasisPolicies,
     options: &RunOptions,
 ) -> Result<RunSummary> {
+    run_from(experiment, basis, options, None)
+}
+
+/// [`run`], a fine-tuning's starting with the `distilled` network when it does not
+/// resume.
+fn run_from(
+    experiment: &Experiment,
+    basis: &BasisPolicies,
+    options: &RunOptions,
+    distilled: Option<&fine_tune::Distilled>,
+) -> Result<RunSummary> {
     let cfg = &experiment.config;
     let dir = experiment.run_dir.as_path();
     let resuming = resumes(dir, options.resume);
@@ -142,14 +156,13 @@ pub fn run(
         c
     } else {
         progress.create()?;
+        let (params, env_steps) =
+            initial_parameters(cfg, &simulation, &basis_names, dir, distilled)?;
         Checkpoint {
             iteration: 0,
-            params: simulation.architecture().initial_parameters(
-                seed::derive(cfg.seed, &[stream::TRAINING]),
-                cfg.train.initial_log_std,
-            ),
+            params,
             baseline: LinearFeatureBaseline::default(),
-            env_steps: 0,
+            env_steps,
             elapsed_seconds: 0.0,
             rollout_seconds: 0.0,
             update_seconds: 0.0,
@@ -276,6 +289,11 @@ pub fn run(
         update_seconds: totals.update_seconds,
         evaluation: None,
         baselines: None,
+        bandit: match cfg.train.init {
+            InitKind::Bandit => Some(BanditFile::in_dir(dir).read()?),
+            _ => None,
+        },
+        fine_tune: None,
     };
     // Drawn once policy.json is saved: a figure that fails to render does not cost
     // the run its policy.
@@ -316,6 +334,30 @@ pub fn run(
     if let Some(map) = &final_map {
         figures::write_final(cfg, dir, &title, map, &basis_names)?;
     }
+    // Fine-tuning after the meta-policy's files, on a service of its own (remote
+    // workers reconnect to it), and summary.json only once it is finished: a run is
+    // reused by the report only whole.
+    let mut metrics_server = metrics_server;
+    if finished && cfg.train.fine_tune.is_some() {
+        if let Some(server) = server.take() {
+            server.stop(Goodbye {
+                reason: "the meta-policy is trained; its fine-tuning follows".into(),
+                finished: false,
+            });
+        }
+        if let Some(m) = metrics_server.take() {
+            m.stop();
+        }
+        let tuned = fine_tune::run(experiment, &simulation, &state.params, options)?;
+        if tuned.run.evaluation.is_none() {
+            info!(run = %label, "stopped during fine-tuning");
+            return Ok(RunSummary {
+                evaluation: None,
+                ..summary
+            });
+        }
+        summary.fine_tune = Some(tuned);
+    }
     SummaryFile::in_dir(dir).write(&summary)?;
     // Both served until the run's files are written (on an error, dropped on the way
     // out, saying so).
@@ -340,4 +382,39 @@ pub fn run(
         None => info!(run = %label, dir = %dir.display(), "run stopped"),
     }
     Ok(summary)
+}
+
+/// A fresh run's first parameters and env steps: seeded, then (`train.init`) leaning
+/// on the bandit's choice after its episodes, or the network fine-tuning distilled.
+fn initial_parameters(
+    cfg: &ExperimentConfig,
+    simulation: &Simulation,
+    basis_names: &[String],
+    dir: &std::path::Path,
+    distilled: Option<&fine_tune::Distilled>,
+) -> Result<(Vec<f64>, u64)> {
+    let mut params = simulation.architecture().initial_parameters(
+        seed::derive(cfg.seed, &[stream::TRAINING]),
+        cfg.train.initial_log_std,
+    );
+    match cfg.train.init {
+        InitKind::Random => Ok((params, 0)),
+        InitKind::Bandit => {
+            let start = bandit_init::start(cfg, simulation, basis_names, &mut params)?;
+            BanditFile::in_dir(dir).write(&start)?;
+            Ok((params, start.env_steps))
+        }
+        InitKind::Distilled => match distilled {
+            Some(d) if d.params.len() == params.len() => Ok((d.params.clone(), d.stats.env_steps)),
+            Some(_) => Err(Error::invalid(
+                "train.init",
+                "the distilled network is not the shape of this run's",
+            )),
+            None => Err(Error::invalid(
+                "train.init",
+                "\"distilled\" starts from the network fine-tuning distils from a meta-policy; \
+                 run the meta-policy's config with [train.fine_tune] instead",
+            )),
+        },
+    }
 }

@@ -7,6 +7,8 @@ use metapolicy_common::evaluation::EvaluationSummary;
 use metapolicy_common::files::write_atomically;
 use serde::{Deserialize, Deserializer, Serialize};
 
+use super::bandit_init::BanditStart;
+use super::fine_tune::FineTuneSummary;
 use crate::compare::Baselines;
 use crate::error::{Error, Result};
 
@@ -30,6 +32,12 @@ pub struct RunSummary {
     /// The fixed composition baselines on the same episodes (`[compare]`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub baselines: Option<Baselines>,
+    /// What the bandit did before TRPO (`train.init = "bandit"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bandit: Option<BanditStart>,
+    /// The distilled network's run after the meta-policy's (`[train.fine_tune]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fine_tune: Option<FineTuneSummary>,
 }
 
 /// JSON has no NaN: serde_json writes it as `null`, and this reads it back.

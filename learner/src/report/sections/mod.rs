@@ -1,9 +1,11 @@
 //! The report's sections, one file per family, each driven by its entry in the suite
 //! file; an experiment that no section names gets a plain learning curve here.
 
+mod bandit;
 mod calibration;
 mod car_sd;
 mod comparison;
+mod gap;
 mod noise;
 mod noise_regime;
 mod shaping;
@@ -12,6 +14,9 @@ mod sweep;
 mod ucb;
 
 use std::fmt::Write as _;
+
+pub use bandit::BanditSection;
+pub use gap::GapSection;
 
 use super::render::{Report, seed_curve};
 use super::stats::{Estimate, RunResult};
@@ -98,6 +103,12 @@ pub fn write_all(report: &mut Report, suite: &Suite, results: &Results) -> Resul
     }
     for spec in &suite.comparison {
         comparison::write(report, spec, results)?;
+    }
+    if let Some(spec) = &suite.bandit {
+        bandit::write(report, spec, results);
+    }
+    for spec in &suite.gap {
+        gap::write(report, spec, results);
     }
     let named = suite.section_experiments();
     for (name, runs) in results

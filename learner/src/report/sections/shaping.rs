@@ -105,6 +105,8 @@ mod tests {
                     measures: Vec::new(),
                 }),
                 baselines: None,
+                bandit: None,
+                fine_tune: None,
             },
             progress: Vec::new(),
             basis: None,

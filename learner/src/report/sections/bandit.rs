@@ -1,0 +1,231 @@
+//! The paper's first open question, measured: a meta-policy that UCB1 best-in-set
+//! initialises (`train.init = "bandit"`) against the plain one, pair by pair (the
+//! same domain, basis policies and seeds). Does it begin no worse than the best basis
+//! policy alone, and does it converge no slower?
+
+use std::fmt::Write as _;
+
+use serde::Deserialize;
+
+use super::Results;
+use crate::report::render::Report;
+use crate::report::stats::{Estimate, Rate, RunResult};
+use crate::report::verdict::Finding;
+
+/// `[bandit]`: the pairs of experiments to set side by side.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BanditSection {
+    pub pairs: Vec<BanditPair>,
+}
+
+/// One setting: the plain meta-policy and the bandit-initialised one.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BanditPair {
+    /// What the row calls the setting, e.g. "Car-Barrier, 3 distractors".
+    pub label: String,
+    pub plain: String,
+    /// Its runs must evaluate each basis policy alone (`compare.baselines`).
+    pub bandit: String,
+}
+
+impl BanditSection {
+    pub fn experiments(&self) -> impl Iterator<Item = &str> {
+        self.pairs
+            .iter()
+            .flat_map(|p| [p.plain.as_str(), p.bandit.as_str()])
+    }
+}
+
+/// Of a seed: the best basis policy alone's evaluation return and the 95% half-width
+/// of that mean over its episodes.
+fn best_basis_alone(run: &RunResult) -> Option<(f64, f64)> {
+    let b = run.summary.baselines.as_ref()?;
+    b.basis_alone
+        .iter()
+        .map(|b| {
+            let e = &b.evaluation;
+            let n = e.episodes.max(1) as f64;
+            (e.average_return, 1.96 * e.std_return / n.sqrt())
+        })
+        .filter(|(r, _)| r.is_finite())
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+}
+
+fn first_return(run: &RunResult) -> f64 {
+    run.progress.first().map_or(f64::NAN, |p| p.average_return)
+}
+
+/// The runs of both experiments of `pair`, matched by seed.
+fn matched<'a>(
+    pair: &BanditPair,
+    results: &'a Results,
+) -> Option<Vec<(&'a RunResult, &'a RunResult)>> {
+    let plain = results.get(&pair.plain)?;
+    let bandit = results.get(&pair.bandit)?;
+    let m: Vec<_> = plain
+        .iter()
+        .filter_map(|p| bandit.iter().find(|b| b.seed == p.seed).map(|b| (p, b)))
+        .collect();
+    (!m.is_empty()).then_some(m)
+}
+
+pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
+    let rows: Vec<_> = spec
+        .pairs
+        .iter()
+        .filter_map(|p| Some((p, matched(p, results)?)))
+        .collect();
+    if rows.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        report.md,
+        "## Future work: a bandit-initialised meta-policy\n\n\
+         The paper's first open question: will composing ever begin worse than the best basis policy? With `train.init = \"bandit\"`, UCB1 best-in-set plays whole episodes for `train.bandit.steps` env steps (in the env steps below), then the meta-policy starts with its output layer leaning on the bandit's choice (probability `train.bandit.probability` at every state, the rest spread over the other basis policies). *Best basis alone*: the best of the basis policies on the run's 200 evaluation episodes (± over seeds). *First iteration*: the first training batch's mean return. *Level*: 90% of the way from the plain meta-policy's first-iteration return to its final level (mean batch return of the last 10 iterations), means over seeds; iterations and env steps to reach it (censored at the budget as above). Verdicts: *begins no worse* holds when the seeds' interval of (bandit-initialised first-iteration return - (best basis alone - its 95% half-width over its episodes)) lies at or above 0; *converges no slower* when the interval of (bandit - plain) env steps to the level, seed by seed, lies at or below 0.\n"
+    );
+    let _ = writeln!(
+        report.md,
+        "| setting | seeds | bandit's choice = best basis | best basis alone | first iteration, bandit | first iteration, plain | level | iterations to level, bandit / plain | env steps to level, bandit / plain | final success, bandit / plain (each at its budget) |\n|---|---|---|---|---|---|---|---|---|---|"
+    );
+    for (pair, runs) in rows {
+        let best: Vec<Option<(f64, f64)>> = runs.iter().map(|(_, b)| best_basis_alone(b)).collect();
+        let best_return: Vec<f64> = best.iter().map(|b| b.map_or(f64::NAN, |b| b.0)).collect();
+        let first_bandit: Vec<f64> = runs.iter().map(|(_, b)| first_return(b)).collect();
+        let first_plain: Vec<f64> = runs.iter().map(|(p, _)| first_return(p)).collect();
+        let correct = runs
+            .iter()
+            .zip(&best)
+            .filter(|((_, b), best)| {
+                let chosen = b.summary.bandit.as_ref().map(|s| s.choice);
+                let alone = b.summary.baselines.as_ref().map(|bl| &bl.basis_alone);
+                match (chosen, alone, best) {
+                    (Some(c), Some(alone), Some(best)) => alone
+                        .get(c)
+                        .is_some_and(|e| e.evaluation.average_return == best.0),
+                    _ => false,
+                }
+            })
+            .count();
+        let plain_first = Estimate::of(&first_plain).mean;
+        let plain_final = Estimate::of(
+            &runs
+                .iter()
+                .map(|(p, _)| p.final_level())
+                .collect::<Vec<_>>(),
+        )
+        .mean;
+        let level = plain_first + 0.9 * (plain_final - plain_first);
+        let to_level = |bandit: bool, steps: bool| {
+            runs.iter()
+                .map(|r| {
+                    let run = if bandit { r.1 } else { r.0 };
+                    if steps {
+                        run.steps_to_reach_censored(level)
+                    } else {
+                        run.iterations_to_reach_censored(level)
+                    }
+                })
+                .collect::<Vec<(f64, bool)>>()
+        };
+        let (it_b, it_p) = (to_level(true, false), to_level(false, false));
+        let (st_b, st_p) = (to_level(true, true), to_level(false, true));
+        let shown = |v: &[(f64, bool)]| {
+            let values: Vec<f64> = v.iter().map(|x| x.0).collect();
+            let reached = v.iter().filter(|x| !x.1).count();
+            let e = Estimate::of(&values);
+            let lower = if reached < v.len() { ">= " } else { "" };
+            format!("{lower}{} ({reached}/{})", e.show(), v.len())
+        };
+        let success = |bandit: bool| {
+            let rates: Vec<(f64, usize)> = runs
+                .iter()
+                .map(|r| if bandit { r.1 } else { r.0 }.final_success_of())
+                .collect();
+            Rate::of(&rates).show()
+        };
+        let budget = |run: &RunResult| run.summary.iterations;
+        let _ = writeln!(
+            report.md,
+            "| {} | {} | {correct}/{} | {} | {} | {} | {level:.2} | {} / {} | {} / {} | {} / {} ({} / {} iterations) |",
+            pair.label,
+            runs.len(),
+            runs.len(),
+            Estimate::of(&best_return).show(),
+            Estimate::of(&first_bandit).show(),
+            Estimate::of(&first_plain).show(),
+            shown(&it_b),
+            shown(&it_p),
+            shown(&st_b),
+            shown(&st_p),
+            success(true),
+            success(false),
+            budget(runs[0].1),
+            budget(runs[0].0),
+        );
+        let estimates =
+            |v: &[(f64, bool)]| Estimate::of(&v.iter().map(|x| x.0).collect::<Vec<_>>());
+        report.table(
+            format!("bandit: {}", pair.label),
+            serde_json::json!({
+                "seeds": runs.len(),
+                "choice_is_best_basis": correct,
+                "best_basis_alone": Estimate::of(&best_return),
+                "first_iteration_bandit": Estimate::of(&first_bandit),
+                "first_iteration_plain": Estimate::of(&first_plain),
+                "level": level,
+                "iterations_to_level_bandit": estimates(&it_b),
+                "iterations_to_level_plain": estimates(&it_p),
+                "env_steps_to_level_bandit": estimates(&st_b),
+                "env_steps_to_level_plain": estimates(&st_p),
+            }),
+        );
+        // Begins no worse: first - (best - its half-width), seed by seed.
+        let margin: Vec<f64> = first_bandit
+            .iter()
+            .zip(&best)
+            .map(|(f, b)| b.map_or(f64::NAN, |(r, ci)| f - (r - ci)))
+            .collect();
+        let measured: Vec<f64> = margin.iter().copied().filter(|m| m.is_finite()).collect();
+        let begins = if measured.is_empty() {
+            Finding::not_measured("the bandit-initialised runs evaluated no basis policy alone")
+        } else {
+            Finding::at_least(&measured, 0.0)
+        };
+        report.verdict(
+            format!(
+                "{}: a bandit-initialised meta-policy begins no worse than the best basis policy",
+                pair.label
+            ),
+            begins,
+            format!(
+                "first iteration {} vs best basis alone {}",
+                Estimate::of(&first_bandit).show(),
+                Estimate::of(&best_return).show()
+            ),
+        );
+        // Converges no slower: (bandit - plain) env steps to the level.
+        let d: Vec<f64> = st_b.iter().zip(&st_p).map(|(b, p)| b.0 - p.0).collect();
+        // A bandit run censored at its budget truly took longer (the claim looks
+        // better than it is); a plain one censored, the other way.
+        let toward_holds = st_b.iter().filter(|b| b.1).count();
+        let toward_not = st_p.iter().filter(|p| p.1).count();
+        let no_slower = match report.needs_the_budget() {
+            Some(f) => f,
+            None => Finding::at_most(&d, 0.0).censored(toward_holds, toward_not),
+        };
+        report.verdict(
+            format!(
+                "{}: a bandit-initialised meta-policy converges no slower (env steps to the level, its bandit's included)",
+                pair.label
+            ),
+            no_slower,
+            format!(
+                "bandit - plain: {} env steps",
+                Estimate::of(&d).show()
+            ),
+        );
+    }
+    report.md.push('\n');
+}

@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::compute_pool::ComputePool;
 use crate::error::{Error, Result};
+use crate::run::summary::nan_if_null;
 use crate::shards::Shards;
 use crate::trpo::action;
 
@@ -38,21 +39,25 @@ pub struct Demonstrations {
     pub average_return: f64,
 }
 
-/// What distillation did.
+/// What distillation did. (A non-finite figure, written `null`, reads back as NaN.)
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DistillStats {
     /// Env steps of the composite (D1).
     pub env_steps: u64,
     pub episodes: usize,
     /// The composite's mean return over those episodes.
+    #[serde(deserialize_with = "nan_if_null")]
     pub teacher_average_return: f64,
     /// (D2) before and after (D3).
+    #[serde(deserialize_with = "nan_if_null")]
     pub log_likelihood_before: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub log_likelihood_after: f64,
     /// Share of the demonstrations' steps where the student's most likely action is
     /// the composite's (discrete actions; `None` for continuous ones).
     pub agreement: Option<f64>,
     /// The student's mean entropy over the demonstrations after (D3).
+    #[serde(deserialize_with = "nan_if_null")]
     pub entropy_after: f64,
 }
 
@@ -65,7 +70,8 @@ pub fn demonstrations(
     basis: &[Box<dyn Policy>],
     steps: usize,
     seed: u64,
-) -> Result<Demonstrations> {
+    stop: &dyn Fn() -> bool,
+) -> Result<Option<Demonstrations>> {
     let base = seed::derive(seed, &[stream::DISTILL]);
     let mut batch = EpisodeBatch {
         obs_dim: domain.obs_dim(),
@@ -73,6 +79,9 @@ pub fn demonstrations(
     };
     let (mut episodes, mut returns) = (0usize, 0.0);
     while batch.steps() < steps {
+        if stop() {
+            return Ok(None);
+        }
         let episode_seed = evaluation_episode_seed(base, episodes);
         let start = batch.steps();
         let (result, recorded) = episode::retrying_lost(episode_seed, || {
@@ -91,14 +100,15 @@ pub fn demonstrations(
         returns += result.undiscounted_return;
         episodes += 1;
     }
-    Ok(Demonstrations {
+    Ok(Some(Demonstrations {
         batch,
         episodes,
         average_return: returns / episodes as f64,
-    })
+    }))
 }
 
-/// (D2) and (D3): fits `params` of `student` to `demos`.
+/// (D2) and (D3): fits `params` of `student` to `demos`; `None` when `stop` says so
+/// between two steps.
 pub fn fit(
     student: &dyn PolicyNetwork,
     params: &mut [f64],
@@ -106,7 +116,8 @@ pub fn fit(
     epochs: usize,
     learning_rate: f64,
     pool: &ComputePool,
-) -> Result<DistillStats> {
+    stop: &dyn Fn() -> bool,
+) -> Result<Option<DistillStats>> {
     if demos.batch.steps() == 0 {
         return Err(Error::invalid(
             "train.fine_tune.distill_steps",
@@ -118,13 +129,16 @@ pub fn fit(
     let before = log_likelihood(student, params, &shards, pool).0;
     let mut adam = Adam::new(params.len(), learning_rate);
     for _ in 0..epochs {
+        if stop() {
+            return Ok(None);
+        }
         let grad = log_likelihood_gradient(student, params, &shards, pool);
         // Ascent on (D2): Adam minimises -J.
         let descent: Vec<f64> = grad.iter().map(|g| -g).collect();
         adam.step(params, &descent);
     }
     let (after, agreement, entropy_after) = log_likelihood(student, params, &shards, pool);
-    Ok(DistillStats {
+    Ok(Some(DistillStats {
         env_steps: demos.batch.steps() as u64,
         episodes: demos.episodes,
         teacher_average_return: demos.average_return,
@@ -132,7 +146,7 @@ pub fn fit(
         log_likelihood_after: after,
         agreement,
         entropy_after,
-    })
+    }))
 }
 
 /// (D2) at `params`, with the agreement and the mean entropy.
@@ -244,6 +258,9 @@ struct Recorded {
 
 /// The composite acting as in training (the meta-policy samples its choice, the
 /// chosen basis policy acts), recording the observation and the executed action.
+/// It draws its choices and the basis policies' actions as `rollout`'s `Recorder`
+/// does (the same streams of the episode seed), so that the demonstrations are
+/// episodes the composite would play; that one records the choice instead.
 struct Teacher<'a> {
     meta: &'a dyn PolicyNetwork,
     acting: &'a [f64],

@@ -260,3 +260,55 @@ fn fine_tuning_learns_a_network_of_its_own_and_changes_nothing_else() {
         final_parameters(&tuned[1].join("fine-tune"))
     );
 }
+
+#[test]
+fn bad_initialisations_are_refused_naming_the_key_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    // (the [train] section's lines, tables after it, the key the error must name)
+    let cases = [
+        // A bandit picks among basis policies: a new policy has none.
+        ("policy = \"new\"\ninit = \"bandit\"", "", "train.init"),
+        (
+            "init = \"bandit\"",
+            "[train.bandit]\nprobability = 1.0",
+            "train.bandit.probability",
+        ),
+        (
+            "init = \"bandit\"",
+            "[train.bandit]\nsteps = 0",
+            "train.bandit.steps",
+        ),
+        (
+            "policy = \"new\"",
+            "[train.fine_tune]\niterations = 3",
+            "train.fine_tune",
+        ),
+        (
+            "",
+            "[train.fine_tune]\nlearning_rate = -1.0",
+            "train.fine_tune.learning_rate",
+        ),
+        // Only fine-tuning hands a run its distilled network.
+        ("policy = \"new\"\ninit = \"distilled\"", "", "train.init"),
+    ];
+    let basis = car_sd_basis();
+    for (i, (train, tables, key)) in cases.iter().enumerate() {
+        let run_dir = dir.path().join(format!("run{i}"));
+        let text = format!(
+            "[domain]\nkind = \"car-sd\"\n[basis]\nfiles = [{:?}, {:?}]\n[run]\ndir = {run_dir:?}\n[train]\niterations = 2\n{train}\n{tables}\n",
+            basis.join("car-sd-d1.policy.json"),
+            basis.join("car-sd-d2.policy.json"),
+        );
+        let cfg = dir.path().join(format!("c{i}.toml"));
+        std::fs::write(&cfg, &text).unwrap();
+        let out = metapolicy_tests::run("learner", &["--config", cfg.to_str().unwrap()]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{text}\naccepted");
+        assert!(stderr.contains(key), "{text}\n{stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(
+            !run_dir.join("progress.csv").exists(),
+            "{text}: progress.csv written"
+        );
+    }
+}

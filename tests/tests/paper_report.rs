@@ -15,7 +15,7 @@
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0x2be1_f323_cb09_c036;
+const REPORT_JSON_HASH: u64 = 0x797a_0bee_f67d_8660;
 
 #[test]
 fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {

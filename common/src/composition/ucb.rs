@@ -27,7 +27,9 @@ pub struct UcbTrace {
 pub enum UcbBudget {
     /// This many episodes.
     Episodes(usize),
-    /// Whole episodes until at least this many env steps (the last one ends past it).
+    /// Whole episodes until at least this many env steps (the last one ends past it)
+    /// and every policy has had an episode (a choice among the tried alone would
+    /// be no best-in-set).
     Steps(usize),
 }
 
@@ -40,11 +42,11 @@ pub fn best_in_set(
 ) -> Result<UcbTrace> {
     let k = basis.len();
     let mut steps_so_far = 0usize;
-    let more = |t: usize, steps: usize| match budget {
-        UcbBudget::Episodes(n) => t < n,
-        UcbBudget::Steps(n) => steps < n,
-    };
     let (mut sums, mut counts) = (vec![0.0; k], vec![0usize; k]);
+    let more = |t: usize, steps: usize, counts: &[usize]| match budget {
+        UcbBudget::Episodes(n) => t < n,
+        UcbBudget::Steps(n) => steps < n || counts.contains(&0),
+    };
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     let mut trace = UcbTrace {
         chosen: Vec::new(),
@@ -54,7 +56,7 @@ pub fn best_in_set(
         settled_on: None,
     };
     let mut t = 0;
-    while more(t, steps_so_far) {
+    while more(t, steps_so_far, &counts) {
         let arm = match counts.iter().position(|&c| c == 0) {
             Some(untried) => untried,
             None => {
@@ -153,5 +155,8 @@ mod tests {
         let total: usize = trace.steps.iter().sum();
         let before_last = total - trace.steps.last().unwrap();
         assert!(total >= 500 && before_last < 500, "{total} {before_last}");
+        // A budget smaller than one episode still tries every policy once.
+        let trace = best_in_set(domain.as_mut(), &[&a, &a, &a], UcbBudget::Steps(1), 1).unwrap();
+        assert_eq!(trace.chosen, vec![0, 1, 2]);
     }
 }

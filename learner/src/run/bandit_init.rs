@@ -3,8 +3,10 @@
 //! begin with a performance no worse than the best basis policy"):
 //!
 //! 1. UCB1 best-in-set plays whole episodes, one basis policy each, for
-//!    `train.bandit.steps` env steps (on the learner, from the run's seed: the same
-//!    whatever the workers; none with a single basis policy, nothing to choose);
+//!    `train.bandit.steps` env steps and at least one episode of each policy (on
+//!    the learner, from the run's seed: the same whatever the workers; none with a
+//!    single basis policy, nothing to choose). It is not interrupted by a stop
+//!    signal: 5,000 steps take well under a second on the paper's domains;
 //! 2. its choice is the basis policy with the best mean return;
 //! 3. the meta-policy's seeded parameters are changed to pick that policy with
 //!    `train.bandit.probability` at every state (`Architecture::lean_towards`), the
@@ -53,17 +55,22 @@ pub fn start(
 ) -> Result<BanditStart> {
     let policies: Vec<&dyn Policy> = simulation.basis().iter().map(|p| p.as_ref()).collect();
     let mut domain = simulation.domain().box_clone();
-    let budget = if policies.len() > 1 {
-        cfg.train.bandit.steps
+    let trace = if policies.len() > 1 {
+        best_in_set(
+            domain.as_mut(),
+            &policies,
+            UcbBudget::Steps(cfg.train.bandit.steps),
+            seed::derive(cfg.seed, &[stream::BANDIT]),
+        )?
     } else {
-        0
+        UcbTrace {
+            chosen: Vec::new(),
+            returns: Vec::new(),
+            steps: Vec::new(),
+            steps_to_settle: None,
+            settled_on: None,
+        }
     };
-    let trace = best_in_set(
-        domain.as_mut(),
-        &policies,
-        UcbBudget::Steps(budget),
-        seed::derive(cfg.seed, &[stream::BANDIT]),
-    )?;
     let choice = trace.settled_on.unwrap_or(0);
     let played: Vec<f64> = trace
         .chosen

@@ -42,13 +42,15 @@ pub struct FineTuneSummary {
     pub run: Box<RunSummary>,
 }
 
-/// Fine-tunes the composite of `parent` (its `simulation` and final `meta_params`).
+/// Fine-tunes the composite of `parent` (its `simulation` and final `meta_params`);
+/// `None` when a stop signal came before the student's run could start (a stop
+/// during it is in its summary: no evaluation).
 pub fn run(
     parent: &Experiment,
     simulation: &Simulation,
     meta_params: &[f64],
     options: &RunOptions,
-) -> Result<FineTuneSummary> {
+) -> Result<Option<FineTuneSummary>> {
     let cfg = &parent.config;
     let Some(fine_tune) = &cfg.train.fine_tune else {
         return Err(Error::invalid("train.fine_tune", "is not set"));
@@ -59,7 +61,11 @@ pub fn run(
         Resume::Yes | Resume::IfPresent => Resume::IfPresent,
     };
     let distill_file = DistillFile::in_dir(&child.run_dir);
-    let distilled = if guard::resumes(&child.run_dir, resume) {
+    let resuming = guard::resumes(&child.run_dir, resume);
+    // Before distilling: a directory the student's run would refuse costs nothing.
+    guard::check_run_directory(&child.run_dir, &child.config, resuming, options.overwrite)?;
+    let stop = || options.stop.requested();
+    let distilled = if resuming {
         None
     } else {
         let student = Simulation::new(&child.config, &[])?;
@@ -69,28 +75,36 @@ pub fn run(
         );
         let meta = simulation.network();
         let acting = simulation.prepare(Arc::new(meta_params.to_vec()))?;
-        let demos = distill::demonstrations(
+        let Some(demos) = distill::demonstrations(
             simulation.domain().box_clone().as_mut(),
             meta,
             acting.acting(),
             simulation.basis(),
             fine_tune.distill_steps,
             cfg.seed,
-        )?;
+            &stop,
+        )?
+        else {
+            return Ok(None);
+        };
         let threads = cfg
             .train
             .update_threads
             .unwrap_or_else(metapolicy_common::evaluation::available_threads);
         let pool = ComputePool::new(threads)
             .map_err(|e| Error::io("spawning the distillation threads", e))?;
-        let stats = distill::fit(
+        let Some(stats) = distill::fit(
             student.network(),
             &mut params,
             &demos,
             fine_tune.distill_epochs,
             fine_tune.learning_rate,
             &pool,
-        )?;
+            &stop,
+        )?
+        else {
+            return Ok(None);
+        };
         info!(
             teacher_return = stats.teacher_average_return,
             agreement = stats.agreement,
@@ -114,10 +128,10 @@ pub fn run(
         &child_options,
         distilled.as_ref(),
     )?;
-    Ok(FineTuneSummary {
+    Ok(Some(FineTuneSummary {
         distill: distill_file.read()?,
         run: Box::new(summary),
-    })
+    }))
 }
 
 /// The student's run: a new policy over the domain's actions in `<parent>/fine-tune`.

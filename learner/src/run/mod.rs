@@ -111,6 +111,14 @@ fn run_from(
     let cfg = &experiment.config;
     let dir = experiment.run_dir.as_path();
     let resuming = resumes(dir, options.resume);
+    if cfg.train.init == InitKind::Distilled && distilled.is_none() && !resuming {
+        // Refused before anything in the directory is touched.
+        return Err(Error::invalid(
+            "train.init",
+            "\"distilled\" starts from the network fine-tuning distils from a meta-policy; \
+             run the meta-policy's config with [train.fine_tune] instead (or --resume this one)",
+        ));
+    }
     guard::check_run_directory(dir, cfg, resuming, options.overwrite)?;
     std::fs::create_dir_all(dir.join("checkpoints"))
         .map_err(|e| Error::io(format!("creating run directory {}", dir.display()), e))?;
@@ -289,10 +297,7 @@ fn run_from(
         update_seconds: totals.update_seconds,
         evaluation: None,
         baselines: None,
-        bandit: match cfg.train.init {
-            InitKind::Bandit => Some(BanditFile::in_dir(dir).read()?),
-            _ => None,
-        },
+        bandit: None,
         fine_tune: None,
     };
     // Drawn once policy.json is saved: a figure that fails to render does not cost
@@ -329,6 +334,17 @@ fn run_from(
         )
     };
     final_file.save(&dir.join("policy.json"))?;
+    // What the bandit did, from bandit.json; a file gone missing costs the summary
+    // that record, not the run.
+    if cfg.train.init == InitKind::Bandit {
+        summary.bandit = match BanditFile::in_dir(dir).read() {
+            Ok(start) => Some(start),
+            Err(e) => {
+                tracing::warn!("the run's bandit start is not in its summary: {e}");
+                None
+            }
+        };
+    }
     // The figures before summary.json, the mark of a finished run: a run whose
     // figures failed is not reused without them (policy.json is kept either way).
     if let Some(map) = &final_map {
@@ -348,15 +364,20 @@ fn run_from(
         if let Some(m) = metrics_server.take() {
             m.stop();
         }
-        let tuned = fine_tune::run(experiment, &simulation, &state.params, options)?;
-        if tuned.run.evaluation.is_none() {
-            info!(run = %label, "stopped during fine-tuning");
-            return Ok(RunSummary {
-                evaluation: None,
-                ..summary
-            });
+        // The student's run makes threads of its own (the sampler only borrowed
+        // the workers, and is done).
+        drop(local_workers);
+        drop(pool);
+        match fine_tune::run(experiment, &simulation, &state.params, options)? {
+            Some(tuned) if tuned.run.evaluation.is_some() => summary.fine_tune = Some(tuned),
+            _ => {
+                info!(run = %label, "stopped during fine-tuning");
+                return Ok(RunSummary {
+                    evaluation: None,
+                    ..summary
+                });
+            }
         }
-        summary.fine_tune = Some(tuned);
     }
     SummaryFile::in_dir(dir).write(&summary)?;
     // Both served until the run's files are written (on an error, dropped on the way
@@ -412,8 +433,7 @@ fn initial_parameters(
             )),
             None => Err(Error::invalid(
                 "train.init",
-                "\"distilled\" starts from the network fine-tuning distils from a meta-policy; \
-                 run the meta-policy's config with [train.fine_tune] instead",
+                "\"distilled\" starts from the network fine-tuning distils from a meta-policy",
             )),
         },
     }

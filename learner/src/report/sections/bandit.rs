@@ -53,6 +53,18 @@ fn best_basis_alone(run: &RunResult) -> Option<(f64, f64)> {
         .max_by(|a, b| a.0.total_cmp(&b.0))
 }
 
+/// A side of a seed's (plain, bandit-initialised) pair.
+type Side = for<'x> fn(&'x (&'x RunResult, &'x RunResult)) -> &'x RunResult;
+
+/// A seed's (plain, bandit-initialised) pair, each side.
+fn plain_run<'a>(pair: &(&'a RunResult, &'a RunResult)) -> &'a RunResult {
+    pair.0
+}
+
+fn bandit_run<'a>(pair: &(&'a RunResult, &'a RunResult)) -> &'a RunResult {
+    pair.1
+}
+
 fn first_return(run: &RunResult) -> f64 {
     run.progress.first().map_or(f64::NAN, |p| p.average_return)
 }
@@ -83,7 +95,7 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
     let _ = writeln!(
         report.md,
         "## Future work: a bandit-initialised meta-policy\n\n\
-         The paper's first open question: will composing ever begin worse than the best basis policy? With `train.init = \"bandit\"`, UCB1 best-in-set plays whole episodes for `train.bandit.steps` env steps (in the env steps below), then the meta-policy starts with its output layer leaning on the bandit's choice (probability `train.bandit.probability` at every state, the rest spread over the other basis policies). *Best basis alone*: the best of the basis policies on the run's 200 evaluation episodes (± over seeds). *First iteration*: the first training batch's mean return. *Level*: 90% of the way from the plain meta-policy's first-iteration return to its final level (mean batch return of the last 10 iterations), means over seeds; iterations and env steps to reach it (censored at the budget as above). Verdicts: *begins no worse* holds when the seeds' interval of (bandit-initialised first-iteration return - (best basis alone - its 95% half-width over its episodes)) lies at or above 0; *converges no slower* when the interval of (bandit - plain) env steps to the level, seed by seed, lies at or below 0.\n"
+         The paper's first open question: will composing ever begin worse than the best basis policy? With `train.init = \"bandit\"`, UCB1 best-in-set plays whole episodes for `train.bandit.steps` env steps (in the env steps below), then the meta-policy starts with its output layer leaning on the bandit's choice (probability `train.bandit.probability` at every state, the rest spread over the other basis policies). *Best basis alone*: the best of the basis policies on the run's evaluation episodes (± over seeds). *First iteration*: the first training batch's mean return. *Level*: 90% of the way from the plain meta-policy's first-iteration return to its final level (mean batch return of the last 10 iterations), means over seeds; iterations and env steps to reach it (censored at the budget as above). Verdicts: *begins no worse* holds when the seeds' interval of (bandit-initialised first-iteration return - (best basis alone - its 95% half-width over its episodes)) lies at or above 0; *converges no slower* when the interval of (bandit - plain) env steps to the level, seed by seed, lies at or below 0.\n"
     );
     let _ = writeln!(
         report.md,
@@ -117,20 +129,22 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
         )
         .mean;
         let level = plain_first + 0.9 * (plain_final - plain_first);
-        let to_level = |bandit: bool, steps: bool| {
+        // Per seed, (value, censored): iterations or env steps to the level.
+        let to_level = |of: Side, count: fn(&RunResult, f64) -> (f64, bool)| {
             runs.iter()
-                .map(|r| {
-                    let run = if bandit { r.1 } else { r.0 };
-                    if steps {
-                        run.steps_to_reach_censored(level)
-                    } else {
-                        run.iterations_to_reach_censored(level)
-                    }
-                })
+                .map(|r| count(of(r), level))
                 .collect::<Vec<(f64, bool)>>()
         };
-        let (it_b, it_p) = (to_level(true, false), to_level(false, false));
-        let (st_b, st_p) = (to_level(true, true), to_level(false, true));
+        let iterations = RunResult::iterations_to_reach_censored;
+        let env_steps = RunResult::steps_to_reach_censored;
+        let (it_b, it_p) = (
+            to_level(bandit_run, iterations),
+            to_level(plain_run, iterations),
+        );
+        let (st_b, st_p) = (
+            to_level(bandit_run, env_steps),
+            to_level(plain_run, env_steps),
+        );
         let shown = |v: &[(f64, bool)]| {
             let values: Vec<f64> = v.iter().map(|x| x.0).collect();
             let reached = v.iter().filter(|x| !x.1).count();
@@ -138,11 +152,8 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
             let lower = if reached < v.len() { ">= " } else { "" };
             format!("{lower}{} ({reached}/{})", e.show(), v.len())
         };
-        let success = |bandit: bool| {
-            let rates: Vec<(f64, usize)> = runs
-                .iter()
-                .map(|r| if bandit { r.1 } else { r.0 }.final_success_of())
-                .collect();
+        let success = |of: Side| {
+            let rates: Vec<(f64, usize)> = runs.iter().map(|r| of(r).final_success_of()).collect();
             Rate::of(&rates).show()
         };
         let budget = |run: &RunResult| run.summary.iterations;
@@ -159,8 +170,8 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
             shown(&it_p),
             shown(&st_b),
             shown(&st_p),
-            success(true),
-            success(false),
+            success(bandit_run),
+            success(plain_run),
             budget(runs[0].1),
             budget(runs[0].0),
         );
@@ -189,7 +200,9 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
             .collect();
         let measured: Vec<f64> = margin.iter().copied().filter(|m| m.is_finite()).collect();
         let begins = if measured.is_empty() {
-            Finding::not_measured("the bandit-initialised runs evaluated no basis policy alone")
+            Finding::not_measured(
+                "no seed has both a first iteration and each basis policy alone evaluated",
+            )
         } else {
             Finding::at_least(&measured, 0.0)
         };

@@ -26,7 +26,7 @@ pub struct GapSection {
     pub new: String,
 }
 
-/// (evaluation return, success rate, evaluation episodes, env steps) of a summary.
+/// (evaluation return, (success rate, evaluation episodes), env steps) of a summary.
 fn figures(s: &RunSummary) -> Option<(f64, (f64, usize), f64)> {
     let e = s.evaluation.as_ref()?;
     Some((
@@ -79,14 +79,21 @@ pub fn write(report: &mut Report, spec: &GapSection, results: &Results) {
         .first()
         .and_then(|t| t.summary.fine_tune.as_ref())
         .map_or(0, |f| f.run.iterations);
+    // Only the seeds of the table (a fine-tuned run and a new one).
+    let in_rows = |seed: u64| rows.iter().any(|r| r.0 == seed);
     let agreement: Vec<f64> = tuned
         .iter()
+        .filter(|t| in_rows(t.seed))
         .filter_map(|t| t.summary.fine_tune.as_ref()?.distill.agreement)
         .collect();
+    let episodes = tuned
+        .iter()
+        .find_map(|t| t.summary.evaluation.as_ref())
+        .map_or(0, |e| e.episodes);
     let _ = writeln!(
         report.md,
         "## Future work: the optimality gap, {}\n\n\
-         The paper's second open question: how much reward does composing give up against learning from scratch? *Meta-policy*: {} TRPO iterations over the fixed basis policies. *Fine-tuned*: the same runs, then the composite distilled into one network over the domain's actions (behaviour cloning on the composite's own episodes; the student's most likely action is the composite's on {} of their steps) and {} more TRPO iterations of that network. *New policy*: {} iterations from scratch. Returns on the run seed's 200 evaluation episodes (the same for the three), ± over {} seeds; env steps are each method's whole exploration (the fine-tuned one's includes the meta-policy's and the demonstrations').\n\n\
+         The paper's second open question: how much reward does composing give up against learning from scratch? *Meta-policy*: {} TRPO iterations over the fixed basis policies. *Fine-tuned*: the same runs, then the composite distilled into one network over the domain's actions (behaviour cloning on the composite's own episodes; the student's most likely action is the composite's on {} of their steps) and {} more TRPO iterations of that network. *New policy*: {} iterations from scratch. Returns on the run seed's {} evaluation episodes (the same for the three), ± over {} seeds; env steps are each method's whole exploration (the fine-tuned one's includes the meta-policy's and the demonstrations').\n\n\
          | method | return | success rate | env steps |\n|---|---|---|---|",
         spec.title,
         iterations(&spec.fine_tune),
@@ -97,6 +104,7 @@ pub fn write(report: &mut Report, spec: &GapSection, results: &Results) {
         },
         ft_iterations,
         iterations(&spec.new),
+        episodes,
         rows.len(),
     );
     for (name, (r, s, steps)) in [
@@ -124,6 +132,7 @@ pub fn write(report: &mut Report, spec: &GapSection, results: &Results) {
     // steps until its batches first reached the meta-policy's final batch level.
     let reached: Vec<(f64, bool)> = tuned
         .iter()
+        .filter(|t| in_rows(t.seed))
         .filter_map(|t| {
             let n = new.iter().find(|n| n.seed == t.seed)?;
             Some(n.steps_to_reach_censored(t.final_level()))

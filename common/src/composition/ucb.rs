@@ -109,16 +109,21 @@ mod tests {
     use crate::domains::ActionSpace;
     use crate::policies::random::RandomPolicy;
 
-    #[test]
-    fn ucb_settles_on_the_better_of_two_policies() {
-        // Two random policies on a short Car-SD: UCB1 must settle on whichever has
-        // the better mean return, and say from when it plays it 90% of the time.
+    /// Car-SD with 60-step episodes.
+    fn short_car_sd() -> Box<dyn Domain> {
         let cfg = ExperimentConfig::from_toml(
             "[domain]\nkind = \"car-sd\"\nhorizon = 60\n",
             std::path::Path::new("test"),
         )
         .unwrap();
-        let mut domain = cfg.domain.build().unwrap();
+        cfg.domain.build().unwrap()
+    }
+
+    #[test]
+    fn ucb_settles_on_the_better_of_two_policies() {
+        // Two random policies on a short Car-SD: UCB1 must settle on whichever has
+        // the better mean return, and say from when it plays it 90% of the time.
+        let mut domain = short_car_sd();
         let a = RandomPolicy::new(domain.obs_dim(), domain.action_space().clone());
         let b = RandomPolicy::new(domain.obs_dim(), ActionSpace::Discrete { n: 9 });
         let trace = best_in_set(domain.as_mut(), &[&a, &b], UcbBudget::Episodes(200), 3).unwrap();
@@ -144,12 +149,7 @@ mod tests {
 
     #[test]
     fn a_step_budget_ends_with_the_episode_that_crosses_it() {
-        let cfg = ExperimentConfig::from_toml(
-            "[domain]\nkind = \"car-sd\"\nhorizon = 60\n",
-            std::path::Path::new("test"),
-        )
-        .unwrap();
-        let mut domain = cfg.domain.build().unwrap();
+        let mut domain = short_car_sd();
         let a = RandomPolicy::new(domain.obs_dim(), domain.action_space().clone());
         let trace = best_in_set(domain.as_mut(), &[&a, &a], UcbBudget::Steps(500), 1).unwrap();
         let total: usize = trace.steps.iter().sum();

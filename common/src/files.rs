@@ -94,6 +94,12 @@ pub fn read_bounded_text(path: &Path, what: &str) -> Result<String> {
     })
 }
 
+/// JSON has no NaN: serde_json writes a non-finite number as `null`; this reads it
+/// back as NaN (`#[serde(deserialize_with = "nan_if_null")]`).
+pub fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(<Option<f64> as serde::Deserialize>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

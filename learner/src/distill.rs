@@ -19,6 +19,7 @@
 use metapolicy_common::domains::{Action, Domain};
 use metapolicy_common::episode::{self, Actor, observe_others};
 use metapolicy_common::evaluation::evaluation_episode_seed;
+use metapolicy_common::files::nan_if_null;
 use metapolicy_common::networks::distributions::Distribution;
 use metapolicy_common::networks::{EpisodeBatch, PolicyNetwork};
 use metapolicy_common::policies::{Memory, Policy};
@@ -27,7 +28,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::compute_pool::ComputePool;
 use crate::error::{Error, Result};
-use crate::run::summary::nan_if_null;
 use crate::shards::Shards;
 use crate::trpo::action;
 

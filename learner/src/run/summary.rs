@@ -4,8 +4,9 @@
 use std::path::{Path, PathBuf};
 
 use metapolicy_common::evaluation::EvaluationSummary;
+use metapolicy_common::files::nan_if_null;
 use metapolicy_common::files::write_atomically;
-use serde::{Deserialize, Deserializer, Serialize};
+use serde::{Deserialize, Serialize};
 
 use super::bandit_init::BanditStart;
 use super::fine_tune::FineTuneSummary;
@@ -38,11 +39,6 @@ pub struct RunSummary {
     /// The distilled network's run after the meta-policy's (`[train.fine_tune]`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fine_tune: Option<FineTuneSummary>,
-}
-
-/// JSON has no NaN: serde_json writes it as `null`, and this reads it back.
-pub(crate) fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// A run's `summary.json`.

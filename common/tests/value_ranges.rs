@@ -119,18 +119,29 @@ fn a_start_jittered_outside_the_room_and_gaussian_noise_widen_the_ranges() {
     run_episodes(&mut *domain, "jittered, noisy car-sd");
 }
 
+/// The error a car-sd config with `extra` gets when it is loaded.
+fn car_sd_refusal(extra: &str) -> String {
+    let text = format!("seed = 1\n[domain]\nkind = \"car-sd\"\n{extra}\n");
+    match ExperimentConfig::from_toml(&text, Path::new("/tmp/x.toml")) {
+        Ok(_) => panic!("loaded: {extra}"),
+        Err(e) => e.to_string(),
+    }
+}
+
 #[test]
-fn values_too_large_for_the_learners_statistics_are_refused_when_built() {
-    let cfg = car_sd("[domain.shaping]\nkind = \"quadratic\"\nscale = 1e12");
-    let err = cfg.domain.build().err().unwrap().to_string();
+fn values_too_large_for_the_learners_statistics_are_refused_when_loaded() {
+    let err = car_sd_refusal("[domain.shaping]\nkind = \"quadratic\"\nscale = 1e12");
     assert!(
         err.contains("domain") && err.contains("reward") && err.contains("at most 1e12"),
         "{err}"
     );
-    let cfg = car_sd("goal_reward = 1e300");
-    assert!(cfg.domain.build().is_err());
-    let cfg = car_sd("start = [-2e9, 0.0, 0.0, 0.0]");
-    let err = cfg.domain.build().err().unwrap().to_string();
+    car_sd_refusal("goal_reward = 1e300");
+    let err = car_sd_refusal("start = [-2e9, 0.0, 0.0, 0.0]");
+    assert!(err.contains("observation could reach"), "{err}");
+    // Found by the config fuzzer: a finite noise that no observation can carry.
+    let err = car_sd_refusal(
+        "[domain.noise]\nkind = \"gaussian\"\nprobability = 0.5\nstd = [0.2, 0.2, 0.03, 0.3e142]",
+    );
     assert!(err.contains("observation could reach"), "{err}");
     // Within the limits, a large but finite scale is fine.
     assert!(car_sd("goal_reward = 1e6").domain.build().is_ok());

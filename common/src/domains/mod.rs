@@ -299,8 +299,19 @@ impl DomainConfig {
         }
     }
 
-    /// Checks every value's range; errors name the key as `domain.<key>`.
+    /// Checks every value's range; errors name the key as `domain.<key>`. A
+    /// built-in domain is also built (cheap, offline) so that values too large for
+    /// the learner's statistics are refused here, where the config is loaded: what
+    /// validates, builds.
     pub fn validate(&self) -> Result<()> {
+        self.validate_keys()?;
+        if let Some(domain) = self.build_builtin() {
+            domain.value_ranges().check_limits(self.kind())?;
+        }
+        Ok(())
+    }
+
+    fn validate_keys(&self) -> Result<()> {
         match self {
             DomainConfig::Rccar(c) => c.validate("domain"),
             DomainConfig::CarSd(c) => c.validate("domain"),
@@ -335,22 +346,32 @@ impl DomainConfig {
         }
     }
 
-    /// Builds the domain (validating first), wrapped in sensing noise if configured.
-    /// Values too large for the learner's statistics are refused here, once the
-    /// domain can say what its episodes produce.
-    pub fn build(&self) -> Result<Box<dyn Domain>> {
-        self.validate()?;
+    /// A built-in domain, wrapped in its sensing noise; `None` for the domains
+    /// that live in another process. Call only on checked keys.
+    fn build_builtin(&self) -> Option<Box<dyn Domain>> {
         let inner: Box<dyn Domain> = match self {
             DomainConfig::Rccar(c) => Box::new(c.build()),
             DomainConfig::CarSd(c) => Box::new(c.build()),
             DomainConfig::CarBarrier(c) => Box::new(c.build()),
             DomainConfig::Hybrid(c) => Box::new(c.build()),
-            DomainConfig::External(c) => Box::new(c.build()?),
-            DomainConfig::Registered(c) => c.build()?,
+            DomainConfig::External(_) | DomainConfig::Registered(_) => return None,
         };
-        let domain: Box<dyn Domain> = match self.noise() {
+        Some(match self.noise() {
             Some(noise) => Box::new(sensing_noise::SensingNoise::new(inner, noise.clone())),
             None => inner,
+        })
+    }
+
+    /// Builds the domain (validating first). Values too large for the learner's
+    /// statistics are refused, once the domain can say what its episodes produce.
+    pub fn build(&self) -> Result<Box<dyn Domain>> {
+        self.validate_keys()?;
+        let domain: Box<dyn Domain> = match self {
+            DomainConfig::External(c) => Box::new(c.build()?),
+            DomainConfig::Registered(c) => c.build()?,
+            _ => self
+                .build_builtin()
+                .expect("every built-in domain builds in-process"),
         };
         domain.value_ranges().check_limits(self.kind())?;
         Ok(domain)

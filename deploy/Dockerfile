@@ -7,6 +7,9 @@ FROM ${BASE}
 LABEL org.metapolicy.image="learner-worker"
 
 COPY learner worker /usr/local/bin/
+# The paper's suite and configs, for `learner report` in a container (the report Jobs
+# of deploy/kubernetes/report/).
+COPY configs /opt/metapolicy/configs
 RUN useradd --system --create-home --home-dir /home/metapolicy metapolicy \
     && mkdir -p /runs && chown metapolicy /runs
 USER metapolicy

@@ -8,6 +8,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+pub mod docker;
+
 /// The path of a workspace binary (`learner` or `worker`) of the current profile.
 pub fn binary(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
@@ -332,35 +334,43 @@ pub fn with_highway_env(python: &Path) -> Option<PathBuf> {
 pub fn metapolicy_env_python() -> Option<PathBuf> {
     static VENV: std::sync::OnceLock<Option<PathBuf>> = std::sync::OnceLock::new();
     VENV.get_or_init(|| {
-        let target = binary("learner")
-            .parent()
-            .and_then(Path::parent)
-            .expect("target directory")
-            .join("test-venvs");
-        let venv = target.join("metapolicy-env");
-        let python = venv.join("bin/python");
-        if !python.exists() {
-            std::fs::create_dir_all(&target).ok()?;
-            let made = Command::new("python3")
-                .args(["-m", "venv", venv.to_str().unwrap()])
-                .status()
-                .is_ok_and(|s| s.success());
-            if !made {
-                eprintln!("SKIPPED: `python3 -m venv` failed");
-                return None;
-            }
-        }
         let package = format!("{}[test]", workspace().join("python").display());
-        let installed = Command::new(&python)
-            .args(["-m", "pip", "install", "-q", "--disable-pip-version-check"])
-            .arg(&package)
-            .status()
-            .is_ok_and(|s| s.success());
-        if !installed {
-            eprintln!("SKIPPED: pip could not install {package} (no package index?)");
-            return None;
-        }
-        Some(python)
+        test_venv("metapolicy-env", &[&package])
     })
     .clone()
+}
+
+/// The python of a venv `target/test-venvs/<name>` with `requirements` installed
+/// (made once, reused by later test binaries; pip brings it up to date each time).
+/// `None`, with the reason printed, when no `python3 -m venv` or no package index
+/// is reachable.
+pub fn test_venv(name: &str, requirements: &[&str]) -> Option<PathBuf> {
+    let target = binary("learner")
+        .parent()
+        .and_then(Path::parent)
+        .expect("target directory")
+        .join("test-venvs");
+    let venv = target.join(name);
+    let python = venv.join("bin/python");
+    if !python.exists() {
+        std::fs::create_dir_all(&target).ok()?;
+        let made = Command::new("python3")
+            .args(["-m", "venv", venv.to_str().unwrap()])
+            .status()
+            .is_ok_and(|s| s.success());
+        if !made {
+            eprintln!("SKIPPED: `python3 -m venv` failed");
+            return None;
+        }
+    }
+    let installed = Command::new(&python)
+        .args(["-m", "pip", "install", "-q", "--disable-pip-version-check"])
+        .args(requirements)
+        .status()
+        .is_ok_and(|s| s.success());
+    if !installed {
+        eprintln!("SKIPPED: pip could not install {requirements:?} (no package index?)");
+        return None;
+    }
+    Some(python)
 }

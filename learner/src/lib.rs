@@ -14,6 +14,7 @@
 //! - [`compare`]: the fixed composition baselines a meta-policy is compared with.
 //! - [`report`]: the paper's experiments over seeds, with verdicts (`learner report`).
 //! - [`plots`]: self-contained SVG figures.
+//! - [`record`]: the JSON records beside a run's files (summary.json and others).
 //! - [`stop`] and [`error`]: the one shutdown flag, and the error type.
 //! - [`terminal`]: stderr shared by the progress bars and the log.
 
@@ -29,6 +30,7 @@ pub mod linear_baseline;
 pub mod listen;
 pub mod metrics;
 pub mod plots;
+pub mod record;
 pub mod report;
 pub mod run;
 pub mod scheduler;

@@ -90,8 +90,9 @@ enum Command {
         /// Runs at once (default: one per core).
         #[arg(long)]
         jobs: Option<usize>,
-        /// Also serve remote workers on this address: the runs of the first job slot
-        /// take them (workers reconnect from one run to the next by themselves).
+        /// Also serve remote workers on this address: one port for every run going
+        /// (each new worker goes to the run with the fewest; workers reconnect from
+        /// one run to the next by themselves).
         #[arg(long)]
         listen: Option<String>,
         /// Set a value in every experiment's config (a dotted key and a TOML value;
@@ -102,6 +103,14 @@ enum Command {
         /// make and reuse; run nothing.
         #[arg(long)]
         check: bool,
+        /// Make only share K of N of the runs (balanced by expected cost, the same
+        /// split on every machine) and write no report; then `--merge`.
+        #[arg(long, value_name = "K/N", value_parser = report::shard::Shard::parse, conflicts_with = "merge")]
+        shard: Option<report::shard::Shard>,
+        /// Write the report from the runs of these shards' --out directories
+        /// (copied into --out; a run no shard finished is an error naming it).
+        #[arg(long, value_name = "DIR", num_args = 1..)]
+        merge: Vec<PathBuf>,
     },
     /// Evaluate a run's policy on seeded episodes (by default the run's seed and its
     /// `train.evaluation_episodes`: the run's own final evaluation).
@@ -203,6 +212,8 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
                 listen,
                 set,
                 check,
+                shard,
+                merge,
             }),
             _,
         ) => {
@@ -217,6 +228,11 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
                     ..Overrides::default()
                 },
                 check,
+                shard,
+                merge: merge
+                    .iter()
+                    .map(|d| absolute(d))
+                    .collect::<std::result::Result<_, _>>()?,
             };
             report::run(&absolute(&config)?, &options, &absolute(&out)?, &stop)
         }
@@ -258,6 +274,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
                     overwrite: cli.overwrite,
                     stop,
                     label: None,
+                    shared_port: None,
                 },
             )
             .map(|_| ())

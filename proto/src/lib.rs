@@ -5,7 +5,8 @@
 //! workers in other languages can speak the protocol) and are generated into this
 //! crate's root; [`wire`] holds everything else both sides must agree on: the
 //! protocol version, the message size limit, heartbeats, and the conversions between
-//! the simulation's trajectories and their messages.
+//! the simulation's trajectories and their messages; [`token`] reads the shared token
+//! from the environment, for both.
 
 #[allow(clippy::all, missing_docs)]
 mod generated {
@@ -14,6 +15,7 @@ mod generated {
 
 pub use generated::*;
 
+pub mod token;
 pub mod wire;
 
 pub mod environment;

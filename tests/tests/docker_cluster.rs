@@ -9,20 +9,16 @@
 //!
 //! Skipped, with a message saying so, when no Docker engine answers.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use metapolicy_tests::{
-    binary, final_parameters, free_port, http, metric_sample, progress_without_time, run_ok,
-    workspace,
+use metapolicy_tests::docker::{
+    build_images, cluster_experiment, docker, docker_ok, engine_answers, owner, say,
 };
-
-/// Writes past the test harness's output capture, so CI logs show it.
-fn say(line: &str) {
-    use std::io::Write;
-    let _ = writeln!(std::io::stderr(), "{line}");
-}
+use metapolicy_tests::{
+    final_parameters, free_port, http, metric_sample, progress_without_time, run_ok, workspace,
+};
 
 /// How the engine's Compose is spelled here: `docker compose` or `docker-compose`.
 fn compose_program() -> Option<Vec<&'static str>> {
@@ -39,23 +35,6 @@ fn compose_program() -> Option<Vec<&'static str>> {
     } else {
         None
     }
-}
-
-fn docker(args: &[&str]) -> Output {
-    Command::new("docker")
-        .args(args)
-        .output()
-        .expect("running docker")
-}
-
-fn docker_ok(args: &[&str]) -> String {
-    let out = docker(args);
-    assert!(
-        out.status.success(),
-        "docker {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).trim().to_string()
 }
 
 /// One compose project (its own containers and network, its results in `runs` on
@@ -193,13 +172,6 @@ impl Cluster {
     }
 }
 
-/// `uid:gid` of `path`'s owner: the containers write the results as it.
-fn owner(path: &Path) -> String {
-    use std::os::unix::fs::MetadataExt;
-    let m = std::fs::metadata(path).expect("the results directory");
-    format!("{}:{}", m.uid(), m.gid())
-}
-
 impl Drop for Cluster {
     fn drop(&mut self) {
         let _ = self.compose(&["down", "--remove-orphans", "-t", "5"]);
@@ -216,40 +188,16 @@ const ITERATIONS: usize = 200;
 /// matching, for which a few iterations do (it was 200, ~40 s of CI).
 const PLAIN_ITERATIONS: usize = 20;
 
-/// The experiment: Car-SD meta-policy, long rollouts (batch 20,000) so faults land
-/// mid-iteration, checkpoints every iteration, quick fault detection.
-fn experiment(run_dir: &str, remote: bool, basis_cache: &str, iterations: usize) -> String {
-    let service = if remote {
-        "[service]\nlisten = \"0.0.0.0:50051\"\nmin_workers = 2\nepisode_timeout_seconds = 2.0\nheartbeat_seconds = 0.5\nmetrics_listen = \"0.0.0.0:9464\"\n"
-    } else {
-        ""
-    };
-    let workers = if remote { 0 } else { 2 };
-    format!(
-        "seed = 5\n[domain]\nkind = \"car-sd\"\n[basis.q_lambda]\nseed = 1\n[train]\npolicy = \"meta\"\niterations = {iterations}\nbatch_size = 20000\ncheckpoint_every = 1\nlocal_workers = {workers}\n[run]\ndir = {run_dir:?}\nbasis_cache = {basis_cache:?}\n{service}"
-    )
-}
-
 #[test]
 fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
-    let (Some(program), true) = (compose_program(), docker(&["info"]).status.success()) else {
+    let (Some(program), true) = (compose_program(), engine_answers()) else {
         say(
             "SKIPPED a_compose_cluster_gives_the_local_runs_results_through_faults: no Docker engine with Compose answers here",
         );
         return;
     };
     let started = Instant::now();
-    let build = Command::new("bash")
-        .arg(workspace().join("deploy/build-images.sh"))
-        .env("BINARIES", binary("learner").parent().unwrap())
-        .output()
-        .unwrap();
-    assert!(
-        build.status.success(),
-        "building the images: {}{}",
-        String::from_utf8_lossy(&build.stdout),
-        String::from_utf8_lossy(&build.stderr)
-    );
+    build_images();
     say(&format!(
         "docker cluster: images ready after {:?}",
         started.elapsed()
@@ -262,7 +210,7 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
     let host_config = dir.path().join("local.toml");
     std::fs::write(
         &host_config,
-        experiment(
+        cluster_experiment(
             local.to_str().unwrap(),
             false,
             cache.to_str().unwrap(),
@@ -275,7 +223,7 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
     let plain_config = dir.path().join("local-plain.toml");
     std::fs::write(
         &plain_config,
-        experiment(
+        cluster_experiment(
             local_plain.to_str().unwrap(),
             false,
             cache.to_str().unwrap(),
@@ -290,7 +238,7 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
     let config = dir.path().join("cluster.toml");
     std::fs::write(
         &config,
-        experiment("/runs/plain", true, "/runs/basis-cache", PLAIN_ITERATIONS),
+        cluster_experiment("/runs/plain", true, "/runs/basis-cache", PLAIN_ITERATIONS),
     )
     .unwrap();
     let runs = dir.path().join("runs");
@@ -327,7 +275,7 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
     // background: each container must exit 0 by itself.
     std::fs::write(
         &config,
-        experiment("/runs/faults", true, "/runs/basis-cache", ITERATIONS),
+        cluster_experiment("/runs/faults", true, "/runs/basis-cache", ITERATIONS),
     )
     .unwrap();
     let workers = cluster.containers("worker");

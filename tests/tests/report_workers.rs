@@ -1,6 +1,6 @@
-//! `learner report --listen`: remote workers join the report's runs one after
-//! another (reconnecting by themselves between runs), and the report's runs give the
-//! same bits as a report made without them.
+//! `learner report --listen`: remote workers join the report's runs on one port
+//! shared by the runs going at once (reconnecting by themselves between runs), and
+//! the report's runs give the same bits as a report made without them.
 
 use std::path::Path;
 use std::time::Duration;
@@ -61,34 +61,43 @@ fn a_report_with_remote_workers_gives_the_report_without_them() {
     let port = free_port();
     let address = format!("127.0.0.1:{port}");
     let served = dir.path().join("served");
+    // Two runs at once on one port: remote workers help both job slots.
     let mut learner = report(
         dir.path(),
         &suite,
         &served,
-        &["--jobs", "1", "--listen", &address],
+        &["--jobs", "2", "--listen", &address],
     );
     let url = format!("http://{address}");
-    let mut worker = Reaped::spawn(
-        "worker",
-        &["--connect", &url, "--threads", "1", "--name", "helper"],
-        &[],
-        &dir.path().join("worker.log"),
-    );
+    let mut workers: Vec<Reaped> = ["helper-a", "helper-b"]
+        .iter()
+        .map(|name| {
+            Reaped::spawn(
+                "worker",
+                &["--connect", &url, "--threads", "1", "--name", name],
+                &[],
+                &dir.path().join(format!("{name}.log")),
+            )
+        })
+        .collect();
     let status = learner.wait(Duration::from_secs(300));
     assert!(status.success(), "{}", learner.log_text());
-    // The worker served more than one run of the first job slot.
-    let sessions = learner
-        .log_text()
+    // The workers served more than one run, each session logged in its run's span.
+    let log = learner.log_text();
+    let served_runs: std::collections::BTreeSet<&str> = log
         .lines()
-        .filter(|l| l.contains("worker connected") && l.contains("helper"))
-        .count();
+        .filter(|l| l.contains("worker connected") && l.contains("helper-"))
+        .filter_map(|l| l.split("run{").nth(1)?.split('}').next())
+        .collect();
     assert!(
-        sessions >= 2,
-        "the worker joined {sessions} run(s):\n{}",
-        worker.log_text()
+        served_runs.len() >= 2,
+        "the workers joined {served_runs:?}:\n{log}\n{}",
+        workers[0].log_text()
     );
-    worker.signal("TERM");
-    worker.wait(Duration::from_secs(30));
+    for worker in &mut workers {
+        worker.signal("TERM");
+        worker.wait(Duration::from_secs(30));
+    }
 
     for experiment in ["short", "wide"] {
         for seed in 0..2 {

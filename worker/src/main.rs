@@ -33,8 +33,9 @@ struct Cli {
     /// Episodes simulated at once.
     #[arg(long, default_value_t = 1)]
     threads: usize,
-    /// The learner's shared token. Prefer the METAPOLICY_TOKEN environment variable
-    /// (the default): a command-line argument is visible to every user in `ps`.
+    /// The learner's shared token. Prefer the METAPOLICY_TOKEN environment variable,
+    /// or METAPOLICY_TOKEN_FILE naming a file that holds it (the default): a
+    /// command-line argument is visible to every user in `ps`.
     #[arg(long)]
     token: Option<String>,
     /// A name for the learner's logs (default: the host name).
@@ -130,22 +131,24 @@ fn main() -> ExitCode {
             },
         ),
         (None, Some(url)) => {
-            let token = cli
-                .token
-                .or_else(|| std::env::var("METAPOLICY_TOKEN").ok())
-                .filter(|t| !t.is_empty());
-            connect::run(&connect::ConnectOptions {
-                url,
-                threads: cli.threads.clamp(1, 64),
-                name: cli.name.unwrap_or_else(host_name),
-                status_file: cli.status_file,
-                token,
-                tls: connect::ClientTls {
-                    ca_cert: cli.ca_cert,
-                    identity: cli.tls_cert.zip(cli.tls_key),
-                    domain: cli.tls_domain,
-                },
-                once: cli.once,
+            let token = match cli.token {
+                Some(t) => Ok(Some(t)),
+                None => metapolicy_proto::token::token_from_env().map_err(anyhow::Error::msg),
+            };
+            token.and_then(|token| {
+                connect::run(&connect::ConnectOptions {
+                    url,
+                    threads: cli.threads.clamp(1, 64),
+                    name: cli.name.unwrap_or_else(host_name),
+                    status_file: cli.status_file,
+                    token: token.filter(|t| !t.is_empty()),
+                    tls: connect::ClientTls {
+                        ca_cert: cli.ca_cert,
+                        identity: cli.tls_cert.zip(cli.tls_key),
+                        domain: cli.tls_domain,
+                    },
+                    once: cli.once,
+                })
             })
         }
         (None, None) => Err(anyhow::anyhow!(

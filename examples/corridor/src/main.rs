@@ -223,6 +223,7 @@ fn learn(dir: &std::path::Path) -> std::result::Result<RunSummary, Box<dyn std::
         overwrite: true,
         stop,
         label: None,
+        shared_port: None,
     };
     Ok(run::run(&experiment, &basis, &options)?)
 }

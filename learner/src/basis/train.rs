@@ -16,7 +16,6 @@ use std::time::Instant;
 use metapolicy_common::config::ExperimentConfig;
 use metapolicy_common::domains::BasisMap;
 use metapolicy_common::evaluation::{EvaluationSummary, evaluate, evaluate_region_matched};
-use metapolicy_common::files::write_atomically;
 use metapolicy_common::policies::Policy;
 use metapolicy_common::policies::file::PolicyFile;
 use metapolicy_common::seed::{self, stream};
@@ -55,13 +54,12 @@ pub struct BasisSummary {
     pub total_seconds: f64,
 }
 
-impl BasisSummary {
-    pub fn read(path: &Path) -> Result<BasisSummary> {
-        let bytes = metapolicy_common::files::read_bounded(path, "basis summary")?;
-        serde_json::from_slice(&bytes)
-            .map_err(|e| Error::parse(format!("{} is not a basis summary", path.display()), e))
-    }
+impl crate::record::Record for BasisSummary {
+    const FILE: &'static str = "summary.json";
+    const WHAT: &'static str = "basis summary";
+}
 
+impl BasisSummary {
     /// Whether every condition holds.
     pub fn all_hold(&self) -> bool {
         self.criteria.iter().all(|c| c.holds)
@@ -113,9 +111,7 @@ pub fn train_and_save(cfg: &ExperimentConfig, out: &Path, stop: &Stop) -> Result
     for f in &files {
         f.save(&out.join(format!("{}.policy.json", f.name)))?;
     }
-    let text = serde_json::to_string_pretty(&summary)
-        .map_err(|e| Error::parse("encoding the basis summary", e))?;
-    write_atomically(&out.join("summary.json"), text.as_bytes())?;
+    crate::record::RecordFile::in_dir(out).write(&summary)?;
     Ok(files)
 }
 

@@ -133,6 +133,7 @@ fn train_trpo(cfg: &ExperimentConfig, target: &BasisMap, out: &Path, stop: &Stop
         overwrite: true,
         stop: stop.clone(),
         label: Some(format!("basis {}", target.name)),
+        shared_port: None,
     };
     let summary = crate::run::run(&experiment, &BasisPolicies::default(), &options)
         .context(|| format!("training basis policy {} by TRPO", target.name))?;

@@ -6,6 +6,8 @@
 //! - [`suite`]: the suite file: experiments, seeds, and each section's experiments
 //!   and paper numbers;
 //! - [`plan`]: the runs, reused or carried out `--jobs` at once;
+//! - [`shard`]: a share of the runs for one machine (`--shard K/N`), and the
+//!   shards' runs gathered into one report (`--merge DIR...`);
 //! - [`stats`]: the statistics every table uses (with their definitions);
 //! - [`render`]: the report being written, and its files;
 //! - `sections/`: one file per section family.
@@ -16,6 +18,7 @@
 pub mod plan;
 pub mod render;
 mod sections;
+pub mod shard;
 pub mod stats;
 pub mod suite;
 pub mod verdict;
@@ -31,6 +34,7 @@ use self::stats::RunResult;
 use self::suite::Suite;
 use crate::basis::train::BasisSummary;
 use crate::error::{Error, Result};
+use crate::record::RecordFile;
 use crate::run::progress::ProgressFile;
 use crate::run::summary::SummaryFile;
 use crate::stop::Stop;
@@ -43,13 +47,19 @@ pub struct ReportOptions {
     /// Runs at once. Each TRPO update is single-threaded, so one run per core keeps
     /// every core busy; results do not depend on it (every run is deterministic).
     pub jobs: usize,
-    /// Serve remote workers on this address from the runs of the first job slot,
-    /// one run after another; workers reconnect from one run to the next.
+    /// Serve remote workers on this address: one port for every run going, each
+    /// new session to the run with the fewest remote workers; workers reconnect
+    /// from one run to the next.
     pub listen: Option<String>,
     /// `--set`: applied to every experiment's config.
     pub overrides: metapolicy_common::config::Overrides,
     /// `--check`: validate and print the plan, run nothing.
     pub check: bool,
+    /// `--shard K/N`: make this share of the runs and write no report.
+    pub shard: Option<shard::Shard>,
+    /// `--merge DIR...`: the shards' `--out` directories (absolute), whose runs the
+    /// report is written from.
+    pub merge: Vec<std::path::PathBuf>,
 }
 
 /// Runs the suite at `suite_path` and writes the report into `out`.
@@ -61,7 +71,27 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
     } else {
         suite.seeds
     };
-    let plan = plan::plan(&suite, suite_path, options.quick, &options.overrides, out)?;
+    let make_plan = || plan::plan(&suite, suite_path, options.quick, &options.overrides, out);
+    let mut plan = make_plan()?;
+    if !options.merge.is_empty() && !options.check {
+        std::fs::create_dir_all(out)
+            .map_err(|e| Error::io(format!("creating {}", out.display()), e))?;
+        let copied = shard::gather(&plan, &options.merge, out)?;
+        info!(
+            copied,
+            shards = options.merge.len(),
+            "runs gathered from the shards"
+        );
+        plan = make_plan()?;
+    }
+    if let Some(s) = options.shard {
+        let mine = shard::share(&plan, s);
+        plan = plan
+            .into_iter()
+            .zip(mine)
+            .filter_map(|(r, m)| m.then_some(r))
+            .collect();
+    }
     if options.check {
         print!("{}", plan::describe(&plan, out));
         return Ok(());
@@ -69,8 +99,31 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
     std::fs::create_dir_all(out)
         .map_err(|e| Error::io(format!("creating {}", out.display()), e))?;
     let jobs = options.jobs.max(1);
+    let record = RecordFile::<shard::ShardRecord>::in_dir(out);
+    if options.shard.is_some() && record.exists() {
+        // Written again once this invocation finished every run of the shard.
+        std::fs::remove_file(record.path())
+            .map_err(|e| Error::io(format!("removing {}", record.path().display()), e))?;
+    }
     let (plan, skipped) = plan::without_unavailable(plan)?;
     let made = plan::execute(&plan, jobs, options.listen.as_deref(), stop)?;
+    if let Some(s) = options.shard {
+        record.write(&shard::ShardRecord {
+            shard: s.index + 1,
+            of: s.count,
+            runs: plan.len(),
+            made,
+            seconds: started.elapsed().as_secs_f64(),
+        })?;
+        info!(
+            shard = %s,
+            runs = plan.len(),
+            made,
+            seconds = started.elapsed().as_secs_f64(),
+            "shard finished: write the report with `learner report --merge` over every shard's --out"
+        );
+        return Ok(());
+    }
 
     let mut results = Results(
         suite
@@ -89,7 +142,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
             seed: r.seed,
             summary,
             progress: ProgressFile::in_dir(r.dir()).read()?,
-            basis: BasisSummary::read(&basis_summary).ok(),
+            basis: RecordFile::<BasisSummary>::at(basis_summary).read().ok(),
         });
     }
     // Experiments `--quick` skipped.
@@ -103,6 +156,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
         jobs,
         made,
         reused: plan.len() - made,
+        merged_from: options.merge.len(),
     };
     let mut report = Report::new(out, options.quick);
     report.md.push_str(&header.markdown(&suite.title));

@@ -7,8 +7,8 @@
 
 use std::collections::HashSet;
 use std::path::Path;
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 
 use metapolicy_common::config::{ExperimentConfig, Overrides};
 use tracing::info;
@@ -18,6 +18,7 @@ use crate::error::{Context, Error, Result};
 use crate::experiment::Experiment;
 use crate::run::summary::SummaryFile;
 use crate::run::{Resume, RunOptions};
+use crate::service::SharedPort;
 use crate::stop::Stop;
 use crate::terminal::Bar;
 
@@ -171,8 +172,9 @@ pub fn describe(plan: &[PlannedRun], out: &Path) -> String {
     text
 }
 
-/// Runs the runs that are not reusable, `jobs` at once; the first job slot serves
-/// remote workers on `listen`. The first failure stops the others and is returned.
+/// Runs the runs that are not reusable, `jobs` at once; remote workers on `listen`
+/// help every run going (one port the runs share). The first failure stops the
+/// others and is returned.
 pub fn execute(
     plan: &[PlannedRun],
     jobs: usize,
@@ -189,8 +191,9 @@ pub fn execute(
     let slots = jobs.min(pending.len().max(1));
     // A run that serves remote workers on its config's own address (its `[service]
     // listen`, or the default one of a run without local workers) cannot have it
-    // while another such run does.
+    // while another such run does; the report's port (`--listen`) replaces it.
     if slots > 1
+        && listen.is_none()
         && let Some(r) = pending.iter().find(|r| {
             let c = &r.run.config;
             c.service.listen.is_some() || c.train.local_workers == 0
@@ -206,6 +209,11 @@ pub fn execute(
             ),
         ));
     }
+
+    let port = match listen {
+        Some(addr) if !pending.is_empty() => Some(Arc::new(shared_port(addr, &pending)?)),
+        _ => None,
+    };
 
     // Basis policies first, one experiment at a time: runs of one basis set share a
     // cache entry, and making it twice at once would race on its files.
@@ -232,7 +240,7 @@ pub fn execute(
         for slot in 0..slots {
             let (next, failure, pending, basis, overall) =
                 (&next, &failure, &pending, &basis, &overall);
-            let listen = if slot == 0 { listen } else { None };
+            let port = port.clone();
             s.spawn(move || {
                 loop {
                     let k = next.fetch_add(1, Ordering::SeqCst);
@@ -247,7 +255,7 @@ pub fn execute(
                         info!(experiment = %r.name, seed = r.seed, "running");
                     }
                     let job = JobSlot {
-                        listen,
+                        port: port.clone(),
                         update_threads,
                         // One port: the runs of the first slot serve the metrics.
                         metrics: slot == 0,
@@ -281,10 +289,45 @@ pub fn execute(
     Ok(pending.len())
 }
 
+/// The port every run of the report takes remote workers on (`--listen`). Runs
+/// that share it must ask workers for the same token and TLS identity.
+fn shared_port(addr: &str, pending: &[&PlannedRun]) -> Result<SharedPort> {
+    let first = &pending[0].run.config;
+    let wanted = crate::service::credentials(first)?;
+    let mut differing = None;
+    for r in pending {
+        if crate::service::credentials(&r.run.config)? != wanted {
+            differing = Some(r);
+            break;
+        }
+    }
+    if let Some(other) = differing {
+        return Err(Error::invalid(
+            "--listen",
+            format!(
+                "experiments {} and {} ask workers for different [service] tokens or TLS \
+                 identities, which one port cannot: give them the same ones",
+                pending[0].name, other.name
+            ),
+        ));
+    }
+    let parsed: std::net::SocketAddr = addr
+        .parse()
+        .map_err(|_| Error::invalid("--listen", format!("`{addr}` is not an address")))?;
+    let max_workers = pending
+        .iter()
+        .map(|r| r.run.config.service.max_workers)
+        .max()
+        .unwrap_or(1);
+    let port = SharedPort::bind(parsed, crate::service::tls_of(first)?, max_workers)?;
+    info!(addr = %port.addr(), "serving rollout workers for every run of the report");
+    Ok(port)
+}
+
 /// What a job slot gives the runs it makes.
-struct JobSlot<'a> {
-    /// Serve remote workers here (`--listen`, first slot only).
-    listen: Option<&'a str>,
+struct JobSlot {
+    /// Take remote workers on the report's port (`--listen`).
+    port: Option<Arc<SharedPort>>,
     update_threads: usize,
     /// Serve the config's `service.metrics_listen` (first slot only: runs at once
     /// cannot share its port).
@@ -298,7 +341,13 @@ fn run_one(
     stop: &Stop,
 ) -> Result<()> {
     let what = || format!("experiment {} seed {}", r.name, r.seed);
-    let mut experiment = r.run.clone().listening_on(slot.listen.map(String::from))?;
+    // Runs at once log side by side: each line says whose it is.
+    let _span = tracing::info_span!("run", experiment = %r.name, seed = r.seed).entered();
+    let mut experiment = r.run.clone();
+    if slot.port.is_some() {
+        // The report's port replaces the config's own.
+        experiment.config.service.listen = None;
+    }
     experiment
         .config
         .train
@@ -313,6 +362,7 @@ fn run_one(
         overwrite: true,
         stop: stop.clone(),
         label: Some(format!("{} seed {}", r.name, r.seed)),
+        shared_port: slot.port.clone(),
     };
     let summary = crate::run::run(&experiment, basis, &options).context(what)?;
     match summary.evaluation {

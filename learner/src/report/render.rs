@@ -164,15 +164,21 @@ pub struct ReportHeader {
     pub jobs: usize,
     pub made: usize,
     pub reused: usize,
+    /// Shards whose runs this report was written from (0: none).
+    pub merged_from: usize,
 }
 
 impl ReportHeader {
     /// The header under the suite's `title`.
     pub fn markdown(&self, title: &str) -> String {
         format!(
-            "# {title}\n\n{} mode, {} seed(s) per experiment; this invocation made {} run(s) and reused {} finished ones in {:.0} s wall clock, {} run(s) at once. Summed over all runs (reused ones included): {:.0} s of rollouts and {:.0} s of TRPO updates; the rest is basis training and evaluation.\n\n",
+            "# {title}\n\n{} mode, {} seed(s) per experiment; {}this invocation made {} run(s) and reused {} finished ones in {:.0} s wall clock, {} run(s) at once. Summed over all runs (reused ones included): {:.0} s of rollouts and {:.0} s of TRPO updates; the rest is basis training and evaluation.\n\n",
             if self.quick { "Quick" } else { "Full" },
             self.seeds,
+            match self.merged_from {
+                0 => String::new(),
+                n => format!("its runs were gathered from {n} shards' directories (`--merge`); "),
+            },
             self.made,
             self.reused,
             self.seconds,

@@ -15,11 +15,8 @@
 //! The bandit's steps count in the run's env steps. `bandit.json` keeps what it did:
 //! a resumed run reads it rather than playing again.
 
-use std::path::{Path, PathBuf};
-
 use metapolicy_common::composition::ucb::{UcbBudget, UcbTrace, best_in_set};
 use metapolicy_common::config::ExperimentConfig;
-use metapolicy_common::files::{read_bounded, write_atomically};
 use metapolicy_common::policies::Policy;
 use metapolicy_common::seed::{self, stream};
 use metapolicy_common::simulation::Simulation;
@@ -27,6 +24,7 @@ use serde::{Deserialize, Serialize};
 use tracing::info;
 
 use crate::error::{Error, Result};
+use crate::record::{Record, RecordFile};
 
 /// What the bandit did before TRPO, and how the meta-policy started.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -110,27 +108,9 @@ pub fn start(
 }
 
 /// A run's `bandit.json`.
-pub struct BanditFile {
-    path: PathBuf,
-}
+pub type BanditFile = RecordFile<BanditStart>;
 
-impl BanditFile {
-    pub fn in_dir(run_dir: &Path) -> BanditFile {
-        BanditFile {
-            path: run_dir.join("bandit.json"),
-        }
-    }
-
-    pub fn read(&self) -> Result<BanditStart> {
-        let bytes = read_bounded(&self.path, "bandit start")?;
-        serde_json::from_slice(&bytes)
-            .map_err(|e| Error::parse(format!("{} is not a bandit start", self.path.display()), e))
-    }
-
-    pub fn write(&self, start: &BanditStart) -> Result<()> {
-        let text = serde_json::to_string_pretty(start)
-            .map_err(|e| Error::parse(format!("encoding {}", self.path.display()), e))?;
-        write_atomically(&self.path, text.as_bytes())?;
-        Ok(())
-    }
+impl Record for BanditStart {
+    const FILE: &'static str = "bandit.json";
+    const WHAT: &'static str = "bandit start";
 }

@@ -11,11 +11,9 @@
 //! exploration, on top of the parent's). `distill.json` keeps the distillation's
 //! figures, so a resumed fine-tuning does not distil again.
 
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use metapolicy_common::config::{BanditInitConfig, InitKind, PolicyKind};
-use metapolicy_common::files::{read_bounded, write_atomically};
 use metapolicy_common::seed::{self, stream};
 use metapolicy_common::simulation::Simulation;
 use serde::{Deserialize, Serialize};
@@ -27,6 +25,7 @@ use crate::compute_pool::ComputePool;
 use crate::distill::{self, DistillStats};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
+use crate::record::{Record, RecordFile};
 
 /// The distilled network's first parameters, handed to its run.
 pub struct Distilled {
@@ -121,6 +120,7 @@ pub fn run(
         overwrite: options.overwrite,
         stop: options.stop.clone(),
         label: options.label.as_ref().map(|l| format!("{l} fine-tune")),
+        shared_port: options.shared_port.clone(),
     };
     let summary = super::run_from(
         &child,
@@ -151,31 +151,9 @@ fn student_experiment(parent: &Experiment) -> Result<Experiment> {
 }
 
 /// A fine-tuning's `distill.json`.
-pub struct DistillFile {
-    path: PathBuf,
-}
+pub type DistillFile = RecordFile<DistillStats>;
 
-impl DistillFile {
-    pub fn in_dir(run_dir: &Path) -> DistillFile {
-        DistillFile {
-            path: run_dir.join("distill.json"),
-        }
-    }
-
-    pub fn read(&self) -> Result<DistillStats> {
-        let bytes = read_bounded(&self.path, "distillation figures")?;
-        serde_json::from_slice(&bytes).map_err(|e| {
-            Error::parse(
-                format!("{} is not a distillation's figures", self.path.display()),
-                e,
-            )
-        })
-    }
-
-    pub fn write(&self, stats: &DistillStats) -> Result<()> {
-        let text = serde_json::to_string_pretty(stats)
-            .map_err(|e| Error::parse(format!("encoding {}", self.path.display()), e))?;
-        write_atomically(&self.path, text.as_bytes())?;
-        Ok(())
-    }
+impl Record for DistillStats {
+    const FILE: &'static str = "distill.json";
+    const WHAT: &'static str = "distillation's figures";
 }

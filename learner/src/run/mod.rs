@@ -89,6 +89,9 @@ pub struct RunOptions {
     pub stop: Stop,
     /// What its progress bar calls it; `<experiment> seed <seed>` when `None`.
     pub label: Option<String>,
+    /// Take remote workers on this port, shared with the report's other runs, instead
+    /// of a port of the run's own.
+    pub shared_port: Option<std::sync::Arc<service::SharedPort>>,
 }
 
 /// Runs (or continues) `experiment` over the basis policies `basis`.
@@ -208,6 +211,10 @@ fn run_from(
         &simulation,
         &basis.files,
         &metrics.workers_connected(),
+        match &options.shared_port {
+            Some(port) => service::Serve::Shared(port),
+            None => service::Serve::OwnAddress,
+        },
         &options.stop,
     )?;
     let local_workers = LocalWorkers::new(cfg.train.local_workers, &simulation);

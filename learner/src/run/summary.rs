@@ -1,17 +1,14 @@
 //! `summary.json`: what a finished run reports, written by the run and read back,
 //! typed, by the report.
 
-use std::path::{Path, PathBuf};
-
 use metapolicy_common::evaluation::EvaluationSummary;
 use metapolicy_common::files::nan_if_null;
-use metapolicy_common::files::write_atomically;
 use serde::{Deserialize, Serialize};
 
 use super::bandit_init::BanditStart;
 use super::fine_tune::FineTuneSummary;
 use crate::compare::Baselines;
-use crate::error::{Error, Result};
+use crate::record::{Record, RecordFile};
 
 /// What a finished run reports.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -42,32 +39,9 @@ pub struct RunSummary {
 }
 
 /// A run's `summary.json`.
-#[derive(Clone, Debug)]
-pub struct SummaryFile {
-    path: PathBuf,
-}
+pub type SummaryFile = RecordFile<RunSummary>;
 
-impl SummaryFile {
-    pub fn in_dir(run_dir: &Path) -> SummaryFile {
-        SummaryFile {
-            path: run_dir.join("summary.json"),
-        }
-    }
-
-    pub fn exists(&self) -> bool {
-        self.path.exists()
-    }
-
-    pub fn read(&self) -> Result<RunSummary> {
-        let bytes = metapolicy_common::files::read_bounded(&self.path, "run summary")?;
-        serde_json::from_slice(&bytes)
-            .map_err(|e| Error::parse(format!("{} is not a run summary", self.path.display()), e))
-    }
-
-    pub fn write(&self, summary: &RunSummary) -> Result<()> {
-        let text = serde_json::to_string_pretty(summary)
-            .map_err(|e| Error::parse(format!("encoding {}", self.path.display()), e))?;
-        write_atomically(&self.path, text.as_bytes())?;
-        Ok(())
-    }
+impl Record for RunSummary {
+    const FILE: &'static str = "summary.json";
+    const WHAT: &'static str = "run summary";
 }

@@ -15,11 +15,13 @@
 //! - [`session`]: one worker's session after it registered (its dispatcher, its
 //!   messages, its goodbye);
 //! - [`server`]: the tonic server on a runtime of its own, plaintext or TLS;
-//! - [`admission`]: which TCP connections it takes before any authenticates.
+//! - [`admission`]: which TCP connections it takes before any authenticates;
+//! - [`shared_port`]: one port for the runs of a report going at once.
 
 mod admission;
 mod server;
 mod session;
+pub mod shared_port;
 mod wrong_tokens;
 
 use std::sync::Arc;
@@ -41,6 +43,7 @@ use tracing::{info, warn};
 
 pub use server::RunningServer;
 use session::{Outstanding, Session, SessionGuard, Slot, spawn_dispatcher};
+pub use shared_port::SharedPort;
 
 use crate::error::{Error, Result};
 use crate::scheduler::EpisodeScheduler;
@@ -93,6 +96,8 @@ pub struct RolloutService {
     /// Connections with an authenticated session (the others are closed at their
     /// admission deadline).
     authenticated: admission::Authenticated,
+    /// What its sessions are logged in (on a shared port: the run's span).
+    span: tracing::Span,
 }
 
 impl RolloutService {
@@ -117,7 +122,21 @@ impl RolloutService {
             failures: Arc::default(),
             wrong_tokens: wrong_tokens::WrongTokens::default(),
             authenticated: admission::Authenticated::default(),
+            span: tracing::Span::none(),
         }
+    }
+
+    /// The service on a shared port: admitting its authenticated connections into
+    /// the port's `authenticated` (whose admission closes the connections not in
+    /// it), its sessions logged in `span` (the run's, as the port serves many).
+    fn on_shared_port(
+        mut self,
+        authenticated: admission::Authenticated,
+        span: tracing::Span,
+    ) -> Self {
+        self.authenticated = authenticated;
+        self.span = span;
+        self
     }
 
     /// How many remote workers are connected now.
@@ -168,7 +187,7 @@ impl RolloutService {
         }
         tracing::debug!(peer = %ip, attempts, "wrong token");
         Err(Status::unauthenticated(
-            "missing or wrong token (worker --token or METAPOLICY_TOKEN)",
+            "missing or wrong token (worker --token, METAPOLICY_TOKEN or METAPOLICY_TOKEN_FILE)",
         ))
     }
 }
@@ -298,13 +317,15 @@ pub struct Goodbye {
     pub finished: bool,
 }
 
-/// The token workers must present: METAPOLICY_TOKEN, else `[service] token`; an
-/// empty or blank one is no token.
-fn effective_token(cfg: &ExperimentConfig) -> Option<String> {
-    std::env::var("METAPOLICY_TOKEN")
-        .ok()
+/// The token workers must present: METAPOLICY_TOKEN (or the file
+/// METAPOLICY_TOKEN_FILE names), else `[service] token`; an empty or blank one is
+/// no token. An unreadable token file is an error, never "no token".
+fn effective_token(cfg: &ExperimentConfig) -> Result<Option<String>> {
+    let from_env =
+        metapolicy_proto::token::token_from_env().map_err(|e| Error::invalid("the token", e))?;
+    Ok(from_env
         .or_else(|| cfg.service.token.clone())
-        .filter(|t| !t.trim().is_empty())
+        .filter(|t| !t.trim().is_empty()))
 }
 
 /// The address the service would listen on, if it runs at all.
@@ -325,7 +346,7 @@ pub fn check_exposure(cfg: &ExperimentConfig) -> Result<()> {
     let Ok(addr) = listen.parse::<std::net::SocketAddr>() else {
         return Ok(());
     };
-    if effective_token(cfg).is_none() && !addr.ip().is_loopback() && !cfg.service.insecure {
+    if effective_token(cfg)?.is_none() && !addr.ip().is_loopback() && !cfg.service.insecure {
         return Err(Error::invalid(
             "service.listen",
             format!(
@@ -336,24 +357,52 @@ pub fn check_exposure(cfg: &ExperimentConfig) -> Result<()> {
     Ok(())
 }
 
+/// The TLS identity a config serves with, read from its files.
+pub fn tls_of(cfg: &ExperimentConfig) -> Result<Option<tonic::transport::ServerTlsConfig>> {
+    cfg.service.tls.as_ref().map(server::tls_config).transpose()
+}
+
+/// What a worker must present to a run of `cfg`: its token and TLS files. Runs that
+/// share a port must agree on it.
+pub fn credentials(cfg: &ExperimentConfig) -> Result<(Option<String>, Option<String>)> {
+    Ok((
+        effective_token(cfg)?,
+        cfg.service.tls.as_ref().map(|t| format!("{t:?}")),
+    ))
+}
+
+/// Where a run's rollout service takes workers.
+pub enum Serve<'a> {
+    /// Its config's own address, if it has one (or the default one, without local
+    /// workers).
+    OwnAddress,
+    /// The port the runs of a report share.
+    Shared(&'a SharedPort),
+}
+
 /// Starts the rollout service when the config asks for one (or has no local
-/// workers), and waits for `service.min_workers` when there are no local workers.
-/// Workers get the resolved config and `basis` (the policy files) from it; the
-/// service counts its connected workers in `connected` (the run's metrics read it).
+/// workers), or mounts it on a shared port, and waits for `service.min_workers`
+/// when there are no local workers. Workers get the resolved config and `basis`
+/// (the policy files) from it; the service counts its connected workers in
+/// `connected` (the run's metrics read it).
 pub fn start(
     cfg: &ExperimentConfig,
     scheduler: &Arc<EpisodeScheduler>,
     simulation: &Simulation,
     basis: &[PolicyFile],
     connected: &Arc<AtomicU64>,
+    serve: Serve<'_>,
     stop: &Stop,
 ) -> Result<Option<RunningServer>> {
-    let Some(listen) = listen_address(cfg) else {
-        return Ok(None);
+    let addr = match (&serve, listen_address(cfg)) {
+        (Serve::Shared(_), _) => None,
+        (Serve::OwnAddress, None) => return Ok(None),
+        (Serve::OwnAddress, Some(listen)) => {
+            Some(listen.parse::<std::net::SocketAddr>().map_err(|_| {
+                Error::invalid("service.listen", format!("`{listen}` is not an address"))
+            })?)
+        }
     };
-    let addr: std::net::SocketAddr = listen
-        .parse()
-        .map_err(|_| Error::invalid("service.listen", format!("`{listen}` is not an address")))?;
     let experiment = Experiment {
         config_toml: cfg.to_toml(),
         basis_policies: basis.iter().map(PolicyFile::to_bytes).collect(),
@@ -367,18 +416,13 @@ pub fn start(
         horizon: simulation.domain().horizon(),
         ranges: simulation.domain().value_ranges(),
     };
-    let token = effective_token(cfg);
+    let token = effective_token(cfg)?;
     check_exposure(cfg)?;
     let limits = ServiceLimits {
         token,
         max_workers: cfg.service.max_workers,
         heartbeat: Duration::from_secs_f64(cfg.service.heartbeat_seconds),
     };
-    let tls = match &cfg.service.tls {
-        Some(t) => Some(server::tls_config(t)?),
-        None => None,
-    };
-    let scheme = if tls.is_some() { "https" } else { "http" };
     let service = RolloutService::new(
         scheduler.clone(),
         experiment,
@@ -387,9 +431,22 @@ pub fn start(
         limits,
         connected.clone(),
     );
-    let limit = admission::connection_limit(cfg.service.max_workers);
-    let server = server::spawn_server(service, addr, tls, limit)?;
-    info!(addr = %server.addr, "serving rollout workers ({scheme}://)");
+    let server = match (serve, addr) {
+        (Serve::Shared(port), _) => {
+            let server = RunningServer::mounted(port.mount(service), port.addr());
+            info!(addr = %server.addr, "taking rollout workers on the report's shared port");
+            server
+        }
+        (Serve::OwnAddress, Some(addr)) => {
+            let tls = tls_of(cfg)?;
+            let scheme = if tls.is_some() { "https" } else { "http" };
+            let limit = admission::connection_limit(cfg.service.max_workers);
+            let server = server::spawn_server(service, addr, tls, limit)?;
+            info!(addr = %server.addr, "serving rollout workers ({scheme}://)");
+            server
+        }
+        (Serve::OwnAddress, None) => return Ok(None),
+    };
     if cfg.train.local_workers == 0 {
         info!(
             min_workers = cfg.service.min_workers,

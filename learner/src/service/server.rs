@@ -8,7 +8,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-use metapolicy_proto::rollout_server::RolloutServer;
+use metapolicy_proto::rollout_server::{Rollout, RolloutServer};
 use metapolicy_proto::wire::MAX_MESSAGE_BYTES;
 use tokio::sync::watch;
 use tracing::warn;
@@ -24,6 +24,8 @@ pub struct RunningServer {
     pub addr: SocketAddr,
     shutdown: Arc<watch::Sender<Option<Goodbye>>>,
     thread: Option<std::thread::JoinHandle<()>>,
+    /// On a shared port: the run's place there (no thread of its own).
+    mount: Option<super::shared_port::Mount>,
 }
 
 /// How long a stopping server waits for workers to end their sessions.
@@ -32,13 +34,27 @@ const SHUTDOWN_GRACE: Duration = Duration::from_secs(2);
 impl RunningServer {
     /// Tells every worker why the learner stops, lets sessions end for a short grace
     /// period, then closes.
-    pub fn stop(self, goodbye: Goodbye) {
+    pub fn stop(mut self, goodbye: Goodbye) {
+        // Off the shared port first, so no new session comes in to be sent away.
+        self.mount.take();
         let _ = self.shutdown.send(Some(goodbye));
+    }
+
+    /// A run's service mounted on a shared port at `addr`: stopping it ends its
+    /// sessions and unmounts it; the port goes on.
+    pub(super) fn mounted(mount: super::shared_port::Mount, addr: SocketAddr) -> RunningServer {
+        RunningServer {
+            addr,
+            shutdown: mount.service().shutdown_tx.clone(),
+            thread: None,
+            mount: Some(mount),
+        }
     }
 }
 
 impl Drop for RunningServer {
     fn drop(&mut self) {
+        self.mount.take();
         self.shutdown.send_if_modified(|g| {
             g.get_or_insert_with(|| Goodbye {
                 reason: "the learner stopped on an error".into(),
@@ -72,6 +88,22 @@ pub fn tls_config(
     Ok(config)
 }
 
+/// What a server's lifecycle runs on: the connections with an authenticated
+/// session (for admission) and the goodbye that stops it.
+pub struct Lifecycle {
+    pub authenticated: super::admission::Authenticated,
+    pub shutdown: Arc<watch::Sender<Option<Goodbye>>>,
+}
+
+impl RolloutService {
+    fn lifecycle(&self) -> Lifecycle {
+        Lifecycle {
+            authenticated: self.authenticated.clone(),
+            shutdown: self.shutdown_tx.clone(),
+        }
+    }
+}
+
 /// Serves `service` on `addr` on a runtime of its own, over TLS when `tls` is given,
 /// with at most `connection_limit` connections open at once (see `admission`).
 pub fn spawn_server(
@@ -80,7 +112,23 @@ pub fn spawn_server(
     tls: Option<tonic::transport::ServerTlsConfig>,
     connection_limit: usize,
 ) -> Result<RunningServer> {
-    let authenticated = service.authenticated.clone();
+    let lifecycle = service.lifecycle();
+    spawn(service, lifecycle, addr, tls, connection_limit)
+}
+
+/// [`spawn_server`] for anything that answers the rollout protocol (one run's
+/// service, or the port runs share), stopped by `lifecycle`'s goodbye.
+pub fn spawn<S: Rollout>(
+    service: S,
+    lifecycle: Lifecycle,
+    addr: SocketAddr,
+    tls: Option<tonic::transport::ServerTlsConfig>,
+    connection_limit: usize,
+) -> Result<RunningServer> {
+    let Lifecycle {
+        authenticated,
+        shutdown,
+    } = lifecycle;
     let serving = |e: std::io::Error| Error::Serve {
         addr: addr.to_string(),
         source: Box::new(e),
@@ -104,8 +152,7 @@ pub fn spawn_server(
             .tls_config(tls)
             .map_err(|e| Error::parse("the service.tls certificate or key is not valid PEM", e))?;
     }
-    let shutdown = service.shutdown_tx.clone();
-    let (mut stopping, mut stopped) = (service.shutdown.clone(), service.shutdown.clone());
+    let (mut stopping, mut stopped) = (shutdown.subscribe(), shutdown.subscribe());
     let thread = std::thread::Builder::new()
         .name("rollout-server".into())
         .spawn(move || {
@@ -117,7 +164,7 @@ pub fn spawn_server(
                 // SERVING while the run takes workers, NOT_SERVING once it stops. It
                 // needs no token: it says nothing but that.
                 let (health, health_service) = tonic_health::server::health_reporter();
-                health.set_serving::<RolloutServer<RolloutService>>().await;
+                health.set_serving::<RolloutServer<S>>().await;
                 // Reflection, so grpcurl and grpcui can list and call the services
                 // without the .proto files. Like health, it only describes.
                 let reflection = match tonic_reflection::server::Builder::configure()
@@ -150,9 +197,7 @@ pub fn spawn_server(
                     }
                     _ = stopped.wait_for(Option::is_some) => {}
                 }
-                health
-                    .set_not_serving::<RolloutServer<RolloutService>>()
-                    .await;
+                health.set_not_serving::<RolloutServer<S>>().await;
                 // Sessions end at once (workers get Shutdown); a stuck one does not
                 // hold the learner.
                 let _ = tokio::time::timeout(SHUTDOWN_GRACE, serve).await;
@@ -164,5 +209,6 @@ pub fn spawn_server(
         addr: local,
         shutdown,
         thread: Some(thread),
+        mount: None,
     })
 }

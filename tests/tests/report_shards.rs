@@ -1,0 +1,189 @@
+//! `learner report --shard K/N` and `--merge`: two shards make disjoint shares of a
+//! suite's runs that together are all of them, and the report merged from their
+//! directories is the report made in one go (report.json, its timing aside); a
+//! merge that lacks a shard names the shard it is missing.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use metapolicy_tests::{Reaped, car_sd_meta_config};
+
+/// Three small Car-SD experiments, two seeds each, and the Car-SD section over them.
+fn suite(dir: &Path) -> PathBuf {
+    let scratch = dir.join("unused-run");
+    let meta = car_sd_meta_config(
+        dir,
+        "meta",
+        0,
+        "iterations = 12\nlocal_workers = 1",
+        &scratch,
+    );
+    metapolicy_tests::append(&meta, "[compare]\nbaselines = true\nucb_episodes = 20");
+    car_sd_meta_config(
+        dir,
+        "meta-wide",
+        0,
+        "iterations = 20\nbatch_size = 2000\nlocal_workers = 1",
+        &scratch,
+    );
+    let new = car_sd_meta_config(
+        dir,
+        "new",
+        0,
+        "iterations = 16\nlocal_workers = 1",
+        &scratch,
+    );
+    let text = std::fs::read_to_string(&new)
+        .unwrap()
+        .replace("policy = \"meta\"", "policy = \"new\"");
+    std::fs::write(&new, text).unwrap();
+    let path = dir.join("suite.toml");
+    let mut suite = String::from("seeds = 2\n");
+    for name in ["meta", "meta-wide", "new"] {
+        suite.push_str(&format!(
+            "[[experiment]]\nname = \"{name}\"\nconfig = \"{name}.toml\"\n\n"
+        ));
+    }
+    suite.push_str(
+        "[car_sd]\nmeta = \"meta\"\nnew = \"new\"\nsetting = \"a short test\"\n\
+         [car_sd.claims]\nmin_ratio = 2.6\nexploration_saving = 0.8\n\
+         [car_sd.paper]\nbest_basis = 9.55\nvoting = 31.92\ntransition_estimator = 10.32\n\
+         new = 89.16\nnew_iterations = 500\nmeta = 87.90\nmeta_iterations = 100\n",
+    );
+    std::fs::write(&path, suite).unwrap();
+    path
+}
+
+fn report(dir: &Path, suite: &Path, out: &Path, extra: &[&str]) -> Reaped {
+    let mut args = vec![
+        "report",
+        "--config",
+        suite.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let log = dir.join(format!(
+        "{}.log",
+        out.file_name().unwrap().to_string_lossy()
+    ));
+    Reaped::spawn("learner", &args, &[], &log)
+}
+
+/// report.json less its timings (the report's wall clock, and the runs' rollout and
+/// update seconds summed: runs made twice take different times).
+fn report_json(out: &Path) -> serde_json::Value {
+    let mut json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    for timing in ["seconds", "rollout_seconds", "update_seconds"] {
+        json.as_object_mut().unwrap().remove(timing);
+    }
+    json
+}
+
+/// The run directories (experiment/seed-k) a report's --out holds.
+fn runs(out: &Path) -> Vec<String> {
+    let mut found = Vec::new();
+    let Ok(experiments) = std::fs::read_dir(out.join("runs")) else {
+        return found;
+    };
+    for e in experiments.flatten() {
+        for seed in std::fs::read_dir(e.path()).unwrap().flatten() {
+            if seed.path().join("summary.json").exists() {
+                found.push(format!(
+                    "{}/{}",
+                    e.file_name().to_string_lossy(),
+                    seed.file_name().to_string_lossy()
+                ));
+            }
+        }
+    }
+    found.sort();
+    found
+}
+
+#[test]
+fn two_shards_merged_give_the_report_made_in_one_go() {
+    let dir = tempfile::tempdir().unwrap();
+    let suite = suite(dir.path());
+    let whole = dir.path().join("whole");
+    let status =
+        report(dir.path(), &suite, &whole, &["--jobs", "2"]).wait(Duration::from_secs(300));
+    assert!(status.success());
+
+    // The two shards at once, as on two machines.
+    let shards = [dir.path().join("shard-1"), dir.path().join("shard-2")];
+    let mut running: Vec<Reaped> = shards
+        .iter()
+        .enumerate()
+        .map(|(k, out)| {
+            let shard = format!("{}/2", k + 1);
+            report(dir.path(), &suite, out, &["--jobs", "1", "--shard", &shard])
+        })
+        .collect();
+    for shard in &mut running {
+        let status = shard.wait(Duration::from_secs(300));
+        assert!(status.success(), "{}", shard.log_text());
+    }
+    for (k, out) in shards.iter().enumerate() {
+        assert!(!out.join("report.json").exists(), "a shard wrote a report");
+        let record: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("shard.json")).unwrap()).unwrap();
+        assert_eq!(record["shard"], k + 1);
+        assert_eq!(record["of"], 2);
+    }
+    let (first, second) = (runs(&shards[0]), runs(&shards[1]));
+    assert!(
+        !first.is_empty() && !second.is_empty(),
+        "{first:?} {second:?}"
+    );
+    assert!(
+        first.iter().all(|r| !second.contains(r)),
+        "{first:?} {second:?}"
+    );
+    let mut both = [first.clone(), second].concat();
+    both.sort();
+    assert_eq!(both, runs(&whole));
+
+    // One shard is not enough: the merge names the shard it lacks and writes nothing.
+    let partial = dir.path().join("partial");
+    let mut lacking = report(
+        dir.path(),
+        &suite,
+        &partial,
+        &["--merge", shards[0].to_str().unwrap()],
+    );
+    let status = lacking.wait(Duration::from_secs(60));
+    assert_eq!(status.code(), Some(1), "{}", lacking.log_text());
+    assert!(
+        lacking.log_text().contains("shard(s) 2/2 missing"),
+        "{}",
+        lacking.log_text()
+    );
+    assert!(!partial.join("report.json").exists());
+
+    let merged = dir.path().join("merged");
+    let mut merge = report(
+        dir.path(),
+        &suite,
+        &merged,
+        &[
+            "--merge",
+            shards[0].to_str().unwrap(),
+            shards[1].to_str().unwrap(),
+        ],
+    );
+    let status = merge.wait(Duration::from_secs(120));
+    assert!(status.success(), "{}", merge.log_text());
+    assert_eq!(report_json(&merged), report_json(&whole));
+    assert!(
+        report_json(&whole)["tables"]
+            .as_object()
+            .is_some_and(|t| !t.is_empty()),
+        "the report has no tables to compare"
+    );
+    let md = std::fs::read_to_string(merged.join("report.md")).unwrap();
+    assert!(md.contains("gathered from 2 shards"), "{md}");
+    // Nothing was made again: the merge reused every run.
+    assert!(md.contains("made 0 run(s)"), "{md}");
+}

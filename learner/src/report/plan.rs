@@ -2,8 +2,8 @@
 //! of the suite becomes an [`Experiment`] in memory with its own run directory; runs
 //! an earlier report finished with the same config are reused; the rest run
 //! `--jobs` at once (each with the cores shared out for its TRPO updates, unless its
-//! config sets `train.update_threads`), their basis policies made first, one
-//! experiment at a time.
+//! config sets `train.update_threads`), longest expected first, their basis
+//! policies made first, `--jobs` experiments at a time.
 
 use std::collections::HashSet;
 use std::path::Path;
@@ -215,18 +215,16 @@ pub fn execute(
         _ => None,
     };
 
-    // Basis policies first, one experiment at a time: runs of one basis set share a
-    // cache entry, and making it twice at once would race on its files.
-    let mut basis = std::collections::HashMap::new();
-    let mut prepared = HashSet::new();
-    for r in &pending {
-        if prepared.insert(r.experiment) {
-            info!(experiment = %r.name, "basis policies");
-            let set = crate::basis::obtain(&r.run, stop)
-                .context(|| format!("basis policies of experiment {}", r.name))?;
-            basis.insert(r.experiment, set);
-        }
-    }
+    // Basis policies first, `slots` experiments at once (runs of one basis set share
+    // a cache entry, whose lock makes the second wait for the first).
+    let basis = obtain_basis(&pending, slots, stop)?;
+    // The longest runs first, so the last ones to finish are short (results do not
+    // depend on the order: every run is deterministic).
+    let mut pending = pending;
+    pending.sort_by(|a, b| {
+        let cost = |r: &PlannedRun| super::shard::expected_cost(&r.run.config);
+        cost(b).total_cmp(&cost(a))
+    });
     // Every run of the report, those reused included, so that "runs k of n" counts
     // as the report does; made after the basis policies, so its ETA is of runs.
     let overall = Bar::runs(plan.len(), plan.len() - pending.len());
@@ -287,6 +285,65 @@ pub fn execute(
         });
     }
     Ok(pending.len())
+}
+
+/// The basis policies of each experiment of `pending`, made `slots` at once; the
+/// first failure stops the others and is returned.
+fn obtain_basis(
+    pending: &[&PlannedRun],
+    slots: usize,
+    stop: &Stop,
+) -> Result<std::collections::HashMap<usize, crate::run::BasisPolicies>> {
+    let mut seen = HashSet::new();
+    let experiments: Vec<&PlannedRun> = pending
+        .iter()
+        .copied()
+        .filter(|r| seen.insert(r.experiment))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let made = Mutex::new(std::collections::HashMap::new());
+    let failure: Mutex<Option<Error>> = Mutex::new(None);
+    std::thread::scope(|s| {
+        for _ in 0..slots.min(experiments.len()) {
+            s.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(r) = experiments.get(k) else { break };
+                    if stop.requested() {
+                        break;
+                    }
+                    info!(experiment = %r.name, "basis policies");
+                    match crate::basis::obtain(&r.run, stop)
+                        .context(|| format!("basis policies of experiment {}", r.name))
+                    {
+                        Ok(set) => {
+                            made.lock()
+                                .unwrap_or_else(|p| p.into_inner())
+                                .insert(r.experiment, set);
+                        }
+                        Err(e) => {
+                            failure
+                                .lock()
+                                .unwrap_or_else(|p| p.into_inner())
+                                .get_or_insert(e);
+                            stop.request();
+                            break;
+                        }
+                    }
+                }
+            });
+        }
+    });
+    if let Some(e) = failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(e);
+    }
+    let made = made.into_inner().unwrap_or_else(|p| p.into_inner());
+    if made.len() < experiments.len() {
+        return Err(Error::Stopped {
+            what: "every basis policy was made; run the report again to continue".into(),
+        });
+    }
+    Ok(made)
 }
 
 /// The port every run of the report takes remote workers on (`--listen`). Runs

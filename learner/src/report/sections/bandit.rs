@@ -26,7 +26,9 @@ pub struct BanditPair {
     /// What the row calls the setting, e.g. "Car-Barrier, 3 distractors".
     pub label: String,
     pub plain: String,
-    /// Its runs must evaluate each basis policy alone (`compare.baselines`).
+    /// Its runs, or the plain one's, must evaluate each basis policy alone
+    /// (`compare.baselines`: the same episodes of the same seed either way, so once
+    /// is enough).
     pub bandit: String,
 }
 
@@ -38,10 +40,20 @@ impl BanditSection {
     }
 }
 
+/// A seed's baselines: the bandit-initialised run's, else the plain one's (the same
+/// evaluation episodes and basis policies).
+fn baselines<'a>(pair: &(&'a RunResult, &'a RunResult)) -> Option<&'a crate::compare::Baselines> {
+    pair.1
+        .summary
+        .baselines
+        .as_ref()
+        .or(pair.0.summary.baselines.as_ref())
+}
+
 /// Of a seed: the best basis policy alone's evaluation return and the 95% half-width
 /// of that mean over its episodes.
-fn best_basis_alone(run: &RunResult) -> Option<(f64, f64)> {
-    let b = run.summary.baselines.as_ref()?;
+fn best_basis_alone(pair: &(&RunResult, &RunResult)) -> Option<(f64, f64)> {
+    let b = baselines(pair)?;
     b.basis_alone
         .iter()
         .map(|b| {
@@ -102,16 +114,16 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
         "| setting | seeds | bandit's choice = best basis | best basis alone | first iteration, bandit | first iteration, plain | level | iterations to level, bandit / plain | env steps to level, bandit / plain | final success, bandit / plain (each at its budget) |\n|---|---|---|---|---|---|---|---|---|---|"
     );
     for (pair, runs) in rows {
-        let best: Vec<Option<(f64, f64)>> = runs.iter().map(|(_, b)| best_basis_alone(b)).collect();
+        let best: Vec<Option<(f64, f64)>> = runs.iter().map(best_basis_alone).collect();
         let best_return: Vec<f64> = best.iter().map(|b| b.map_or(f64::NAN, |b| b.0)).collect();
         let first_bandit: Vec<f64> = runs.iter().map(|(_, b)| first_return(b)).collect();
         let first_plain: Vec<f64> = runs.iter().map(|(p, _)| first_return(p)).collect();
         let correct = runs
             .iter()
             .zip(&best)
-            .filter(|((_, b), best)| {
-                let chosen = b.summary.bandit.as_ref().map(|s| s.choice);
-                let alone = b.summary.baselines.as_ref().map(|bl| &bl.basis_alone);
+            .filter(|(pair, best)| {
+                let chosen = pair.1.summary.bandit.as_ref().map(|s| s.choice);
+                let alone = baselines(pair).map(|bl| &bl.basis_alone);
                 match (chosen, alone, best) {
                     (Some(c), Some(alone), Some(best)) => alone
                         .get(c)

@@ -126,7 +126,14 @@ async fn session(url: String, name: String, trajectory: Trajectory) {
     if tx.send(register).await.is_err() {
         return;
     }
-    let Ok(response) = client.session(ReceiverStream::new(rx)).await else {
+    let mut request = tonic::Request::new(ReceiverStream::new(rx));
+    // The learner asks for the token the environment gives it, if any.
+    if let Ok(Some(token)) = metapolicy_proto::token::token_from_env()
+        && let Ok(value) = format!("Bearer {token}").parse()
+    {
+        request.metadata_mut().insert("authorization", value);
+    }
+    let Ok(response) = client.session(request).await else {
         return;
     };
     let mut inbound = response.into_inner();
@@ -217,8 +224,10 @@ fn bench(c: &mut Criterion) {
         while (learner.connected.load(Ordering::SeqCst) as usize) < sessions {
             assert!(
                 waited.elapsed() < Duration::from_secs(60),
-                "only {} of {sessions} sessions connected",
-                learner.connected.load(Ordering::SeqCst)
+                "only {} of {sessions} sessions connected (each takes two file descriptors \
+                 in this process: is `ulimit -n` above {}?)",
+                learner.connected.load(Ordering::SeqCst),
+                2 * sessions + 100
             );
             std::thread::sleep(Duration::from_millis(10));
         }

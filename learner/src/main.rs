@@ -41,7 +41,8 @@ struct Cli {
     #[arg(long, conflicts_with = "resume_if_present")]
     resume: bool,
     /// Continue from the last checkpoint if there is one, else start (for a learner
-    /// that a supervisor restarts).
+    /// that a supervisor restarts: stopped by a signal before the run is finished, it
+    /// exits 75, not 0, so the supervisor starts it again).
     #[arg(long)]
     resume_if_present: bool,
     /// Serve remote workers on this address (overrides `[service] listen`).
@@ -104,7 +105,8 @@ enum Command {
         #[arg(long)]
         check: bool,
         /// Make only share K of N of the runs (balanced by expected cost, the same
-        /// split on every machine) and write no report; then `--merge`.
+        /// split on every machine) and write no report; then `--merge`. Stopped by a
+        /// signal before the shard is done, it exits 75 (run it again to continue).
         #[arg(long, value_name = "K/N", value_parser = report::shard::Shard::parse, conflicts_with = "merge")]
         shard: Option<report::shard::Shard>,
         /// Write the report from the runs of these shards' --out directories
@@ -146,17 +148,30 @@ enum Command {
     },
 }
 
+/// The exit code of a stop before the run or the shard was finished, under
+/// `--resume-if-present` or `report --shard` (sysexits' EX_TEMPFAIL).
+const STOPPED_UNFINISHED: u8 = 75;
+
 fn main() -> ExitCode {
     metapolicy_common::allocator::keep_large_blocks_on_heap();
     metapolicy_proto::environment::install();
     init_tracing();
     let cli = Cli::parse();
+    // Under a supervisor (a Kubernetes Job, a restart policy), a stop before the work
+    // is done must not read as success, or it would never be started again.
+    let supervised = cli.resume_if_present
+        || matches!(cli.command, Some(Command::Report { shard: Some(_), .. }));
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
-        // A requested stop, not a failure.
+        // A requested stop, not a failure: 0 for a user, 75 (EX_TEMPFAIL: "start me
+        // again") for a supervisor.
         Err(e) if e.is_requested_stop() => {
             eprintln!("{e}");
-            ExitCode::SUCCESS
+            if supervised {
+                ExitCode::from(STOPPED_UNFINISHED)
+            } else {
+                ExitCode::SUCCESS
+            }
         }
         Err(e) => {
             eprintln!("error: {:#}", anyhow::Error::from(e));
@@ -277,7 +292,12 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
                     shared_port: None,
                 },
             )
-            .map(|_| ())
+            .and_then(|summary| match summary.evaluation {
+                Some(_) => Ok(()),
+                None => Err(Error::Stopped {
+                    what: "the run finished (it resumes from its checkpoint)".into(),
+                }),
+            })
         }
         (None, None) => Err(Error::invalid(
             "nothing to do",

@@ -16,7 +16,13 @@ const MAX_TOKEN_BYTES: u64 = 4096;
 /// too large or is not text, is an error naming it: never "no token", which would
 /// serve or connect without one.
 pub fn token_from_env() -> Result<Option<String>, String> {
-    let direct = std::env::var(TOKEN_ENV).ok();
+    let direct = match std::env::var(TOKEN_ENV) {
+        Ok(t) => Some(t),
+        Err(std::env::VarError::NotPresent) => None,
+        Err(std::env::VarError::NotUnicode(_)) => {
+            return Err(format!("{TOKEN_ENV} is not UTF-8 text"));
+        }
+    };
     let file = std::env::var_os(TOKEN_FILE_ENV).filter(|f| !f.is_empty());
     let token = match (direct, file) {
         (Some(_), Some(_)) => {

@@ -50,7 +50,8 @@ for path in (base, tls):
     if "learner" not in jobs: fail(f"{path}: no learner Job")
     if "worker" not in deployments: fail(f"{path}: no worker Deployment")
     if "learner" not in services: fail(f"{path}: no learner Service")
-    if "metapolicy-token" not in secrets: fail(f"{path}: no token Secret")
+    token = [n for n in secrets if n.startswith("metapolicy-token")]
+    if not token: fail(f"{path}: no token Secret")
     if "metapolicy-runs" not in claims: fail(f"{path}: no runs PersistentVolumeClaim")
     learner = jobs.get("learner")
     if learner:
@@ -58,7 +59,7 @@ for path in (base, tls):
         volumes = {v["name"]: v for v in spec["volumes"]}
         if volumes.get("runs", {}).get("persistentVolumeClaim", {}).get("claimName") != "metapolicy-runs":
             fail(f"{path}: the learner's runs are not on its claim")
-        if volumes.get("token", {}).get("secret", {}).get("secretName") != "metapolicy-token":
+        if volumes.get("token", {}).get("secret", {}).get("secretName") not in token:
             fail(f"{path}: the learner's token is not the Secret")
         c = spec["containers"][0]
         if "--resume-if-present" not in c["args"]: fail(f"{path}: a rescheduled learner would not resume")
@@ -82,11 +83,12 @@ else:
     if shards["spec"].get("completionMode") != "Indexed": fail(f"{report}: the shards Job is not Indexed")
     n = shards["spec"]["completions"]
     if shards["spec"].get("parallelism") != n: fail(f"{report}: parallelism != completions")
-    for job in (shards, merge):
-        for c in containers(job):
-            env = {e["name"]: e.get("value") for e in c.get("env", [])}
-            if "SHARDS" in env and env["SHARDS"] != str(n):
-                fail(f"{report}: {job['metadata']['name']}/{c['name']} has SHARDS={env['SHARDS']}, the Job makes {n}")
+    counted = [(shards, "shard"), (merge, "wait-for-shards")]
+    for job, name in counted:
+        c = next((c for c in containers(job) if c["name"] == name), None)
+        env = {e["name"]: e.get("value") for e in (c or {}).get("env", [])}
+        if env.get("SHARDS") != str(n):
+            fail(f"{report}: {job['metadata']['name']}/{name} has SHARDS={env.get('SHARDS')}, the Job makes {n}")
     if objects(report, "PersistentVolumeClaim")["metapolicy-reports"]["spec"]["accessModes"] != ["ReadWriteMany"]:
         fail(f"{report}: shards on several nodes need a ReadWriteMany claim")
 
@@ -116,17 +118,34 @@ fn the_kubernetes_manifests_render_and_validate_offline() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let mut files = Vec::new();
-    for (name, path) in [
-        ("base", "deploy/kubernetes"),
-        ("tls", "deploy/kubernetes/overlays/tls"),
-        ("report", "deploy/kubernetes/report"),
-    ] {
-        let out = Command::new("kubectl")
+    // A copy of the manifests: the token a user makes first goes in it.
+    let tree = dir.path().join("kubernetes");
+    let copied = Command::new("cp")
+        .arg("-r")
+        .arg(workspace().join("deploy/kubernetes"))
+        .arg(&tree)
+        .status()
+        .unwrap();
+    assert!(copied.success());
+    let _ = std::fs::remove_file(tree.join("base/token"));
+    let render = |path: &str| {
+        Command::new("kubectl")
             .arg("kustomize")
-            .arg(workspace().join(path))
+            .arg(tree.join(path))
             .output()
-            .unwrap();
+            .unwrap()
+    };
+    // No token, no manifests: nothing ships a default one.
+    let without = render(".");
+    assert!(
+        !without.status.success() && String::from_utf8_lossy(&without.stderr).contains("token"),
+        "rendered without a token: {}",
+        String::from_utf8_lossy(&without.stderr)
+    );
+    std::fs::write(tree.join("base/token"), "a-test-token").unwrap();
+    let mut files = Vec::new();
+    for (name, path) in [("base", "."), ("tls", "overlays/tls"), ("report", "report")] {
+        let out = render(path);
         assert!(
             out.status.success(),
             "kubectl kustomize {path}: {}",

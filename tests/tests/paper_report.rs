@@ -12,29 +12,87 @@
 //! calibration and noise-regime tables added (issue 14), and when quick mode went
 //! from 30% to 15% of each budget (CI time: 218 s -> 145 s for this test's report).
 
+use std::path::Path;
+
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
 const REPORT_JSON_HASH: u64 = 0x797a_0bee_f67d_8660;
 
+/// `learner report --quick` on the paper's suite, with `extra` arguments, in `cwd`,
+/// its stderr in `out`.log; killed if dropped unwaited (a failing test leaves
+/// nothing running).
+struct QuickReport {
+    child: std::process::Child,
+    log: std::path::PathBuf,
+}
+
+impl QuickReport {
+    fn start(cwd: &Path, out: &Path, extra: &[&str]) -> QuickReport {
+        let suite = workspace().join("configs/paper/all.toml");
+        let log = out.with_extension("log");
+        let child = std::process::Command::new(binary("learner"))
+            .args(["report", "--quick", "--config", suite.to_str().unwrap()])
+            .args(["--out", out.to_str().unwrap()])
+            .args(extra)
+            .current_dir(cwd)
+            .env("RUST_LOG", "warn")
+            .stderr(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .unwrap();
+        QuickReport { child, log }
+    }
+
+    fn succeeds(mut self) {
+        let status = self.child.wait().unwrap();
+        assert!(
+            status.success(),
+            "{}",
+            std::fs::read_to_string(&self.log).unwrap_or_default()
+        );
+    }
+}
+
+impl Drop for QuickReport {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// The quick report as two machines would make it: shards 1/2 and 2/2 at once (one
+/// run each at a time: the cores of one unsharded report), then merged. Its
+/// report.json is pinned below to the bits the unsharded report gave, so the merge
+/// is checked against them too (and tests/tests/report_shards.rs compares a merged
+/// report with an unsharded one directly).
 #[test]
 fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report");
-    let suite = workspace().join("configs/paper/all.toml");
-    // In a scratch directory, so the basis cache (runs/basis-cache) is the test's own.
-    let result = std::process::Command::new(binary("learner"))
-        .args(["report", "--quick", "--config", suite.to_str().unwrap()])
-        .args(["--out", out.to_str().unwrap()])
-        .current_dir(dir.path())
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
-    assert!(
-        result.status.success(),
-        "{}",
-        String::from_utf8_lossy(&result.stderr)
-    );
+    // In a scratch directory, so the basis cache (runs/basis-cache) is the test's own,
+    // and the shards' shared one (its lock keeps one maker per entry).
+    let shards = [dir.path().join("shard-1"), dir.path().join("shard-2")];
+    let running: Vec<QuickReport> = shards
+        .iter()
+        .enumerate()
+        .map(|(k, shard)| {
+            let which = format!("{}/2", k + 1);
+            QuickReport::start(dir.path(), shard, &["--shard", &which, "--jobs", "1"])
+        })
+        .collect();
+    running.into_iter().for_each(QuickReport::succeeds);
+    QuickReport::start(
+        dir.path(),
+        &out,
+        &[
+            "--merge",
+            shards[0].to_str().unwrap(),
+            shards[1].to_str().unwrap(),
+        ],
+    )
+    .succeeds();
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     for needle in [
         "## Car-SD",

@@ -53,9 +53,9 @@ fn a_report_with_remote_workers_gives_the_report_without_them() {
     let dir = tempfile::tempdir().unwrap();
     let suite = suite(dir.path());
     let alone = dir.path().join("alone");
-    // Two runs at once here, one at a time below: that must not matter either.
+    // One run at a time here, two at once below: that must not matter either.
     let status =
-        report(dir.path(), &suite, &alone, &["--jobs", "2"]).wait(Duration::from_secs(300));
+        report(dir.path(), &suite, &alone, &["--jobs", "1"]).wait(Duration::from_secs(300));
     assert!(status.success());
 
     let port = free_port();

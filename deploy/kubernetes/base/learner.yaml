@@ -1,6 +1,7 @@
-# The learner: a Job of one pod, so a finished run (exit 0) stays down and a crash
-# or a lost node reschedules it (backoffLimit), resuming from the checkpoint on its
-# PersistentVolumeClaim (`--resume-if-present`).
+# The learner: a Job of one pod, so a finished run (exit 0) stays down, and a
+# crash, a lost node or an eviction (a stop before the run is finished exits 75
+# under `--resume-if-present`) reschedules it (backoffLimit), resuming from the
+# checkpoint on its PersistentVolumeClaim.
 apiVersion: v1
 kind: PersistentVolumeClaim
 metadata:
@@ -53,16 +54,19 @@ spec:
             grpc:
               port: 50051
             periodSeconds: 10
+            timeoutSeconds: 5
             failureThreshold: 360
           livenessProbe:
             grpc:
               port: 50051
             periodSeconds: 20
+            timeoutSeconds: 5
             failureThreshold: 3
           readinessProbe:
             grpc:
               port: 50051
             periodSeconds: 5
+            timeoutSeconds: 5
           resources:
             requests:
               cpu: "2"

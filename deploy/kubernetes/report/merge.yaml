@@ -6,6 +6,8 @@ metadata:
   name: report-merge
 spec:
   backoffLimit: 2
+  # The shards' time and more: a shard that never finishes does not hold it for ever.
+  activeDeadlineSeconds: 172800
   template:
     metadata:
       labels:

@@ -1,5 +1,6 @@
-# Shard K of N on pod K-1 of an Indexed Job. A pod that fails is restarted and
-# goes on from the runs its shard already finished (the report reuses them); its
+# Shard K of N on pod K-1 of an Indexed Job, two runs at a time (its CPU request).
+# A pod that fails, or is stopped before its shard is done (exit 75), is restarted
+# and goes on from the runs its shard already finished (the report reuses them); its
 # basis policies are made in its own scratch directory (shards never race on a
 # shared cache).
 apiVersion: batch/v1
@@ -30,7 +31,7 @@ spec:
           command: ["bash", "-c"]
           args:
             - >-
-              exec learner report --config /opt/metapolicy/configs/paper/all.toml
+              exec learner report --config /opt/metapolicy/configs/paper/all.toml --jobs 2
               --shard "$((JOB_COMPLETION_INDEX + 1))/${SHARDS}"
               --out "/reports/shard-$((JOB_COMPLETION_INDEX + 1))"
           env:

@@ -73,16 +73,20 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
     };
     let make_plan = || plan::plan(&suite, suite_path, options.quick, &options.overrides, out);
     let mut plan = make_plan()?;
+    let mut merged_skipped = None;
     if !options.merge.is_empty() && !options.check {
         std::fs::create_dir_all(out)
             .map_err(|e| Error::io(format!("creating {}", out.display()), e))?;
-        let copied = shard::gather(&plan, &options.merge, out)?;
+        let gathered = shard::gather(&plan, &options.merge, out)?;
         info!(
-            copied,
+            copied = gathered.copied,
             shards = options.merge.len(),
             "runs gathered from the shards"
         );
+        // A merge makes no run: what no shard made, a shard skipped.
         plan = make_plan()?;
+        plan.retain(|r| r.reusable);
+        merged_skipped = Some(gathered.skipped);
     }
     if let Some(s) = options.shard {
         let mine = shard::share(&plan, s);
@@ -105,7 +109,10 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
         std::fs::remove_file(record.path())
             .map_err(|e| Error::io(format!("removing {}", record.path().display()), e))?;
     }
-    let (plan, skipped) = plan::without_unavailable(plan)?;
+    let (plan, skipped) = match merged_skipped {
+        Some(skipped) => (plan, skipped),
+        None => plan::without_unavailable(plan)?,
+    };
     let made = plan::execute(&plan, jobs, options.listen.as_deref(), stop)?;
     if let Some(s) = options.shard {
         record.write(&shard::ShardRecord {
@@ -114,6 +121,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
             runs: plan.len(),
             made,
             seconds: started.elapsed().as_secs_f64(),
+            skipped: skipped.clone(),
         })?;
         info!(
             shard = %s,

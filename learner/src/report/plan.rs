@@ -16,7 +16,6 @@ use tracing::info;
 use super::suite::Suite;
 use crate::error::{Context, Error, Result};
 use crate::experiment::Experiment;
-use crate::run::summary::SummaryFile;
 use crate::run::{Resume, RunOptions};
 use crate::service::SharedPort;
 use crate::stop::Stop;
@@ -83,7 +82,7 @@ pub fn plan(
             let results = cfg.results_toml();
             let reusable = ExperimentConfig::load(&run_dir.join("config.toml"))
                 .is_ok_and(|done| done.results_toml() == results)
-                && SummaryFile::in_dir(&run_dir).exists();
+                && crate::run::summary::is_finished(&run_dir);
             plan.push(PlannedRun {
                 experiment,
                 seed,
@@ -98,7 +97,7 @@ pub fn plan(
 
 /// An experiment left out of a report because its environment's server does not
 /// start on this machine.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Skipped {
     pub experiment: String,
     /// Its runs left unmade (finished ones are still reported).
@@ -190,13 +189,13 @@ pub fn execute(
     }
     let slots = jobs.min(pending.len().max(1));
     // A run that serves remote workers on its config's own address (its `[service]
-    // listen`, or the default one of a run without local workers) cannot have it
-    // while another such run does; the report's port (`--listen`) replaces it.
+    // listen`) cannot have it while another such run does; the report's port
+    // (`--listen`) replaces it. A run without local workers waits for its own
+    // `min_workers`: runs at once would share the workers out and could all wait.
     if slots > 1
-        && listen.is_none()
         && let Some(r) = pending.iter().find(|r| {
             let c = &r.run.config;
-            c.service.listen.is_some() || c.train.local_workers == 0
+            (listen.is_none() && c.service.listen.is_some()) || c.train.local_workers == 0
         })
     {
         return Err(Error::invalid(
@@ -211,7 +210,7 @@ pub fn execute(
     }
 
     let port = match listen {
-        Some(addr) if !pending.is_empty() => Some(Arc::new(shared_port(addr, &pending)?)),
+        Some(addr) if !pending.is_empty() => Some(Arc::new(shared_port(addr, &pending, slots)?)),
         _ => None,
     };
 
@@ -348,7 +347,7 @@ fn obtain_basis(
 
 /// The port every run of the report takes remote workers on (`--listen`). Runs
 /// that share it must ask workers for the same token and TLS identity.
-fn shared_port(addr: &str, pending: &[&PlannedRun]) -> Result<SharedPort> {
+fn shared_port(addr: &str, pending: &[&PlannedRun], slots: usize) -> Result<SharedPort> {
     let first = &pending[0].run.config;
     let wanted = crate::service::credentials(first)?;
     let mut differing = None;
@@ -371,11 +370,13 @@ fn shared_port(addr: &str, pending: &[&PlannedRun]) -> Result<SharedPort> {
     let parsed: std::net::SocketAddr = addr
         .parse()
         .map_err(|_| Error::invalid("--listen", format!("`{addr}` is not an address")))?;
+    // Every job slot's run may take its own max_workers at once.
     let max_workers = pending
         .iter()
         .map(|r| r.run.config.service.max_workers)
         .max()
-        .unwrap_or(1);
+        .unwrap_or(1)
+        * slots;
     let port = SharedPort::bind(parsed, crate::service::tls_of(first)?, max_workers)?;
     info!(addr = %port.addr(), "serving rollout workers for every run of the report");
     Ok(port)

@@ -12,10 +12,9 @@ use metapolicy_common::networks::NetworkKind;
 
 use serde::{Deserialize, Serialize};
 
-use super::plan::PlannedRun;
+use super::plan::{PlannedRun, Skipped};
 use crate::error::{Error, Result};
 use crate::record::{Record, RecordFile};
-use crate::run::summary::SummaryFile;
 
 /// Shard `index` (0-based) of `count`, parsed from `K/N` (1-based, as a user counts).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -24,8 +23,11 @@ pub struct Shard {
     pub count: usize,
 }
 
+/// Most shards a split has (far more than any suite's runs).
+const MAX_SHARDS: usize = 10_000;
+
 impl Shard {
-    /// `K/N` with 1 <= K <= N.
+    /// `K/N` with 1 <= K <= N <= `MAX_SHARDS`.
     pub fn parse(text: &str) -> std::result::Result<Shard, String> {
         let bad = || format!("`{text}` is not K/N with 1 <= K <= N (e.g. 1/4)");
         let (k, n) = text.split_once('/').ok_or_else(bad)?;
@@ -35,6 +37,9 @@ impl Shard {
         );
         if k == 0 || k > n {
             return Err(bad());
+        }
+        if n > MAX_SHARDS {
+            return Err(format!("`{text}`: at most {MAX_SHARDS} shards"));
         }
         Ok(Shard {
             index: k - 1,
@@ -97,6 +102,10 @@ pub struct ShardRecord {
     pub runs: usize,
     pub made: usize,
     pub seconds: f64,
+    /// Experiments whose environment did not start on the shard's machine: the
+    /// merged report says so, as an unsharded one would.
+    #[serde(default)]
+    pub skipped: Vec<Skipped>,
 }
 
 impl Record for ShardRecord {
@@ -104,9 +113,11 @@ impl Record for ShardRecord {
     const WHAT: &'static str = "shard record";
 }
 
-/// Checks that `shards` are the finished shards 1..N of one split, each once.
-fn check_complete(shards: &[PathBuf]) -> Result<()> {
+/// Checks that `shards` are the finished shards 1..N of one split, each once; the
+/// experiments they skipped.
+fn check_complete(shards: &[PathBuf]) -> Result<Vec<Skipped>> {
     let mut seen: Vec<(usize, usize, &Path)> = Vec::new();
+    let mut skipped: Vec<Skipped> = Vec::new();
     for dir in shards {
         let file = RecordFile::<ShardRecord>::in_dir(dir);
         if !file.exists() {
@@ -131,6 +142,12 @@ fn check_complete(shards: &[PathBuf]) -> Result<()> {
             ));
         }
         seen.push((record.shard, record.of, dir));
+        for s in record.skipped {
+            match skipped.iter_mut().find(|k| k.experiment == s.experiment) {
+                Some(k) => k.runs += s.runs,
+                None => skipped.push(s),
+            }
+        }
     }
     let of = seen.first().map_or(0, |s| s.1);
     if let Some((k, n, dir)) = seen.iter().find(|s| s.1 != of) {
@@ -155,21 +172,28 @@ fn check_complete(shards: &[PathBuf]) -> Result<()> {
             ),
         ));
     }
-    Ok(())
+    Ok(skipped)
+}
+
+/// What a merge gathered: how many runs it copied, and the experiments the shards
+/// skipped (their runs are in no shard).
+pub struct Gathered {
+    pub copied: usize,
+    pub skipped: Vec<Skipped>,
 }
 
 /// Copies each run of `plan` not finished in `out` from the first of `shards` (each
 /// a finished shard's `--out`, all the shards of one split) that finished it with
-/// the same config; a run no shard has is an error naming it. Returns how many
-/// were copied.
-pub fn gather(plan: &[PlannedRun], shards: &[PathBuf], out: &Path) -> Result<usize> {
+/// the same config; a run no shard has, of an experiment no shard skipped, is an
+/// error naming it.
+pub fn gather(plan: &[PlannedRun], shards: &[PathBuf], out: &Path) -> Result<Gathered> {
     if let Some(missing) = shards.iter().find(|s| !s.is_dir()) {
         return Err(Error::invalid(
             "--merge",
             format!("{} is not a directory (a shard's --out)", missing.display()),
         ));
     }
-    check_complete(shards)?;
+    let skipped = check_complete(shards)?;
     let mut copied = 0;
     for r in plan.iter().filter(|r| !r.reusable) {
         let relative = r
@@ -180,9 +204,12 @@ pub fn gather(plan: &[PlannedRun], shards: &[PathBuf], out: &Path) -> Result<usi
         let found = shards.iter().map(|s| s.join(relative)).find(|dir| {
             ExperimentConfig::load(&dir.join("config.toml"))
                 .is_ok_and(|done| done.results_toml() == results)
-                && SummaryFile::in_dir(dir).exists()
+                && crate::run::summary::is_finished(dir)
         });
         let Some(source) = found else {
+            if skipped.iter().any(|s| s.experiment == r.name) {
+                continue;
+            }
             return Err(Error::invalid(
                 "--merge",
                 format!(
@@ -201,7 +228,7 @@ pub fn gather(plan: &[PlannedRun], shards: &[PathBuf], out: &Path) -> Result<usi
         copy_dir(&source, r.dir())?;
         copied += 1;
     }
-    Ok(copied)
+    Ok(Gathered { copied, skipped })
 }
 
 /// Copies the directory `from` to `to` (replacing what was there), files and
@@ -254,5 +281,7 @@ mod tests {
             let err = Shard::parse(bad).unwrap_err();
             assert!(err.contains("K/N"), "{bad}: {err}");
         }
+        let err = Shard::parse("1/18446744073709551615").unwrap_err();
+        assert!(err.contains("at most 10000 shards"), "{err}");
     }
 }

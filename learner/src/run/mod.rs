@@ -125,6 +125,13 @@ fn run_from(
     guard::check_run_directory(dir, cfg, resuming, options.overwrite)?;
     std::fs::create_dir_all(dir.join("checkpoints"))
         .map_err(|e| Error::io(format!("creating run directory {}", dir.display()), e))?;
+    // An earlier run's summary would mark this one finished (to a report, a merge)
+    // before it is: it goes before the new config comes.
+    let summary_file = SummaryFile::in_dir(dir);
+    if summary_file.exists() {
+        std::fs::remove_file(summary_file.path())
+            .map_err(|e| Error::io(format!("removing {}", summary_file.path().display()), e))?;
+    }
     write_atomically(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
     // viskit's params.json: it groups and filters runs by these hyper-parameters.
     let mut params =

@@ -27,15 +27,45 @@ use super::server::{self, Lifecycle};
 use super::{RolloutService, RunningServer};
 use crate::error::Result;
 
-/// The runs mounted now, in the order they were mounted.
-type Mounted = Arc<Mutex<Vec<(u64, Arc<RolloutService>)>>>;
+/// A mounted run: its mount's id and its service.
+type MountedRun = (u64, Arc<RolloutService>);
+
+/// The runs mounted now, in the order they were mounted; clones share them.
+#[derive(Clone, Default)]
+struct MountedRuns {
+    runs: Arc<Mutex<Vec<MountedRun>>>,
+    next_id: Arc<AtomicU64>,
+}
+
+impl MountedRuns {
+    fn mount(&self, service: RolloutService) -> Mount {
+        let service = Arc::new(service);
+        let id = self.next_id.fetch_add(1, Ordering::SeqCst);
+        self.runs
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push((id, service.clone()));
+        Mount {
+            id,
+            runs: self.clone(),
+            service,
+        }
+    }
+
+    /// The mounted run with the fewest remote workers (the first mounted of those).
+    fn pick(&self) -> Option<Arc<RolloutService>> {
+        let runs = self.runs.lock().unwrap_or_else(|p| p.into_inner());
+        runs.iter()
+            .min_by_key(|(id, s)| (s.connected.load(Ordering::SeqCst), *id))
+            .map(|(_, s)| s.clone())
+    }
+}
 
 /// A port the runs of a report share; dropping it closes it.
 pub struct SharedPort {
     addr: SocketAddr,
-    runs: Mounted,
+    runs: MountedRuns,
     authenticated: Authenticated,
-    next_mount: AtomicU64,
     /// Held to keep the server up; its drop says goodbye and joins it.
     _server: RunningServer,
 }
@@ -56,7 +86,7 @@ impl SharedPort {
         tls: Option<tonic::transport::ServerTlsConfig>,
         max_workers: usize,
     ) -> Result<SharedPort> {
-        let runs: Mounted = Arc::default();
+        let runs = MountedRuns::default();
         let authenticated = Authenticated::default();
         let (shutdown, _) = watch::channel(None);
         let lifecycle = Lifecycle {
@@ -70,7 +100,6 @@ impl SharedPort {
             addr: server.addr,
             runs,
             authenticated,
-            next_mount: AtomicU64::new(0),
             _server: server,
         })
     }
@@ -82,25 +111,15 @@ impl SharedPort {
     /// Takes new sessions for `service` until the returned mount is dropped; its
     /// sessions end with its own goodbye, and are logged in the caller's span.
     pub(super) fn mount(&self, service: RolloutService) -> Mount {
-        let service =
-            Arc::new(service.on_shared_port(self.authenticated.clone(), tracing::Span::current()));
-        let id = self.next_mount.fetch_add(1, Ordering::SeqCst);
         self.runs
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .push((id, service.clone()));
-        Mount {
-            id,
-            runs: self.runs.clone(),
-            service,
-        }
+            .mount(service.on_shared_port(self.authenticated.clone(), tracing::Span::current()))
     }
 }
 
 /// A run's service on a shared port; dropped, the port stops sending it workers.
 pub(super) struct Mount {
     id: u64,
-    runs: Mounted,
+    runs: MountedRuns,
     service: Arc<RolloutService>,
 }
 
@@ -113,6 +132,7 @@ impl Mount {
 impl Drop for Mount {
     fn drop(&mut self) {
         self.runs
+            .runs
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .retain(|(id, _)| *id != self.id);
@@ -121,17 +141,7 @@ impl Drop for Mount {
 
 /// The port's protocol: each session handed to one mounted run.
 struct Router {
-    runs: Mounted,
-}
-
-impl Router {
-    /// The mounted run with the fewest remote workers (the first mounted of those).
-    fn pick(&self) -> Option<Arc<RolloutService>> {
-        let runs = self.runs.lock().unwrap_or_else(|p| p.into_inner());
-        runs.iter()
-            .min_by_key(|(id, s)| (s.connected.load(Ordering::SeqCst), *id))
-            .map(|(_, s)| s.clone())
-    }
+    runs: MountedRuns,
 }
 
 #[tonic::async_trait]
@@ -142,7 +152,7 @@ impl Rollout for Router {
         &self,
         request: Request<Streaming<WorkerMessage>>,
     ) -> Result<Response<Self::SessionStream>, Status> {
-        match self.pick() {
+        match self.runs.pick() {
             Some(run) => {
                 let span = run.span.clone();
                 run.session(request).instrument(span).await
@@ -151,5 +161,71 @@ impl Rollout for Router {
                 "no run of this report is taking workers right now (between runs): try again",
             )),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::time::Duration;
+
+    use metapolicy_common::domains::{ActionSpace, ValueRanges};
+    use metapolicy_proto::wire::TrajectoryShape;
+
+    use super::MountedRuns;
+    use crate::scheduler::EpisodeScheduler;
+    use crate::service::{RolloutService, ServiceLimits};
+
+    /// A run's service whose remote-worker count is `connected`.
+    fn service(connected: &Arc<AtomicU64>) -> RolloutService {
+        RolloutService::new(
+            EpisodeScheduler::new(Duration::from_secs(1)),
+            metapolicy_proto::Experiment::default(),
+            TrajectoryShape {
+                obs_dim: 1,
+                actions: ActionSpace::Discrete { n: 2 },
+                horizon: 10,
+                ranges: ValueRanges {
+                    observation_low: vec![-1.0],
+                    observation_high: vec![1.0],
+                    reward: 1.0,
+                },
+            },
+            1,
+            ServiceLimits {
+                token: None,
+                max_workers: 4,
+                heartbeat: Duration::from_secs(1),
+            },
+            connected.clone(),
+        )
+    }
+
+    #[test]
+    fn a_session_goes_to_the_run_with_the_fewest_workers_first_mounted_first() {
+        let runs = MountedRuns::default();
+        assert!(runs.pick().is_none(), "nothing mounted");
+        let (a, b) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
+        let first = runs.mount(service(&a));
+        let second = runs.mount(service(&b));
+        let picked = |runs: &MountedRuns| {
+            let p = runs.pick().expect("a run");
+            if Arc::ptr_eq(&p.connected, &a) {
+                "first"
+            } else {
+                "second"
+            }
+        };
+        assert_eq!(picked(&runs), "first", "a tie goes to the first mounted");
+        a.store(1, Ordering::SeqCst);
+        assert_eq!(picked(&runs), "second");
+        b.store(3, Ordering::SeqCst);
+        assert_eq!(picked(&runs), "first");
+        // Unmounted, a run gets no more sessions.
+        drop(first);
+        assert_eq!(picked(&runs), "second");
+        drop(second);
+        assert!(runs.pick().is_none());
     }
 }

@@ -83,6 +83,43 @@ pub fn car_sd_basis() -> &'static Path {
     .path()
 }
 
+/// `learner report --config suite --out out extra...`, its log `out`'s name + `.log`
+/// in `dir`.
+pub fn spawn_report(dir: &Path, suite: &Path, out: &Path, extra: &[&str]) -> Reaped {
+    let mut args = vec![
+        "report",
+        "--config",
+        suite.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let log = dir.join(format!(
+        "{}.log",
+        out.file_name().unwrap().to_string_lossy()
+    ));
+    Reaped::spawn("learner", &args, &[], &log)
+}
+
+/// Asserts two run directories hold the same run: progress.csv (less its times) and
+/// the final parameters, bit for bit.
+pub fn assert_same_run(run: &Path, reference: &Path) {
+    assert_eq!(
+        progress_without_time(run),
+        progress_without_time(reference),
+        "{} vs {}",
+        run.display(),
+        reference.display()
+    );
+    assert_eq!(
+        final_parameters(run),
+        final_parameters(reference),
+        "{} vs {}",
+        run.display(),
+        reference.display()
+    );
+}
+
 /// A Car-SD meta-policy config using the pre-trained basis policies, with `train`
 /// lines appended to its `[train]` section (batch_size 1000 unless they set it),
 /// writing its run to `run_dir`.

@@ -16,9 +16,7 @@ use std::time::{Duration, Instant};
 use metapolicy_tests::docker::{
     build_images, cluster_experiment, docker, docker_ok, engine_answers, owner, say,
 };
-use metapolicy_tests::{
-    final_parameters, free_port, http, metric_sample, progress_without_time, run_ok, workspace,
-};
+use metapolicy_tests::{assert_same_run, free_port, http, metric_sample, run_ok, workspace};
 
 /// How the engine's Compose is spelled here: `docker compose` or `docker-compose`.
 fn compose_program() -> Option<Vec<&'static str>> {
@@ -261,11 +259,7 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
         assert_eq!(exited(&worker), "exited 0", "worker {worker}");
     }
     let plain = cluster.on_host("/runs/plain");
-    assert_eq!(
-        progress_without_time(&plain),
-        progress_without_time(&local_plain)
-    );
-    assert_eq!(final_parameters(&plain), final_parameters(&local_plain));
+    assert_same_run(&plain, &local_plain);
     say(&format!(
         "docker cluster: fault-free run matched after {:?}",
         started.elapsed()
@@ -359,11 +353,7 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
         cluster.learner_log()
     );
     let faults = cluster.on_host("/runs/faults");
-    assert_eq!(
-        progress_without_time(&faults),
-        progress_without_time(&local)
-    );
-    assert_eq!(final_parameters(&faults), final_parameters(&local));
+    assert_same_run(&faults, &local);
 
     // `down` leaves nothing behind.
     let project = cluster.project.clone();

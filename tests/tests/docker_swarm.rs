@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use metapolicy_tests::docker::{
     build_images, cluster_experiment, docker, docker_ok, engine_answers, owner, say,
 };
-use metapolicy_tests::{final_parameters, progress_without_time, run_ok, workspace};
+use metapolicy_tests::{assert_same_run, run_ok, workspace};
 
 /// Enough iterations that a killed worker's replacement joins before the end (the
 /// compose test's fault run: ~25 s on a fast host).
@@ -258,11 +258,7 @@ fn a_swarm_stack_gives_the_local_runs_results_through_a_killed_worker() {
         || swarm.containers("worker").is_empty(),
     );
     let swarm_run = runs.join("swarm");
-    assert_eq!(
-        progress_without_time(&swarm_run),
-        progress_without_time(&local)
-    );
-    assert_eq!(final_parameters(&swarm_run), final_parameters(&local));
+    assert_same_run(&swarm_run, &local);
     let stack = swarm.stack.clone();
     drop(swarm);
 

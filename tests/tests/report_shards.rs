@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use metapolicy_tests::{Reaped, car_sd_meta_config};
+use metapolicy_tests::{Reaped, car_sd_meta_config, spawn_report};
 
 /// Three small Car-SD experiments, two seeds each, and the Car-SD section over them.
 fn suite(dir: &Path) -> PathBuf {
@@ -54,22 +54,6 @@ fn suite(dir: &Path) -> PathBuf {
     path
 }
 
-fn report(dir: &Path, suite: &Path, out: &Path, extra: &[&str]) -> Reaped {
-    let mut args = vec![
-        "report",
-        "--config",
-        suite.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    let log = dir.join(format!(
-        "{}.log",
-        out.file_name().unwrap().to_string_lossy()
-    ));
-    Reaped::spawn("learner", &args, &[], &log)
-}
-
 /// report.json less its timings (the report's wall clock, and the runs' rollout and
 /// update seconds summed: runs made twice take different times).
 fn report_json(out: &Path) -> serde_json::Value {
@@ -108,7 +92,7 @@ fn two_shards_merged_give_the_report_made_in_one_go() {
     let suite = suite(dir.path());
     let whole = dir.path().join("whole");
     let status =
-        report(dir.path(), &suite, &whole, &["--jobs", "2"]).wait(Duration::from_secs(300));
+        spawn_report(dir.path(), &suite, &whole, &["--jobs", "2"]).wait(Duration::from_secs(300));
     assert!(status.success());
 
     // The two shards at once, as on two machines.
@@ -118,7 +102,7 @@ fn two_shards_merged_give_the_report_made_in_one_go() {
         .enumerate()
         .map(|(k, out)| {
             let shard = format!("{}/2", k + 1);
-            report(dir.path(), &suite, out, &["--jobs", "1", "--shard", &shard])
+            spawn_report(dir.path(), &suite, out, &["--jobs", "1", "--shard", &shard])
         })
         .collect();
     for shard in &mut running {
@@ -147,7 +131,7 @@ fn two_shards_merged_give_the_report_made_in_one_go() {
 
     // One shard is not enough: the merge names the shard it lacks and writes nothing.
     let partial = dir.path().join("partial");
-    let mut lacking = report(
+    let mut lacking = spawn_report(
         dir.path(),
         &suite,
         &partial,
@@ -163,7 +147,7 @@ fn two_shards_merged_give_the_report_made_in_one_go() {
     assert!(!partial.join("report.json").exists());
 
     let merged = dir.path().join("merged");
-    let mut merge = report(
+    let mut merge = spawn_report(
         dir.path(),
         &suite,
         &merged,

@@ -5,9 +5,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use metapolicy_tests::{
-    Reaped, car_sd_meta_config, final_parameters, free_port, progress_without_time,
-};
+use metapolicy_tests::{Reaped, assert_same_run, car_sd_meta_config, free_port, spawn_report};
 
 /// A suite of two small Car-SD meta-policy experiments, two seeds each.
 fn suite(dir: &Path) -> std::path::PathBuf {
@@ -32,22 +30,6 @@ fn suite(dir: &Path) -> std::path::PathBuf {
     path
 }
 
-fn report(dir: &Path, suite: &Path, out: &Path, extra: &[&str]) -> Reaped {
-    let mut args = vec![
-        "report",
-        "--config",
-        suite.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    let log = dir.join(format!(
-        "{}.log",
-        out.file_name().unwrap().to_string_lossy()
-    ));
-    Reaped::spawn("learner", &args, &[], &log)
-}
-
 #[test]
 fn a_report_with_remote_workers_gives_the_report_without_them() {
     let dir = tempfile::tempdir().unwrap();
@@ -55,14 +37,14 @@ fn a_report_with_remote_workers_gives_the_report_without_them() {
     let alone = dir.path().join("alone");
     // One run at a time here, two at once below: that must not matter either.
     let status =
-        report(dir.path(), &suite, &alone, &["--jobs", "1"]).wait(Duration::from_secs(300));
+        spawn_report(dir.path(), &suite, &alone, &["--jobs", "1"]).wait(Duration::from_secs(300));
     assert!(status.success());
 
     let port = free_port();
     let address = format!("127.0.0.1:{port}");
     let served = dir.path().join("served");
     // Two runs at once on one port: remote workers help both job slots.
-    let mut learner = report(
+    let mut learner = spawn_report(
         dir.path(),
         &suite,
         &served,
@@ -106,16 +88,7 @@ fn a_report_with_remote_workers_gives_the_report_without_them() {
                     .join(experiment)
                     .join(format!("seed-{seed}"))
             };
-            assert_eq!(
-                progress_without_time(&run(&alone)),
-                progress_without_time(&run(&served)),
-                "{experiment} seed {seed}"
-            );
-            assert_eq!(
-                final_parameters(&run(&alone)),
-                final_parameters(&run(&served)),
-                "{experiment} seed {seed}"
-            );
+            assert_same_run(&run(&served), &run(&alone));
         }
     }
     assert!(served.join("report.md").exists());
@@ -140,7 +113,7 @@ fn a_report_serves_only_workers_with_the_experiments_token() {
     let suite = metapolicy_tests::one_experiment_suite(dir.path(), "guarded", 1);
     let address = format!("127.0.0.1:{}", free_port());
     let out = dir.path().join("out");
-    let mut learner = report(
+    let mut learner = spawn_report(
         dir.path(),
         &suite,
         &out,

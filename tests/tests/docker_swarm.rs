@@ -2,8 +2,8 @@
 //! of its own), the token as a Swarm secret and the experiment as a Swarm config,
 //! `docker stack deploy`, a Car-SD run by 1 learner task and 2 worker tasks whose
 //! progress.csv and parameters equal the local run's, with a worker task's container
-//! killed mid-run and replaced by Swarm; then the stack removed and the swarm left,
-//! nothing of it behind.
+//! killed mid-run and replaced by Swarm and the workers scaled to 3 while it runs;
+//! then the stack removed and the swarm left, nothing of it behind.
 //!
 //! Skipped, with a message saying so, when no Docker engine answers, or when the
 //! engine is in a swarm already (the test does not touch a swarm it did not make).
@@ -239,6 +239,21 @@ fn a_swarm_stack_gives_the_local_runs_results_through_a_killed_worker() {
         "docker swarm: the replacement joined at iteration {at_rejoin}, after {:?}",
         started.elapsed()
     ));
+    // Scaled while it runs, as deploy/README.md says: a third worker task joins.
+    let before = joined(&swarm.learner_log());
+    docker_ok(&[
+        "service",
+        "scale",
+        "--detach",
+        &format!("{}_worker=3", swarm.stack),
+    ]);
+    swarm.wait_for("a third worker joining", Duration::from_secs(60), || {
+        joined(&swarm.learner_log()) > before
+    });
+    assert!(
+        swarm.iterations_done("swarm") < ITERATIONS,
+        "the run ended before the third worker joined"
+    );
 
     // The learner's task completes (exit 0) once the run is finished, and so do the
     // workers' (`--once`): no restart of a finished run.

@@ -2,8 +2,6 @@
 //! `METAPOLICY_TOKEN`, or the file `METAPOLICY_TOKEN_FILE` names (a Docker Swarm or
 //! Kubernetes secret mounted as a file, so the token is in no environment listing).
 
-use std::io::Read;
-
 /// The token itself.
 pub const TOKEN_ENV: &str = "METAPOLICY_TOKEN";
 /// A file holding the token.
@@ -38,16 +36,25 @@ pub fn token_from_env() -> Result<Option<String>, String> {
     Ok((!token.is_empty()).then(|| token.to_string()))
 }
 
+/// The token file's text, read as every untrusted file is (a regular file, bounded,
+/// UTF-8: a FIFO or a device is refused at once), then held to a token's size.
 fn read_token_file(path: &std::path::Path) -> Result<String, String> {
     let named = |why: String| format!("{TOKEN_FILE_ENV}={}: {why}", path.display());
-    let mut bytes = Vec::new();
-    std::fs::File::open(path)
-        .and_then(|f| f.take(MAX_TOKEN_BYTES + 1).read_to_end(&mut bytes))
-        .map_err(|e| named(e.to_string()))?;
-    if bytes.len() as u64 > MAX_TOKEN_BYTES {
+    let text =
+        metapolicy_common::files::read_bounded_text(path, "the token file").map_err(|e| {
+            // The error and its causes ("not UTF-8 text", "No such file"), on one line.
+            let mut why = e.to_string();
+            let mut cause = std::error::Error::source(&e);
+            while let Some(c) = cause {
+                why.push_str(&format!(": {c}"));
+                cause = c.source();
+            }
+            named(why)
+        })?;
+    if text.len() as u64 > MAX_TOKEN_BYTES {
         return Err(named(format!("longer than {MAX_TOKEN_BYTES} bytes")));
     }
-    String::from_utf8(bytes).map_err(|_| named("not UTF-8 text".into()))
+    Ok(text)
 }
 
 #[cfg(test)]

@@ -227,57 +227,29 @@ pub fn execute(
     // Every run of the report, those reused included, so that "runs k of n" counts
     // as the report does; made after the basis policies, so its ETA is of runs.
     let overall = Bar::runs(plan.len(), plan.len() - pending.len());
-    let next = AtomicUsize::new(0);
-    let failure: Mutex<Option<Error>> = Mutex::new(None);
     // The cores shared out between the runs at once, so their updates do not
     // oversubscribe them (the results do not depend on it).
     let cores = metapolicy_common::evaluation::available_threads();
     let update_threads = (cores / slots).clamp(1, 256);
-    std::thread::scope(|s| {
-        for slot in 0..slots {
-            let (next, failure, pending, basis, overall) =
-                (&next, &failure, &pending, &basis, &overall);
-            let port = port.clone();
-            s.spawn(move || {
-                loop {
-                    let k = next.fetch_add(1, Ordering::SeqCst);
-                    let Some(r) = pending.get(k) else { break };
-                    if stop.requested() {
-                        break;
-                    }
-                    // On a terminal, the run's bar says so.
-                    if crate::terminal::shows_bars() {
-                        tracing::debug!(experiment = %r.name, seed = r.seed, "running");
-                    } else {
-                        info!(experiment = %r.name, seed = r.seed, "running");
-                    }
-                    let job = JobSlot {
-                        port: port.clone(),
-                        update_threads,
-                        // One port: the runs of the first slot serve the metrics.
-                        metrics: slot == 0,
-                    };
-                    let outcome = run_one(r, &basis[&r.experiment], &job, stop);
-                    if outcome.is_ok() {
-                        overall.inc();
-                    }
-                    if let Err(e) = outcome {
-                        // The first failure is the report's error; the others stop.
-                        let mut first = failure.lock().unwrap_or_else(|p| p.into_inner());
-                        if first.is_none() {
-                            *first = Some(e);
-                        }
-                        stop.request();
-                        break;
-                    }
-                }
-            });
+    let outcome = at_once(&pending, slots, stop, |slot, r| {
+        // On a terminal, the run's bar says so.
+        if crate::terminal::shows_bars() {
+            tracing::debug!(experiment = %r.name, seed = r.seed, "running");
+        } else {
+            info!(experiment = %r.name, seed = r.seed, "running");
         }
+        let job = JobSlot {
+            port: port.clone(),
+            update_threads,
+            // One port: the runs of the first slot serve the metrics.
+            metrics: slot == 0,
+        };
+        run_one(r, &basis[&r.experiment], &job, stop)?;
+        overall.inc();
+        Ok(())
     });
     drop(overall);
-    if let Some(e) = failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
-        return Err(e);
-    }
+    outcome?;
     if stop.requested() {
         return Err(Error::Stopped {
             what: "every run finished; run the report again to continue".into(),
@@ -299,43 +271,16 @@ fn obtain_basis(
         .copied()
         .filter(|r| seen.insert(r.experiment))
         .collect();
-    let next = AtomicUsize::new(0);
     let made = Mutex::new(std::collections::HashMap::new());
-    let failure: Mutex<Option<Error>> = Mutex::new(None);
-    std::thread::scope(|s| {
-        for _ in 0..slots.min(experiments.len()) {
-            s.spawn(|| {
-                loop {
-                    let k = next.fetch_add(1, Ordering::SeqCst);
-                    let Some(r) = experiments.get(k) else { break };
-                    if stop.requested() {
-                        break;
-                    }
-                    info!(experiment = %r.name, "basis policies");
-                    match crate::basis::obtain(&r.run, stop)
-                        .context(|| format!("basis policies of experiment {}", r.name))
-                    {
-                        Ok(set) => {
-                            made.lock()
-                                .unwrap_or_else(|p| p.into_inner())
-                                .insert(r.experiment, set);
-                        }
-                        Err(e) => {
-                            failure
-                                .lock()
-                                .unwrap_or_else(|p| p.into_inner())
-                                .get_or_insert(e);
-                            stop.request();
-                            break;
-                        }
-                    }
-                }
-            });
-        }
-    });
-    if let Some(e) = failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
-        return Err(e);
-    }
+    at_once(&experiments, slots, stop, |_, r| {
+        info!(experiment = %r.name, "basis policies");
+        let set = crate::basis::obtain(&r.run, stop)
+            .context(|| format!("basis policies of experiment {}", r.name))?;
+        made.lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(r.experiment, set);
+        Ok(())
+    })?;
     let made = made.into_inner().unwrap_or_else(|p| p.into_inner());
     if made.len() < experiments.len() {
         return Err(Error::Stopped {
@@ -343,6 +288,45 @@ fn obtain_basis(
         });
     }
     Ok(made)
+}
+
+/// `work` on each of `items`, `slots` threads taking the next one (the thread's
+/// slot is given) until none is left or `stop` is asked for; the first failure
+/// asks the others to stop and is returned.
+fn at_once<T: Sync>(
+    items: &[T],
+    slots: usize,
+    stop: &Stop,
+    work: impl Fn(usize, &T) -> Result<()> + Sync,
+) -> Result<()> {
+    let next = AtomicUsize::new(0);
+    let failure: Mutex<Option<Error>> = Mutex::new(None);
+    std::thread::scope(|s| {
+        for slot in 0..slots.min(items.len()) {
+            let (next, failure, work) = (&next, &failure, &work);
+            s.spawn(move || {
+                loop {
+                    let k = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(item) = items.get(k) else { break };
+                    if stop.requested() {
+                        break;
+                    }
+                    if let Err(e) = work(slot, item) {
+                        failure
+                            .lock()
+                            .unwrap_or_else(|p| p.into_inner())
+                            .get_or_insert(e);
+                        stop.request();
+                        break;
+                    }
+                }
+            });
+        }
+    });
+    match failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
 }
 
 /// The port every run of the report takes remote workers on (`--listen`). Runs

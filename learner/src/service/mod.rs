@@ -364,11 +364,10 @@ pub fn tls_of(cfg: &ExperimentConfig) -> Result<Option<tonic::transport::ServerT
 
 /// What a worker must present to a run of `cfg`: its token and TLS files. Runs that
 /// share a port must agree on it.
-pub fn credentials(cfg: &ExperimentConfig) -> Result<(Option<String>, Option<String>)> {
-    Ok((
-        effective_token(cfg)?,
-        cfg.service.tls.as_ref().map(|t| format!("{t:?}")),
-    ))
+pub fn credentials(
+    cfg: &ExperimentConfig,
+) -> Result<(Option<String>, Option<metapolicy_common::config::TlsConfig>)> {
+    Ok((effective_token(cfg)?, cfg.service.tls.clone()))
 }
 
 /// Where a run's rollout service takes workers.
@@ -394,14 +393,17 @@ pub fn start(
     serve: Serve<'_>,
     stop: &Stop,
 ) -> Result<Option<RunningServer>> {
-    let addr = match (&serve, listen_address(cfg)) {
-        (Serve::Shared(_), _) => None,
+    // Where, resolved once: the shared port, or the config's own address parsed.
+    enum Place<'a> {
+        Shared(&'a SharedPort),
+        Own(std::net::SocketAddr),
+    }
+    let place = match (serve, listen_address(cfg)) {
+        (Serve::Shared(port), _) => Place::Shared(port),
         (Serve::OwnAddress, None) => return Ok(None),
-        (Serve::OwnAddress, Some(listen)) => {
-            Some(listen.parse::<std::net::SocketAddr>().map_err(|_| {
-                Error::invalid("service.listen", format!("`{listen}` is not an address"))
-            })?)
-        }
+        (Serve::OwnAddress, Some(listen)) => Place::Own(listen.parse().map_err(|_| {
+            Error::invalid("service.listen", format!("`{listen}` is not an address"))
+        })?),
     };
     let experiment = Experiment {
         config_toml: cfg.to_toml(),
@@ -431,13 +433,13 @@ pub fn start(
         limits,
         connected.clone(),
     );
-    let server = match (serve, addr) {
-        (Serve::Shared(port), _) => {
+    let server = match place {
+        Place::Shared(port) => {
             let server = RunningServer::mounted(port.mount(service), port.addr());
             info!(addr = %server.addr, "taking rollout workers on the report's shared port");
             server
         }
-        (Serve::OwnAddress, Some(addr)) => {
+        Place::Own(addr) => {
             let tls = tls_of(cfg)?;
             let scheme = if tls.is_some() { "https" } else { "http" };
             let limit = admission::connection_limit(cfg.service.max_workers);
@@ -445,7 +447,6 @@ pub fn start(
             info!(addr = %server.addr, "serving rollout workers ({scheme}://)");
             server
         }
-        (Serve::OwnAddress, None) => return Ok(None),
     };
     if cfg.train.local_workers == 0 {
         info!(

@@ -1,14 +1,17 @@
 //! `learner report --shard K/N` and `--merge`: two shards make disjoint shares of a
 //! suite's runs that together are all of them, and the report merged from their
-//! directories is the report made in one go (report.json, its timing aside); a
-//! merge that lacks a shard names the shard it is missing.
+//! directories is the report made in one go (report.json, its timing aside, with the
+//! experiment whose environment does not start listed as skipped in both); a merge
+//! that lacks a shard names the shard it is missing and leaves no --out behind.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use metapolicy_tests::{Reaped, car_sd_meta_config, spawn_report};
 
-/// Three small Car-SD experiments, two seeds each, and the Car-SD section over them.
+/// Three small Car-SD experiments, two seeds each, and the Car-SD section over them;
+/// and an experiment whose environment server is a program that does not exist, so
+/// every report of the suite skips its runs.
 fn suite(dir: &Path) -> PathBuf {
     let scratch = dir.join("unused-run");
     let meta = car_sd_meta_config(
@@ -37,9 +40,15 @@ fn suite(dir: &Path) -> PathBuf {
         .unwrap()
         .replace("policy = \"meta\"", "policy = \"new\"");
     std::fs::write(&new, text).unwrap();
+    std::fs::write(
+        dir.join("offline.toml"),
+        "[domain]\nkind = \"external\"\ncommand = [\"/nonexistent/environment-server\"]\n\
+         [train]\npolicy = \"new\"\niterations = 5\n",
+    )
+    .unwrap();
     let path = dir.join("suite.toml");
     let mut suite = String::from("seeds = 2\n");
-    for name in ["meta", "meta-wide", "new"] {
+    for name in ["meta", "meta-wide", "new", "offline"] {
         suite.push_str(&format!(
             "[[experiment]]\nname = \"{name}\"\nconfig = \"{name}.toml\"\n\n"
         ));
@@ -115,6 +124,9 @@ fn two_shards_merged_give_the_report_made_in_one_go() {
             serde_json::from_slice(&std::fs::read(out.join("shard.json")).unwrap()).unwrap();
         assert_eq!(record["shard"], k + 1);
         assert_eq!(record["of"], 2);
+        // The split gives each shard one of the offline experiment's two seeds.
+        assert_eq!(record["skipped"][0]["experiment"], "offline", "{record}");
+        assert_eq!(record["skipped"][0]["runs"], 1, "{record}");
     }
     let (first, second) = (runs(&shards[0]), runs(&shards[1]));
     assert!(
@@ -144,7 +156,7 @@ fn two_shards_merged_give_the_report_made_in_one_go() {
         "{}",
         lacking.log_text()
     );
-    assert!(!partial.join("report.json").exists());
+    assert!(!partial.exists(), "a failed merge left its --out behind");
 
     let merged = dir.path().join("merged");
     let mut merge = spawn_report(
@@ -160,6 +172,11 @@ fn two_shards_merged_give_the_report_made_in_one_go() {
     let status = merge.wait(Duration::from_secs(120));
     assert!(status.success(), "{}", merge.log_text());
     assert_eq!(report_json(&merged), report_json(&whole));
+    // The offline experiment's two runs: skipped by the report in one go, and one by
+    // each shard, summed by the merge.
+    let skipped = &report_json(&whole)["skipped"];
+    assert_eq!(skipped[0]["experiment"], "offline", "{skipped}");
+    assert_eq!(skipped[0]["runs"], 2, "{skipped}");
     assert!(
         report_json(&whole)["tables"]
             .as_object()

@@ -75,8 +75,6 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
     let mut plan = make_plan()?;
     let mut merged_skipped = None;
     if !options.merge.is_empty() && !options.check {
-        std::fs::create_dir_all(out)
-            .map_err(|e| Error::io(format!("creating {}", out.display()), e))?;
         let gathered = shard::gather(&plan, &options.merge, out)?;
         info!(
             copied = gathered.copied,

@@ -185,7 +185,8 @@ pub struct Gathered {
 /// Copies each run of `plan` not finished in `out` from the first of `shards` (each
 /// a finished shard's `--out`, all the shards of one split) that finished it with
 /// the same config; a run no shard has, of an experiment no shard skipped, is an
-/// error naming it.
+/// error naming it. Every run is found before `out` is made or anything copied, so a
+/// merge that fails leaves nothing behind.
 pub fn gather(plan: &[PlannedRun], shards: &[PathBuf], out: &Path) -> Result<Gathered> {
     if let Some(missing) = shards.iter().find(|s| !s.is_dir()) {
         return Err(Error::invalid(
@@ -194,7 +195,7 @@ pub fn gather(plan: &[PlannedRun], shards: &[PathBuf], out: &Path) -> Result<Gat
         ));
     }
     let skipped = check_complete(shards)?;
-    let mut copied = 0;
+    let mut copies = Vec::new();
     for r in plan.iter().filter(|r| !r.reusable) {
         let relative = r
             .dir()
@@ -225,10 +226,17 @@ pub fn gather(plan: &[PlannedRun], shards: &[PathBuf], out: &Path) -> Result<Gat
                 ),
             ));
         };
-        copy_dir(&source, r.dir())?;
-        copied += 1;
+        copies.push((source, r.dir()));
     }
-    Ok(Gathered { copied, skipped })
+    std::fs::create_dir_all(out)
+        .map_err(|e| Error::io(format!("creating {}", out.display()), e))?;
+    for (source, run) in &copies {
+        copy_dir(source, run)?;
+    }
+    Ok(Gathered {
+        copied: copies.len(),
+        skipped,
+    })
 }
 
 /// Copies the directory `from` to `to` (replacing what was there), files and

@@ -1,10 +1,12 @@
 //! What the tests on the local Docker engine share: running `docker`, building the
-//! image from this build's binaries, the cluster's Car-SD experiment, and saying
-//! what they do past the harness's output capture.
+//! image from this build's binaries, the cluster's Car-SD experiment and its local
+//! run, and saying what they do past the harness's output capture.
 
+use std::hash::{Hash, Hasher};
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use crate::{binary, workspace};
+use crate::{binary, run_ok, workspace};
 
 /// Writes past the test harness's output capture, so CI logs show it.
 pub fn say(line: &str) {
@@ -72,6 +74,42 @@ pub fn cluster_experiment(
     format!(
         "seed = 5\n[domain]\nkind = \"car-sd\"\n[basis.q_lambda]\nseed = 1\n[train]\npolicy = \"meta\"\niterations = {iterations}\nbatch_size = 20000\ncheckpoint_every = 1\nlocal_workers = {workers}\n[run]\ndir = {run_dir:?}\nbasis_cache = {basis_cache:?}\n{service}"
     )
+}
+
+/// The local run of the clusters' experiment (`cluster_experiment` with 2 local
+/// workers) that the clusters' runs must equal, and its basis cache: made once per
+/// learner binary and iteration count under `tmp` (an integration test's
+/// `CARGO_TARGET_TMPDIR`), so the Compose and the Swarm tests do not both make it
+/// (~40 s each on 2 cores). A run stopped half-way is made again.
+pub fn local_reference_run(tmp: &Path, iterations: usize) -> (PathBuf, PathBuf) {
+    let learner = binary("learner");
+    let built = std::fs::metadata(&learner).expect("the learner binary");
+    let mut key = std::collections::hash_map::DefaultHasher::new();
+    cluster_experiment("run", false, "basis-cache", iterations).hash(&mut key);
+    (built.len(), built.modified().ok()).hash(&mut key);
+    let dir = tmp.join(format!("cluster-reference-{:016x}", key.finish()));
+    let (run, cache) = (dir.join("run"), dir.join("basis-cache"));
+    let finished = std::fs::read(run.join("summary.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .is_some_and(|summary| summary.get("evaluation").is_some());
+    if !finished {
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("the reference run's directory");
+        let config = dir.join("local.toml");
+        std::fs::write(
+            &config,
+            cluster_experiment(
+                run.to_str().unwrap(),
+                false,
+                cache.to_str().unwrap(),
+                iterations,
+            ),
+        )
+        .expect("the reference run's config");
+        run_ok("learner", &["--config", config.to_str().unwrap()]);
+    }
+    (run, cache)
 }
 
 /// `uid:gid` of `path`'s owner: containers write results as it.

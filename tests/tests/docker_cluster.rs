@@ -9,12 +9,13 @@
 //!
 //! Skipped, with a message saying so, when no Docker engine answers.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 use metapolicy_tests::docker::{
-    build_images, cluster_experiment, docker, docker_ok, engine_answers, owner, say,
+    build_images, cluster_experiment, docker, docker_ok, engine_answers, local_reference_run,
+    owner, say,
 };
 use metapolicy_tests::{assert_same_run, free_port, http, metric_sample, run_ok, workspace};
 
@@ -201,22 +202,10 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
         started.elapsed()
     ));
 
-    // The local run on this host, basis policies trained here.
+    // The local run on this host, basis policies trained here (shared with the
+    // Swarm test).
     let dir = tempfile::tempdir().unwrap();
-    let local = dir.path().join("local");
-    let cache = dir.path().join("basis-cache");
-    let host_config = dir.path().join("local.toml");
-    std::fs::write(
-        &host_config,
-        cluster_experiment(
-            local.to_str().unwrap(),
-            false,
-            cache.to_str().unwrap(),
-            ITERATIONS,
-        ),
-    )
-    .unwrap();
-    run_ok("learner", &["--config", host_config.to_str().unwrap()]);
+    let (local, cache) = local_reference_run(Path::new(env!("CARGO_TARGET_TMPDIR")), ITERATIONS);
     let local_plain = dir.path().join("local-plain");
     let plain_config = dir.path().join("local-plain.toml");
     std::fs::write(

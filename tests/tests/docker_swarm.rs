@@ -8,14 +8,15 @@
 //! Skipped, with a message saying so, when no Docker engine answers, or when the
 //! engine is in a swarm already (the test does not touch a swarm it did not make).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 use metapolicy_tests::docker::{
-    build_images, cluster_experiment, docker, docker_ok, engine_answers, owner, say,
+    build_images, cluster_experiment, docker, docker_ok, engine_answers, local_reference_run,
+    owner, say,
 };
-use metapolicy_tests::{assert_same_run, run_ok, workspace};
+use metapolicy_tests::{assert_same_run, workspace};
 
 /// Enough iterations that a killed worker's replacement joins before the end (the
 /// compose test's fault run: ~25 s on a fast host).
@@ -148,21 +149,10 @@ fn a_swarm_stack_gives_the_local_runs_results_through_a_killed_worker() {
     let started = Instant::now();
     build_images();
 
-    // The local run on this host, its basis policies trained here.
+    // The local run on this host, its basis policies trained here (shared with the
+    // Compose test).
     let dir = tempfile::tempdir().unwrap();
-    let local = dir.path().join("local");
-    let host_config = dir.path().join("local.toml");
-    std::fs::write(
-        &host_config,
-        cluster_experiment(
-            local.to_str().unwrap(),
-            false,
-            dir.path().join("basis-cache").to_str().unwrap(),
-            ITERATIONS,
-        ),
-    )
-    .unwrap();
-    run_ok("learner", &["--config", host_config.to_str().unwrap()]);
+    let (local, _) = local_reference_run(Path::new(env!("CARGO_TARGET_TMPDIR")), ITERATIONS);
     say(&format!(
         "docker swarm: image and local run ready after {:?}",
         started.elapsed()

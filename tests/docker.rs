@@ -96,20 +96,22 @@ pub fn local_reference_run(tmp: &Path, iterations: usize) -> (PathBuf, PathBuf) 
     if !finished {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("the reference run's directory");
-        let config = dir.join("local.toml");
-        std::fs::write(
-            &config,
-            cluster_experiment(
-                run.to_str().unwrap(),
-                false,
-                cache.to_str().unwrap(),
-                iterations,
-            ),
-        )
-        .expect("the reference run's config");
-        run_ok("learner", &["--config", config.to_str().unwrap()]);
+        run_locally(&dir.join("local.toml"), &run, &cache, iterations);
     }
     (run, cache)
+}
+
+/// Runs the clusters' experiment on this host (2 local workers) into `run`, its
+/// config written to `config`.
+pub fn run_locally(config: &Path, run: &Path, cache: &Path, iterations: usize) {
+    let text = cluster_experiment(
+        run.to_str().unwrap(),
+        false,
+        cache.to_str().unwrap(),
+        iterations,
+    );
+    std::fs::write(config, text).expect("the local run's config");
+    run_ok("learner", &["--config", config.to_str().unwrap()]);
 }
 
 /// `uid:gid` of `path`'s owner: containers write results as it.

@@ -15,9 +15,9 @@ use std::time::{Duration, Instant};
 
 use metapolicy_tests::docker::{
     build_images, cluster_experiment, docker, docker_ok, engine_answers, local_reference_run,
-    owner, say,
+    owner, run_locally, say,
 };
-use metapolicy_tests::{assert_same_run, free_port, http, metric_sample, run_ok, workspace};
+use metapolicy_tests::{assert_same_run, free_port, http, metric_sample, workspace};
 
 /// How the engine's Compose is spelled here: `docker compose` or `docker-compose`.
 fn compose_program() -> Option<Vec<&'static str>> {
@@ -207,18 +207,12 @@ fn a_compose_cluster_gives_the_local_runs_results_through_faults() {
     let dir = tempfile::tempdir().unwrap();
     let (local, cache) = local_reference_run(Path::new(env!("CARGO_TARGET_TMPDIR")), ITERATIONS);
     let local_plain = dir.path().join("local-plain");
-    let plain_config = dir.path().join("local-plain.toml");
-    std::fs::write(
-        &plain_config,
-        cluster_experiment(
-            local_plain.to_str().unwrap(),
-            false,
-            cache.to_str().unwrap(),
-            PLAIN_ITERATIONS,
-        ),
-    )
-    .unwrap();
-    run_ok("learner", &["--config", plain_config.to_str().unwrap()]);
+    run_locally(
+        &dir.path().join("local-plain.toml"),
+        &local_plain,
+        &cache,
+        PLAIN_ITERATIONS,
+    );
 
     // The cluster trains its own basis policies in the learner container: the same
     // bits, or nothing below matches.

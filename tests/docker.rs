@@ -80,7 +80,8 @@ pub fn cluster_experiment(
 /// workers) that the clusters' runs must equal, and its basis cache: made once per
 /// learner binary and iteration count under `tmp` (an integration test's
 /// `CARGO_TARGET_TMPDIR`), so the Compose and the Swarm tests do not both make it
-/// (~40 s each on 2 cores). A run stopped half-way is made again.
+/// (in CI the Swarm test's image and local run took 52 s, then 0.4 s). A run
+/// stopped half-way is made again.
 pub fn local_reference_run(tmp: &Path, iterations: usize) -> (PathBuf, PathBuf) {
     let learner = binary("learner");
     let built = std::fs::metadata(&learner).expect("the learner binary");

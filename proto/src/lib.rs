@@ -31,6 +31,19 @@ pub mod environment_v1 {
 pub const FILE_DESCRIPTOR_SET: &[u8] =
     include_bytes!(concat!(env!("OUT_DIR"), "/metapolicy_descriptor.bin"));
 
+/// An error and its causes on one line ("cannot read x: No such file"): for a message
+/// sent on, where no reporter walks the chain.
+pub(crate) fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    text
+}
+
 /// The binaries' `--version`: the crate version and the commit they were built from.
 pub const VERSION: &str = concat!(
     env!("CARGO_PKG_VERSION"),

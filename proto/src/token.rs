@@ -40,17 +40,8 @@ pub fn token_from_env() -> Result<Option<String>, String> {
 /// UTF-8: a FIFO or a device is refused at once), then held to a token's size.
 fn read_token_file(path: &std::path::Path) -> Result<String, String> {
     let named = |why: String| format!("{TOKEN_FILE_ENV}={}: {why}", path.display());
-    let text =
-        metapolicy_common::files::read_bounded_text(path, "the token file").map_err(|e| {
-            // The error and its causes ("not UTF-8 text", "No such file"), on one line.
-            let mut why = e.to_string();
-            let mut cause = std::error::Error::source(&e);
-            while let Some(c) = cause {
-                why.push_str(&format!(": {c}"));
-                cause = c.source();
-            }
-            named(why)
-        })?;
+    let text = metapolicy_common::files::read_bounded_text(path, "the token file")
+        .map_err(|e| named(crate::error_chain(&e)))?;
     if text.len() as u64 > MAX_TOKEN_BYTES {
         return Err(named(format!("longer than {MAX_TOKEN_BYTES} bytes")));
     }

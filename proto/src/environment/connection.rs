@@ -11,6 +11,7 @@ use tokio_stream::wrappers::UnboundedReceiverStream;
 use super::MAX_MESSAGE_BYTES;
 use crate::environment_v1 as pb;
 use crate::environment_v1::environment_client::EnvironmentClient as GrpcClient;
+use crate::error_chain;
 
 /// A session's gRPC stream, driven by a thread of its own.
 pub(super) struct Connection {
@@ -108,15 +109,4 @@ async fn drive(
             return;
         }
     }
-}
-
-fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut text = e.to_string();
-    let mut source = e.source();
-    while let Some(s) = source {
-        text.push_str(": ");
-        text.push_str(&s.to_string());
-        source = s.source();
-    }
-    text
 }

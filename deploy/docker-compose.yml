@@ -39,8 +39,11 @@ services:
     image: ${METAPOLICY_IMAGE:-metapolicy:local}
     # --once: exit 0 when the learner says the run is finished (a learner that is
     # only restarted says it is not, and its workers wait for it).
+    # --insecure: the token goes in plaintext, on this stack's private network
+    # only (the rollout port is not published); for any other network serve TLS and
+    # connect to https:// with --ca-cert.
     command: ["worker", "--connect", "http://learner:50051", "--threads", "1",
-              "--status-file", "/tmp/worker-status", "--once"]
+              "--status-file", "/tmp/worker-status", "--once", "--insecure"]
     env_file: [metapolicy.env]
     depends_on: [learner]
     healthcheck:

@@ -50,8 +50,11 @@ services:
 
   worker:
     image: ${METAPOLICY_IMAGE:-metapolicy:local}
+    # --insecure: the token goes in plaintext, on this stack's private network
+    # only (the rollout port is not published); for any other network serve TLS and
+    # connect to https:// with --ca-cert.
     command: ["worker", "--connect", "http://learner:50051", "--threads", "1",
-              "--status-file", "/tmp/worker-status", "--once"]
+              "--status-file", "/tmp/worker-status", "--once", "--insecure"]
     environment:
       METAPOLICY_TOKEN_FILE: /run/secrets/metapolicy_token
       RUST_LOG: info

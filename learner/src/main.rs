@@ -10,7 +10,8 @@
 //! - `learner report --config SUITE [--quick] [--out DIR]`: the paper's experiments
 //!   over several seeds, and a report.
 //!
-//! SIGINT or SIGTERM during a run writes a checkpoint and exits 0.
+//! SIGINT or SIGTERM during a run writes a checkpoint and exits 75; the same command
+//! continues the run from it.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -37,12 +38,13 @@ struct Cli {
     /// The experiment config (TOML) to run.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Continue the run from its last checkpoint.
+    /// Continue the run from its last checkpoint (an error without one). Without
+    /// this flag or --overwrite, a run of the same config in the run directory is
+    /// continued from its checkpoint all the same.
     #[arg(long, conflicts_with = "resume_if_present")]
     resume: bool,
-    /// Continue from the last checkpoint if there is one, else start (for a learner
-    /// that a supervisor restarts: stopped by a signal before the run is finished, it
-    /// exits 75, not 0, so the supervisor starts it again).
+    /// Continue from the last checkpoint if there is one, else start; an error where
+    /// the directory holds a run of another config.
     #[arg(long)]
     resume_if_present: bool,
     /// Serve remote workers on this address (overrides `[service] listen`).
@@ -53,7 +55,8 @@ struct Cli {
     /// The run directory (overrides `[run] dir`; relative to the current directory).
     #[arg(long, value_name = "DIR")]
     run_dir: Option<PathBuf>,
-    /// Start afresh even where the run directory holds a run of another config.
+    /// Start afresh, discarding the run the directory holds (of this config or
+    /// another).
     #[arg(long, conflicts_with_all = ["resume", "resume_if_present"])]
     overwrite: bool,
     /// Check the config, print it resolved (every default and override written out)
@@ -148,8 +151,8 @@ enum Command {
     },
 }
 
-/// The exit code of a stop before the run or the shard was finished, under
-/// `--resume-if-present` or `report --shard` (sysexits' EX_TEMPFAIL).
+/// The exit code of a stop by a signal before the run, report or shard was
+/// finished (sysexits' EX_TEMPFAIL).
 const STOPPED_UNFINISHED: u8 = 75;
 
 fn main() -> ExitCode {
@@ -157,21 +160,14 @@ fn main() -> ExitCode {
     metapolicy_proto::environment::install();
     init_tracing();
     let cli = Cli::parse();
-    // Under a supervisor (a Kubernetes Job, a restart policy), a stop before the work
-    // is done must not read as success, or it would never be started again.
-    let supervised = cli.resume_if_present
-        || matches!(cli.command, Some(Command::Report { shard: Some(_), .. }));
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
-        // A requested stop, not a failure: 0 for a user, 75 (EX_TEMPFAIL: "start me
-        // again") for a supervisor.
+        // A stop before the work is done must not read as success, to a script or a
+        // supervisor (a Kubernetes Job, a restart policy): 75, EX_TEMPFAIL, "start
+        // me again", and the same command continues where it stopped.
         Err(e) if e.is_requested_stop() => {
             eprintln!("{e}");
-            if supervised {
-                ExitCode::from(STOPPED_UNFINISHED)
-            } else {
-                ExitCode::SUCCESS
-            }
+            ExitCode::from(STOPPED_UNFINISHED)
         }
         Err(e) => {
             eprintln!("error: {:#}", anyhow::Error::from(e));
@@ -253,11 +249,6 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
         }
         (None, Some(config)) => {
             let stop = Stop::on_signals();
-            let resume = match (cli.resume, cli.resume_if_present) {
-                (true, _) => Resume::Yes,
-                (false, true) => Resume::IfPresent,
-                (false, false) => Resume::No,
-            };
             let overrides = Overrides {
                 seed: cli.overrides.seed,
                 set: cli.overrides.set,
@@ -265,6 +256,12 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
             };
             let experiment =
                 Experiment::load_with(&config, &overrides)?.listening_on(cli.listen)?;
+            let resume = match (cli.resume, cli.resume_if_present, cli.overwrite) {
+                (true, _, _) => Resume::Yes,
+                (false, true, _) => Resume::IfPresent,
+                (false, false, true) => Resume::No,
+                (false, false, false) => run::unless_told(&experiment.run_dir, &experiment.config),
+            };
             // Before any basis policy is made or any file written.
             metapolicy_learner::service::check_exposure(&experiment.config)?;
             if cli.check {
@@ -276,10 +273,9 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
             if stop.requested() {
                 // A signal while the basis policies were made: nothing of the run
                 // exists yet, and nothing is written for it.
-                eprintln!(
-                    "stopped by a signal before the run started (the basis policies are cached)"
-                );
-                return Ok(());
+                return Err(Error::Stopped {
+                    what: "the run started (the basis policies made so far are cached)".into(),
+                });
             }
             run::run(
                 &experiment,
@@ -295,7 +291,11 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
             .and_then(|summary| match summary.evaluation {
                 Some(_) => Ok(()),
                 None => Err(Error::Stopped {
-                    what: "the run finished (it resumes from its checkpoint)".into(),
+                    what: format!(
+                        "the run finished, at iteration {} of {}: the same command \
+                         continues it from its checkpoint (--overwrite starts it again)",
+                        summary.iterations, experiment.config.train.iterations
+                    ),
                 }),
             })
         }

@@ -125,7 +125,7 @@ fn sigterm_while_waiting_for_workers_is_a_clean_stop() {
     );
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert_eq!(out.status.code(), Some(75), "{err}");
     assert!(err.contains("waiting for remote workers"), "{err}");
     assert!(
         err.contains("stopped by a signal while waiting for workers"),

@@ -21,7 +21,7 @@ fn config(dir: &Path, name: &str, python: &Path, body: &str) -> PathBuf {
     let walk = workspace().join("tests/envs/walk.py");
     let path = dir.join(format!("{name}.toml"));
     let text = format!(
-        "seed = 3\n[domain]\nkind = \"external\"\ncommand = [{python:?}, {walk:?}]\n\
+        "seed = 3\n[domain]\nkind = \"external\"\nenvironment = \"walk\"\ncommand = [{python:?}, {walk:?}]\n\
          [train]\npolicy = \"meta\"\niterations = 4\nbatch_size = 300\n{body}\n\
          [run]\ndir = {:?}\n",
         dir.join(name)
@@ -159,6 +159,11 @@ fn a_run_on_a_python_environment_is_the_same_for_any_workers_and_through_a_crash
         ("WALK_CRASH_MARKER", marker.to_str().unwrap()),
         ("WALK_CRASH_AT", "50"),
     ];
+    // The workers' operator names the server: a worker never runs the learner's.
+    let walk = format!(
+        "walk={}",
+        serde_json::json!([python, workspace().join("tests/envs/walk.py")])
+    );
     let _workers: Vec<Reaped> = (0..2)
         .map(|w| {
             Reaped::spawn(
@@ -170,6 +175,8 @@ fn a_run_on_a_python_environment_is_the_same_for_any_workers_and_through_a_crash
                     "2",
                     "--name",
                     &format!("w{w}"),
+                    "--environment",
+                    &walk,
                 ],
                 &crash_env,
                 &d.join(format!("worker{w}.log")),

@@ -134,8 +134,12 @@ fn a_run_killed_and_resumed_matches_the_uninterrupted_run() {
     assert_eq!(summary_without_time(&broken), summary_without_time(&whole));
 }
 
+/// SIGINT writes a checkpoint and exits 75 (stopped before the work was done), and
+/// running the same command again, with no flag, continues at the checkpoint's
+/// iteration (issue 19, case 3: it started again at iteration 0 without a word)
+/// with the results of an uninterrupted run; `--overwrite` starts again.
 #[test]
-fn sigterm_checkpoints_and_exits_zero_and_the_run_resumes() {
+fn sigint_checkpoints_exits_75_and_the_same_command_continues_the_run() {
     let dir = tempfile::tempdir().unwrap();
     let train = "iterations = 40\nlocal_workers = 2\ncheckpoint_every = 50";
     let whole = dir.path().join("whole");
@@ -146,20 +150,37 @@ fn sigterm_checkpoints_and_exits_zero_and_the_run_resumes() {
     let cfg = car_sd_meta_config(dir.path(), "stopped", 4, train, &stopped);
     let mut child = start_and_wait(&cfg, &stopped, 5);
     let status = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
+        .args(["-INT", &child.id().to_string()])
         .status()
         .unwrap();
     assert!(status.success());
     let exit = child.wait().unwrap();
-    assert_eq!(exit.code(), Some(0), "SIGTERM must exit 0");
+    assert_eq!(exit.code(), Some(75), "a stop before the end must exit 75");
+    let checkpoint: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(stopped.join("checkpoints/latest.json")).expect("a checkpoint"),
+    )
+    .unwrap();
+    let at = checkpoint["iteration"].as_u64().unwrap();
+    assert!((5..40).contains(&at), "checkpoint at {at}");
+    let out = metapolicy_tests::run("learner", &["--config", cfg.to_str().unwrap()]);
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
     assert!(
-        stopped.join("checkpoints/latest.json").exists(),
-        "no checkpoint after SIGTERM"
+        log.contains("resuming the run from its checkpoint")
+            && log.contains(&format!("iteration={at}")),
+        "the rerun did not say it resumed at {at}:\n{log}"
     );
-    assert!(rows(&stopped) < 40);
-    run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
     assert_same_results(&stopped, &whole);
     assert_eq!(summary_without_time(&stopped), summary_without_time(&whole));
+
+    // Asked to, it starts again from iteration 0 (to the same results).
+    let out = metapolicy_tests::run(
+        "learner",
+        &["--config", cfg.to_str().unwrap(), "--overwrite"],
+    );
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && !log.contains("resuming"), "{log}");
+    assert_same_results(&stopped, &whole);
 }
 
 #[test]
@@ -348,17 +369,18 @@ fn a_checkpoint_that_disagrees_with_progress_is_refused_by_name() {
     run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
 }
 
-/// Sends SIGTERM, asserts a clean exit 0, and returns how long the learner took.
+/// Sends SIGTERM, asserts the exit of a stop before the work was done (75), and
+/// returns how long the learner took.
 fn terminate(learner: &mut metapolicy_tests::Reaped) -> Duration {
     let signalled = Instant::now();
     learner.signal("TERM");
     let status = learner.wait(Duration::from_secs(60));
-    assert_eq!(status.code(), Some(0), "{}", learner.log_text());
+    assert_eq!(status.code(), Some(75), "{}", learner.log_text());
     signalled.elapsed()
 }
 
 /// A signal while the first run makes its basis policies (issue 12, case 6) ends
-/// the learner within a few seconds, exit 0, with nothing half-made: no cached
+/// the learner within a few seconds, exit 75, with nothing half-made: no cached
 /// policies, no summary or policy of an untrained run.
 #[test]
 fn a_signal_during_basis_training_stops_it_at_once_and_leaves_nothing_half_made() {

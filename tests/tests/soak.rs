@@ -246,3 +246,147 @@ fn wrong_token_flood(url: String, count: usize, limit: Duration) -> usize {
         refused
     })
 }
+
+/// Unauthenticated connections cannot lock anyone out (issue 19, case 2): 20
+/// loopback addresses hold 16 idle connections each (320, past the 288 slots of
+/// `max_workers` 256 + 32), reopening every one the learner closes, while a health
+/// probe must answer and a new worker with the token must join, each within 10 s.
+/// (Before, the probe said "has no health service" and the worker got in ~41 s
+/// after the flood stopped.)
+#[test]
+fn an_idle_connection_flood_neither_locks_out_a_worker_nor_the_health_probe() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("flooded");
+    let cfg = car_sd_meta_config(
+        dir.path(),
+        "flooded",
+        SEED,
+        "iterations = 3\nlocal_workers = 0",
+        &run_dir,
+    );
+    let port = free_port();
+    append(
+        &cfg,
+        &format!("[service]\nlisten = \"127.0.0.1:{port}\"\ntoken = \"s3cret\""),
+    );
+    let mut learner = Reaped::spawn(
+        "learner",
+        &["--config", cfg.to_str().unwrap()],
+        &[],
+        &dir.path().join("learner.log"),
+    );
+    let address: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while std::net::TcpStream::connect(address).is_err() {
+        assert!(
+            Instant::now() < deadline && learner.running(),
+            "{}",
+            learner.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flood = {
+        let stop = stop.clone();
+        std::thread::spawn(move || hold_idle_connections(address, 20, 16, &stop))
+    };
+    // The flood is in place: every slot is taken.
+    std::thread::sleep(Duration::from_secs(2));
+
+    let url = format!("http://{address}");
+    let asked = Instant::now();
+    let mut probe = Reaped::spawn(
+        "worker",
+        &["health", "--connect", &url],
+        &[],
+        &dir.path().join("health.log"),
+    );
+    let status = probe.wait(Duration::from_secs(10));
+    let health_took = asked.elapsed();
+    assert!(
+        status.success(),
+        "the health probe failed:\n{}",
+        probe.log_text()
+    );
+
+    let joined = Instant::now();
+    let _worker = Reaped::spawn(
+        "worker",
+        &["--connect", &url, "--once"],
+        &[("METAPOLICY_TOKEN", "s3cret")],
+        &dir.path().join("worker.log"),
+    );
+    while !run_started(&run_dir) {
+        assert!(
+            joined.elapsed() < Duration::from_secs(10),
+            "the worker did not get in within 10 s:\n{}",
+            learner.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let join_took = joined.elapsed();
+    let status = learner.wait(Duration::from_secs(60));
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let (held, reopened) = flood.join().unwrap();
+    println!(
+        "flood: {held} idle connections held, {reopened} reopened; health answered in \
+         {health_took:?}, the worker's first iteration {join_took:?} after it started"
+    );
+    assert!(status.success(), "{}", learner.log_text());
+    assert!(
+        reopened > 0,
+        "the learner closed none of the idle connections"
+    );
+}
+
+/// Holds `per_address` idle connections from each of `addresses` loopback source
+/// addresses (127.0.0.2, ...) to `target`, reopening each one that is closed, until
+/// `stop` (at most 60 s and 100,000 connections); returns how many were held at
+/// first and how many were reopened.
+fn hold_idle_connections(
+    target: std::net::SocketAddr,
+    addresses: u8,
+    per_address: usize,
+    stop: &std::sync::atomic::AtomicBool,
+) -> (usize, usize) {
+    let open = |source: u8| -> Option<std::net::TcpStream> {
+        let socket =
+            socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None).ok()?;
+        let from = std::net::SocketAddr::from(([127, 0, 0, source], 0));
+        socket.bind(&from.into()).ok()?;
+        socket.connect(&target.into()).ok()?;
+        let stream: std::net::TcpStream = socket.into();
+        stream.set_nonblocking(true).ok()?;
+        Some(stream)
+    };
+    let mut held: Vec<(u8, Option<std::net::TcpStream>)> = (0..addresses)
+        .flat_map(|a| (0..per_address).map(move |_| 2 + a))
+        .map(|source| (source, open(source)))
+        .collect();
+    let first = held.iter().filter(|(_, c)| c.is_some()).count();
+    let (until, mut reopened, mut made) = (Instant::now() + Duration::from_secs(60), 0, first);
+    let mut buf = [0u8; 4096];
+    while !stop.load(std::sync::atomic::Ordering::SeqCst)
+        && Instant::now() < until
+        && made < 100_000
+    {
+        for (source, connection) in &mut held {
+            let closed = match connection {
+                None => true,
+                Some(c) => match c.read(&mut buf) {
+                    Ok(0) => true,
+                    Ok(_) => false,
+                    Err(e) => e.kind() != std::io::ErrorKind::WouldBlock,
+                },
+            };
+            if closed {
+                *connection = open(*source);
+                made += 1;
+                reopened += 1;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    (first, reopened)
+}

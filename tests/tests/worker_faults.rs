@@ -1,7 +1,8 @@
 //! A worker against a learner that misbehaves (issue 12, case 8), played by a fake
 //! learner on 127.0.0.1 that sends a real experiment: weights of the wrong length
 //! must end the session with an error naming the problem, never panic a rollout
-//! thread; a learner that hangs up at once must see the worker back off.
+//! thread; a learner that hangs up at once must see the worker back off; a learner
+//! that sends a command for the worker to run (issue 19, case 1) gets nothing run.
 
 use std::time::{Duration, Instant};
 
@@ -65,6 +66,24 @@ fn experiment() -> LearnerMessage {
             basis_policies,
             run_seed: 0,
             worker_id: 7,
+            max_in_flight: 4,
+        })),
+    }
+}
+
+/// An experiment whose external domain asks the worker to run `command`.
+fn experiment_running(command: &[String], environment: Option<&str>) -> LearnerMessage {
+    let name = environment.map_or(String::new(), |n| format!("environment = {n:?}\n"));
+    let config = format!(
+        "seed = 0\n[domain]\nkind = \"external\"\n{name}command = {command:?}\n\
+         [train]\npolicy = \"new\"\n"
+    );
+    LearnerMessage {
+        body: Some(Out::Experiment(Experiment {
+            config_toml: config,
+            basis_policies: vec![],
+            run_seed: 0,
+            worker_id: 1,
             max_in_flight: 4,
         })),
     }
@@ -164,4 +183,100 @@ fn a_learner_that_hangs_up_at_once_sees_the_worker_back_off() {
     std::thread::sleep(Duration::from_secs(4));
     let n = sessions.load(std::sync::atomic::Ordering::SeqCst);
     assert!((1..=6).contains(&n), "{n} sessions in 4 s");
+}
+
+/// A learner (or whoever answers at its address) that sends an external domain
+/// whose command writes a file: the worker runs nothing, exits 1, and its error names
+/// the flag that would allow the environment; with that flag, it runs its own
+/// operator's command instead, never the learner's.
+#[test]
+fn a_command_sent_by_a_learner_is_never_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let pwned = dir.path().join("PWNED");
+    let attack = vec![
+        "sh".to_string(),
+        "-c".to_string(),
+        format!("echo PWNED > {}", pwned.display()),
+    ];
+    let runtime = runtime();
+    for (environment, flags, expected) in [
+        (None, vec![], "without a name (domain.environment)"),
+        (
+            Some("walk"),
+            vec![],
+            "--environment walk=COMMAND or --environment-address walk=HOST:PORT",
+        ),
+        (
+            Some("walk"),
+            vec!["--environment", "other=true"],
+            "--environment walk=COMMAND",
+        ),
+    ] {
+        let fake = FakeLearner {
+            messages: vec![experiment_running(&attack, environment)],
+            hang_up: false,
+            sessions: Default::default(),
+        };
+        let url = serve(&runtime, fake);
+        let mut args = vec!["--connect", url.as_str(), "--threads", "2"];
+        args.extend(flags.iter().copied());
+        let mut worker = Reaped::spawn("worker", &args, &[], &dir.path().join("worker.log"));
+        let status = worker.wait(Duration::from_secs(30));
+        let log = worker.log_text();
+        assert_eq!(status.code(), Some(1), "{log}");
+        assert!(log.contains(expected), "{expected}:\n{log}");
+        assert!(
+            log.contains("never runs a learner's command") || environment.is_none(),
+            "{log}"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+        assert!(!pwned.exists(), "the learner's command ran:\n{log}");
+    }
+
+    // Allowed by name, the operator's own command runs (this one is no environment
+    // server: the session then fails on it, not on the learner's).
+    let mine = dir.path().join("MINE");
+    let fake = FakeLearner {
+        messages: vec![experiment_running(&attack, Some("walk"))],
+        hang_up: false,
+        sessions: Default::default(),
+    };
+    let url = serve(&runtime, fake);
+    let own = format!(r#"walk=["sh", "-c", "touch {}"]"#, mine.display());
+    let worker = Reaped::spawn(
+        "worker",
+        &["--connect", &url, "--threads", "1", "--environment", &own],
+        &[],
+        &dir.path().join("allowed.log"),
+    );
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !mine.exists() {
+        assert!(
+            Instant::now() < deadline,
+            "the operator's command never ran:\n{}",
+            worker.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    drop(worker);
+    assert!(!pwned.exists(), "the learner's command ran");
+}
+
+/// A worker sends its token in plaintext only to loopback unless told --insecure.
+#[test]
+fn a_token_is_not_sent_in_plaintext_beyond_loopback() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut worker = Reaped::spawn(
+        "worker",
+        &["--connect", "http://learner.invalid:50051"],
+        &[("METAPOLICY_TOKEN", "s3cret")],
+        &dir.path().join("worker.log"),
+    );
+    let status = worker.wait(Duration::from_secs(30));
+    let log = worker.log_text();
+    assert_eq!(status.code(), Some(1), "{log}");
+    assert!(
+        log.contains("refusing to send the token in plaintext") && log.contains("--insecure"),
+        "{log}"
+    );
 }

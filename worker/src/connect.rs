@@ -24,6 +24,7 @@ use tracing::{info, warn};
 
 pub use crate::endpoint::ClientTls;
 use crate::endpoint::{endpoint, fatal, hint};
+use crate::environments::AllowedEnvironments;
 use crate::rollouts::{Job, Received};
 
 /// Longest wait between reconnection attempts.
@@ -45,6 +46,10 @@ pub struct ConnectOptions {
     pub once: bool,
     /// Touched at every heartbeat while a session is up.
     pub status_file: Option<PathBuf>,
+    /// The external environments this worker may run, and their servers.
+    pub environments: AllowedEnvironments,
+    /// Send the token in plaintext beyond loopback.
+    pub insecure: bool,
 }
 
 /// How a session ended, when it ended without an error.
@@ -58,7 +63,12 @@ enum SessionEnd {
 /// Connects, works, and reconnects until a signal arrives (or, with `once`, the run
 /// is finished).
 pub fn run(options: &ConnectOptions) -> Result<()> {
-    let endpoint = endpoint(&options.url, &options.tls)?;
+    let endpoint = endpoint(
+        &options.url,
+        &options.tls,
+        options.token.as_deref(),
+        options.insecure,
+    )?;
     // One thread for all network work: the cores are for the rollout threads.
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -186,8 +196,7 @@ async fn session(
             ));
         }
     };
-    let received = Received::from_experiment(&experiment)
-        .context("the learner's experiment cannot be simulated here")?;
+    let received = Received::from_experiment(&experiment, &options.environments)?;
     info!(
         worker = experiment.worker_id,
         domain = received.simulation.domain().name(),

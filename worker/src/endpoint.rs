@@ -21,6 +21,9 @@ pub struct ClientTls {
 
 /// Errors that retrying cannot fix: the worker exits with them.
 pub fn fatal(e: &anyhow::Error, url: &str) -> Option<anyhow::Error> {
+    if let Some(refused) = e.downcast_ref::<crate::rollouts::Refused>() {
+        return Some(anyhow!("{refused}"));
+    }
     let Some(status) = e.downcast_ref::<tonic::Status>() else {
         return untrusted_certificate(e, url);
     };
@@ -85,11 +88,41 @@ pub fn hint(e: &anyhow::Error, url: &str) -> &'static str {
     }
 }
 
-/// The learner's endpoint, with TLS set up for an https:// URL.
-pub fn endpoint(url: &str, tls: &ClientTls) -> Result<tonic::transport::Endpoint> {
+/// Whether `url`'s host is this machine's loopback (`localhost`, 127.0.0.0/8, ::1):
+/// the only place a token may go in plaintext without `--insecure`.
+pub fn is_loopback(url: &str) -> bool {
+    let Ok(uri) = url.parse::<tonic::codegen::http::Uri>() else {
+        return false;
+    };
+    let Some(host) = uri.host() else {
+        return false;
+    };
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host.eq_ignore_ascii_case("localhost")
+        || host
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
+}
+
+/// The learner's endpoint, with TLS set up for an https:// URL. A token goes over
+/// plaintext only to loopback, or beyond it with `insecure` (a private network its
+/// operator trusts): whoever answers at the address would read it.
+pub fn endpoint(
+    url: &str,
+    tls: &ClientTls,
+    token: Option<&str>,
+    insecure: bool,
+) -> Result<tonic::transport::Endpoint> {
     if !(url.starts_with("http://") || url.starts_with("https://")) {
         return Err(anyhow!(
             "`{url}` is not a learner URL: write http://HOST:PORT or https://HOST:PORT"
+        ));
+    }
+    if url.starts_with("http://") && token.is_some() && !insecure && !is_loopback(url) {
+        return Err(anyhow!(
+            "refusing to send the token in plaintext to `{url}`, which is not this \
+             machine's loopback: connect to https://... (with --ca-cert for the learner's \
+             CA), or pass --insecure on a private network you trust"
         ));
     }
     let mut endpoint = tonic::transport::Endpoint::from_shared(url.to_string())
@@ -142,5 +175,45 @@ fn pem_certificate(path: &std::path::Path, option: &str) -> Result<Vec<u8>> {
             "{option} {} is not a PEM certificate (no BEGIN CERTIFICATE line)",
             path.display()
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{ClientTls, endpoint, is_loopback};
+
+    #[test]
+    fn only_loopback_hosts_are_loopback() {
+        for url in [
+            "http://127.0.0.1:50051",
+            "http://127.3.2.1:1",
+            "http://localhost:50051",
+            "http://LOCALHOST:1",
+            "http://[::1]:50051",
+        ] {
+            assert!(is_loopback(url), "{url}");
+        }
+        for url in [
+            "http://learner:50051",
+            "http://10.0.0.1:50051",
+            "http://[::2]:1",
+            "http://localhost.evil.example:1",
+            "http://128.0.0.1:1",
+            "nonsense",
+        ] {
+            assert!(!is_loopback(url), "{url}");
+        }
+    }
+
+    #[test]
+    fn a_token_goes_in_plaintext_only_to_loopback_or_when_told() {
+        let tls = ClientTls::default();
+        let e = endpoint("http://learner:50051", &tls, Some("t"), false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--insecure") && e.contains("https://"), "{e}");
+        assert!(endpoint("http://learner:50051", &tls, Some("t"), true).is_ok());
+        assert!(endpoint("http://learner:50051", &tls, None, false).is_ok());
+        assert!(endpoint("http://127.0.0.1:50051", &tls, Some("t"), false).is_ok());
     }
 }

@@ -21,7 +21,7 @@ pub fn run(url: &str, tls: &ClientTls) -> Result<()> {
         .build()
         .context("starting the runtime")?;
     runtime.block_on(async {
-        let channel = endpoint(url, tls)?
+        let channel = endpoint(url, tls, None, false)?
             .timeout(Duration::from_secs(5))
             .connect()
             .await

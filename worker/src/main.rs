@@ -1,13 +1,14 @@
 //! `worker`: runs rollouts for a learner, and `worker simulate` for scripting a domain.
 //!
-//! `worker --connect URL [--threads N] [--name NAME] [--token T] [--ca-cert PEM]`
-//! works for a learner (see `connect`). `worker simulate --domain FILE.toml [--seed S] [--actions 0,4,8]` resets the
+//! `worker --connect URL [--threads N] [--name NAME] [--token T] [--ca-cert PEM]
+//! [--environment NAME=COMMAND] [--insecure]` works for a learner (see `connect`). `worker simulate --domain FILE.toml [--seed S] [--actions 0,4,8]` resets the
 //! config's domain with seed S, applies the actions (from `--actions`, else one per
 //! line of standard input) and prints one JSON object per step. `worker health
 //! --connect URL` exits 0 when the learner's rollout service is SERVING.
 
 mod connect;
 mod endpoint;
+mod environments;
 mod health;
 mod rollouts;
 mod simulate;
@@ -61,6 +62,18 @@ struct Cli {
     /// Exit 0 when the learner's run is finished, instead of waiting for the next.
     #[arg(long)]
     once: bool,
+    /// Allow the external environment NAME (a learner config's `domain.environment`)
+    /// and start COMMAND, once per thread, as its server: words split on whitespace,
+    /// or a JSON array of strings. A worker never runs a command a learner sends.
+    #[arg(long = "environment", value_name = "NAME=COMMAND")]
+    environments: Vec<String>,
+    /// Allow the external environment NAME, served at HOST:PORT.
+    #[arg(long = "environment-address", value_name = "NAME=HOST:PORT")]
+    environment_addresses: Vec<String>,
+    /// Send the token over plaintext (http://) to a learner beyond this machine's
+    /// loopback: only on a private network you trust (anyone on the path reads it).
+    #[arg(long)]
+    insecure: bool,
 }
 
 #[derive(Subcommand)]
@@ -135,8 +148,14 @@ fn main() -> ExitCode {
                 Some(t) => Ok(Some(t)),
                 None => metapolicy_proto::token::token_from_env().map_err(anyhow::Error::msg),
             };
+            let environments = environments::AllowedEnvironments::from_flags(
+                &cli.environments,
+                &cli.environment_addresses,
+            );
             token.and_then(|token| {
                 connect::run(&connect::ConnectOptions {
+                    environments: environments?,
+                    insecure: cli.insecure,
                     url,
                     threads: cli.threads.clamp(1, 64),
                     name: cli.name.unwrap_or_else(host_name),

@@ -5,7 +5,7 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use anyhow::{Result, anyhow};
+use anyhow::{Context, Result, anyhow};
 use metapolicy_common::config::ExperimentConfig;
 use metapolicy_common::policies::file::PolicyFile;
 use metapolicy_common::simulation::Simulation;
@@ -14,6 +14,23 @@ use metapolicy_proto::wire::{EpisodeId, trajectory_to_message};
 use metapolicy_proto::worker_message::Body as Out;
 use tokio::sync::mpsc;
 use tracing::warn;
+
+use crate::environments::AllowedEnvironments;
+
+const CANNOT_SIMULATE: &str = "the learner's experiment cannot be simulated here";
+
+/// The learner asked for something this worker's operator did not allow: final, as
+/// retrying cannot change the operator's mind.
+#[derive(Debug)]
+pub struct Refused(pub String);
+
+impl std::fmt::Display for Refused {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Refused {}
 
 /// One episode to simulate.
 pub struct Job {
@@ -32,11 +49,20 @@ pub struct Received {
 }
 
 impl Received {
-    pub fn from_experiment(e: &metapolicy_proto::Experiment) -> Result<Self> {
-        let cfg = ExperimentConfig::from_toml(
+    /// The experiment built, with this worker's own server for an external domain
+    /// (an environment its operator did not allow is a [`Refused`] error).
+    pub fn from_experiment(
+        e: &metapolicy_proto::Experiment,
+        environments: &AllowedEnvironments,
+    ) -> Result<Self> {
+        let mut cfg = ExperimentConfig::from_toml(
             &e.config_toml,
             std::path::Path::new("<experiment from the learner>"),
-        )?;
+        )
+        .context(CANNOT_SIMULATE)?;
+        environments
+            .apply(&mut cfg)
+            .map_err(|e| anyhow::Error::new(Refused(format!("{e:#}"))))?;
         let files: Vec<PolicyFile> = e
             .basis_policies
             .iter()
@@ -45,7 +71,8 @@ impl Received {
                 let path = format!("<basis policy {i} from the learner>");
                 PolicyFile::from_bytes(b, std::path::Path::new(&path))
             })
-            .collect::<metapolicy_common::Result<_>>()?;
+            .collect::<metapolicy_common::Result<_>>()
+            .context(CANNOT_SIMULATE)?;
         if cfg.seed != e.run_seed {
             return Err(anyhow!(
                 "the learner's experiment names run seed {} but its config says {}",
@@ -54,7 +81,7 @@ impl Received {
             ));
         }
         Ok(Received {
-            simulation: Simulation::new(&cfg, &files)?,
+            simulation: Simulation::new(&cfg, &files).context(CANNOT_SIMULATE)?,
             heartbeat: Duration::from_secs_f64(cfg.service.heartbeat_seconds),
         })
     }

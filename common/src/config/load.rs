@@ -134,8 +134,8 @@ impl ExperimentConfig {
         }
         if let crate::domains::DomainConfig::External(external) = &mut self.domain {
             // A program named bare (`python3`) is looked up on PATH, as a shell would;
-            // a script beside the config is written `./` or `../`. Remote workers get
-            // the resolved path: the script must be there on their machine too.
+            // a script beside the config is written `./` or `../` (for the learner's
+            // own workers: remote ones run what their operator names).
             for word in &mut external.command {
                 if word.starts_with("./") || word.starts_with("../") {
                     *word = lexically_joined(&config_dir, word)
@@ -186,8 +186,8 @@ impl ExperimentConfig {
     }
 
     /// What decides a run's results, as TOML: the config less where the run writes
-    /// (`[run]`), how it serves workers (`[service]`), and the thread counts and
-    /// checkpoint interval (results are bit-identical for any of them). Two runs
+    /// (`[run]`), how it serves workers (`[service]`, an external domain's
+    /// `environment` name), and the thread counts and checkpoint interval (results are bit-identical for any of them). Two runs
     /// whose results tables agree are the same run, whatever their seeds' directories.
     pub fn results_toml(&self) -> String {
         let mut cfg = self.clone();
@@ -197,6 +197,10 @@ impl ExperimentConfig {
         cfg.train.local_workers = defaults.local_workers;
         cfg.train.update_threads = defaults.update_threads;
         cfg.train.checkpoint_every = defaults.checkpoint_every;
+        // What remote workers call the server, not what it computes.
+        if let crate::domains::DomainConfig::External(external) = &mut cfg.domain {
+            external.environment = None;
+        }
         cfg.to_toml()
     }
 }

@@ -26,9 +26,8 @@ use crate::{Error, Result};
 pub struct ExternalConfig {
     /// The server's command line (program and arguments), started once per rollout
     /// thread. Words beginning with `./` or `../` are paths beside the config file
-    /// (made absolute when it is loaded, on the learner's machine: a remote worker
-    /// must have the script at that path too); a bare program name is looked up on
-    /// the PATH of the process that starts it.
+    /// (made absolute when it is loaded); a bare program name is looked up on the
+    /// PATH. Only the learner's own local workers run it: see `environment`.
     pub command: Vec<String>,
     /// The address (`host:port`) of a server already running.
     pub address: Option<String>,
@@ -38,6 +37,26 @@ pub struct ExternalConfig {
     /// Steps after which an episode is truncated (at most the server's horizon;
     /// absent: the server's).
     pub horizon: Option<i64>,
+    /// The environment's name for remote workers. A worker never runs the `command`
+    /// or reaches the `address` a learner sends: its operator names the server for
+    /// each environment it will run (`worker --environment NAME=COMMAND` or
+    /// `--environment-address NAME=HOST:PORT`).
+    pub environment: Option<String>,
+}
+
+/// Why `name` cannot name an environment (learner and worker hold it to one rule):
+/// 1 to 64 letters, digits, `-`, `_` or `.`.
+pub fn check_environment_name(name: &str) -> std::result::Result<(), &'static str> {
+    if name.is_empty() || name.len() > 64 {
+        Err("must be 1 to 64 characters")
+    } else if !name
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+    {
+        Err("may hold only letters, digits, '-', '_' and '.'")
+    } else {
+        Ok(())
+    }
 }
 
 /// The default for `timeout_seconds`: a Python server importing its simulator takes
@@ -68,6 +87,11 @@ impl ExternalConfig {
         }
         if let Some(h) = self.horizon {
             super::check::horizon(key, h)?;
+        }
+        if let Some(name) = &self.environment {
+            check_environment_name(name).map_err(|why| {
+                Error::invalid(format!("{key}.environment"), format!("{name:?} {why}"))
+            })?;
         }
         Ok(())
     }

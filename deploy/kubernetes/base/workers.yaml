@@ -27,8 +27,10 @@ spec:
       containers:
         - name: worker
           image: metapolicy
+          # --insecure: the token in plaintext, inside the cluster network only;
+          # the TLS overlay (components/tls) connects over https:// instead.
           args: ["worker", "--connect", "http://learner:50051", "--threads", "1",
-                 "--status-file", "/tmp/worker-status"]
+                 "--status-file", "/tmp/worker-status", "--insecure"]
           env:
             - name: METAPOLICY_TOKEN_FILE
               value: /secrets/token/token

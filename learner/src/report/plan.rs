@@ -16,7 +16,7 @@ use tracing::info;
 use super::suite::Suite;
 use crate::error::{Context, Error, Result};
 use crate::experiment::Experiment;
-use crate::run::{Resume, RunOptions};
+use crate::run::RunOptions;
 use crate::service::SharedPort;
 use crate::stop::Stop;
 use crate::terminal::Bar;
@@ -398,9 +398,11 @@ fn run_one(
     if !slot.metrics {
         experiment.config.service.metrics_listen = None;
     }
-    // Its directory is this code's own (decided not reusable, or a scratch one).
+    // Its directory is this code's own (decided not reusable, or a scratch one): a
+    // run of this config that an earlier report left unfinished continues, any
+    // other is replaced.
     let options = RunOptions {
-        resume: Resume::No,
+        resume: crate::run::unless_told(&experiment.run_dir, &experiment.config),
         overwrite: true,
         stop: stop.clone(),
         label: Some(format!("{} seed {}", r.name, r.seed)),

@@ -1,4 +1,5 @@
-//! A run directory never loses work by accident: a run refuses to start in a
+//! A run directory never loses work by accident: a run of the same config continues
+//! from its checkpoint unless told to start again, a run refuses to start in a
 //! directory that holds a run of another config (unless told to overwrite it), and a
 //! resumed run refuses to continue one of another config at all (its checkpoint
 //! belongs to those results). "Another config" means another results table
@@ -12,6 +13,16 @@ use metapolicy_common::config::ExperimentConfig;
 use super::Resume;
 use super::checkpoint::CheckpointFile;
 use crate::error::{Error, Result};
+
+/// What a run told neither `--resume` nor `--overwrite` does: it continues the
+/// run of the same config that `dir` holds, from its checkpoint (resuming is
+/// bit-identical to an uninterrupted run, so nothing is lost and nothing changes),
+/// and starts otherwise (where a run of another config is, the guard then refuses).
+pub fn unless_told(dir: &Path, cfg: &ExperimentConfig) -> Resume {
+    let same = ExperimentConfig::load(&dir.join("config.toml"))
+        .is_ok_and(|there| there.results_toml() == cfg.results_toml());
+    if same { Resume::IfPresent } else { Resume::No }
+}
 
 /// Whether a run in `dir` with `resume` continues from a checkpoint.
 pub fn resumes(dir: &Path, resume: Resume) -> bool {

@@ -25,7 +25,7 @@ pub mod tensorboard;
 pub mod training;
 mod workers;
 
-pub use guard::{check_run_directory, resumes};
+pub use guard::{check_run_directory, resumes, unless_told};
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -170,7 +170,14 @@ fn run_from(
             });
         }
         progress.truncate(c.iteration)?;
-        info!(iteration = c.iteration, "resuming");
+        // Said at warning level: the command did not start afresh, as it may have
+        // been meant to.
+        tracing::warn!(
+            iteration = c.iteration,
+            of = cfg.train.iterations,
+            dir = %dir.display(),
+            "resuming the run from its checkpoint (--overwrite starts it again)"
+        );
         c
     } else {
         progress.create()?;
@@ -283,7 +290,7 @@ fn run_from(
     let mut server = server;
     if !finished && let Some(server) = server.take() {
         let reason = match &result {
-            Ok(_) => "the learner was stopped (a resumed run will pick up from its checkpoint)",
+            Ok(_) => "the learner was stopped (run again, it continues from its checkpoint)",
             Err(_) => "the learner stopped on an error",
         };
         server.stop(Goodbye {
@@ -298,7 +305,7 @@ fn run_from(
     let rows = progress.read()?;
     let last = rows.last();
     let mut summary = RunSummary {
-        iterations: cfg.train.iterations,
+        iterations: state.iteration,
         final_average_return: last.map_or(f64::NAN, |r| r.average_return),
         final_success_rate: last.map_or(0.0, |r| r.success_rate),
         first_iteration_at_90_percent_success: rows

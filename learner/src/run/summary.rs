@@ -13,6 +13,7 @@ use crate::record::{Record, RecordFile};
 /// What a finished run reports.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunSummary {
+    /// The iterations done (all of `train.iterations` once the run is finished).
     pub iterations: usize,
     /// The last batch's mean return (NaN, written `null`, when no iteration ran).
     #[serde(deserialize_with = "nan_if_null")]

@@ -1,10 +1,14 @@
-//! Admission of TCP connections, before any of them has authenticated: at most
-//! `limit` open at once (the rest are closed on accept), each must open a session
-//! that passes the token check within `AUTHENTICATION_TIMEOUT` or be closed
+//! Admission of TCP connections, before any of them has authenticated. At most
+//! `limit` are open at once, and a connection that has not authenticated cannot
+//! keep one that an honest worker or a health probe needs: each address holds at
+//! most `UNAUTHENTICATED_PER_ADDRESS` connections without an authenticated session,
+//! and when every slot is taken a new connection evicts the oldest unauthenticated
+//! one (an authenticated connection is never evicted). Each connection must open a
+//! session that passes the token check within `AUTHENTICATION_TIMEOUT` or be closed
 //! (however many bytes or pings it sends), accept errors such as "too many open
 //! files" back off instead of spinning, and the limit leaves file-descriptor
 //! headroom for the learner's own files (checkpoints, progress). So no number of
-//! idle, half-open or churning connections can take the run down.
+//! idle, half-open or churning connections can take the run down or lock anyone out.
 
 use std::pin::Pin;
 use std::sync::Arc;
@@ -14,7 +18,7 @@ use std::time::Duration;
 
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc};
+use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc, oneshot};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::transport::server::{Connected, TcpConnectInfo};
 use tracing::warn;
@@ -47,6 +51,73 @@ impl Authenticated {
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .remove(peer);
+    }
+}
+
+/// Connections without an authenticated session one address may hold; more evict
+/// its oldest. A worker opens one; a host behind NAT, a few at once.
+pub const UNAUTHENTICATED_PER_ADDRESS: usize = 16;
+
+/// How long a new connection waits for the slot of the connection it evicted.
+const EVICTION_WAIT: Duration = Duration::from_secs(1);
+
+/// The connections that have not (yet) authenticated, oldest first, each with the
+/// sender that evicts it.
+#[derive(Clone, Default)]
+struct Unauthenticated(Arc<std::sync::Mutex<Pending>>);
+
+#[derive(Default)]
+struct Pending {
+    next_id: u64,
+    connections: std::collections::BTreeMap<u64, (std::net::SocketAddr, oneshot::Sender<()>)>,
+}
+
+impl Unauthenticated {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Pending> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Registers a new connection from `peer`, first evicting the oldest of that
+    /// address's when it already holds its share, or the oldest of all when
+    /// `full`. Connections that have since authenticated are dropped from the
+    /// register (never evicted). Its id and the receiver its eviction fires.
+    fn register(
+        &self,
+        peer: std::net::SocketAddr,
+        full: bool,
+        authenticated: &Authenticated,
+    ) -> (u64, oneshot::Receiver<()>, bool) {
+        let mut pending = self.lock();
+        pending
+            .connections
+            .retain(|_, (p, _)| !authenticated.contains(p));
+        let same_address = pending
+            .connections
+            .iter()
+            .filter(|(_, (p, _))| p.ip() == peer.ip())
+            .map(|(id, _)| *id)
+            .collect::<Vec<_>>();
+        let victim = if same_address.len() >= UNAUTHENTICATED_PER_ADDRESS {
+            same_address.first().copied()
+        } else if full {
+            pending.connections.keys().next().copied()
+        } else {
+            None
+        };
+        if let Some(id) = victim
+            && let Some((_, evict)) = pending.connections.remove(&id)
+        {
+            let _ = evict.send(());
+        }
+        let (tx, rx) = oneshot::channel();
+        let id = pending.next_id;
+        pending.next_id += 1;
+        pending.connections.insert(id, (peer, tx));
+        (id, rx, victim.is_some())
+    }
+
+    fn forget(&self, id: u64) {
+        self.lock().connections.remove(&id);
     }
 }
 
@@ -95,7 +166,8 @@ pub fn admitted(
 ) -> ReceiverStream<std::io::Result<AdmittedStream>> {
     let (tx, rx) = mpsc::channel(16);
     let permits = Arc::new(Semaphore::new(limit));
-    let refused = Arc::new(AtomicU64::new(0));
+    let evicted = Arc::new(AtomicU64::new(0));
+    let unauthenticated = Unauthenticated::default();
     tokio::spawn(async move {
         let mut last_warning: Option<tokio::time::Instant> = None;
         let mut warn_now = |what: std::fmt::Arguments| {
@@ -116,14 +188,29 @@ pub fn admitted(
                     continue;
                 }
             };
-            let Ok(permit) = permits.clone().try_acquire_owned() else {
-                let n = refused.fetch_add(1, Ordering::Relaxed) + 1;
+            let full = permits.available_permits() == 0;
+            let (id, evict, evicting) = unauthenticated.register(peer, full, &authenticated);
+            if evicting {
+                let n = evicted.fetch_add(1, Ordering::Relaxed) + 1;
                 warn_now(format_args!(
-                    "refusing connections: {limit} open already (refused {n} so far)"
+                    "closing connections that have not authenticated to admit new ones \
+                     ({limit} open at most, {UNAUTHENTICATED_PER_ADDRESS} per address; \
+                     {n} closed so far)"
                 ));
-                drop(stream);
-                continue;
-            };
+            }
+            // The evicted connection gives its slot back as soon as its task sees
+            // the eviction; every slot held by an authenticated session waits.
+            let permit =
+                match tokio::time::timeout(EVICTION_WAIT, permits.clone().acquire_owned()).await {
+                    Ok(Ok(permit)) => permit,
+                    _ => {
+                        unauthenticated.forget(id);
+                        warn_now(format_args!(
+                            "refusing a connection: {limit} open already, all authenticated"
+                        ));
+                        continue;
+                    }
+                };
             // Small messages both ways: Nagle's algorithm would hold them back.
             let _ = stream.set_nodelay(true);
             let admitted = AdmittedStream {
@@ -132,6 +219,9 @@ pub fn admitted(
                 peer,
                 authenticated: authenticated.clone(),
                 deadline: Some(Box::pin(tokio::time::sleep(AUTHENTICATION_TIMEOUT))),
+                unauthenticated: unauthenticated.clone(),
+                id,
+                evict: Some(evict),
             };
             if tx.send(Ok(admitted)).await.is_err() {
                 return;
@@ -142,36 +232,51 @@ pub fn admitted(
 }
 
 /// A connection that holds one of the admission permits until it closes, and whose
-/// reads fail once its deadline passes without an authenticated session on it.
+/// reads fail once its deadline passes without an authenticated session on it, or
+/// once a newer connection evicted it before it authenticated.
 pub struct AdmittedStream {
     io: TcpStream,
     _permit: OwnedSemaphorePermit,
     peer: std::net::SocketAddr,
     authenticated: Authenticated,
     deadline: Option<Pin<Box<tokio::time::Sleep>>>,
+    unauthenticated: Unauthenticated,
+    id: u64,
+    /// Fires (or closes) when this connection is evicted; `None` once it has
+    /// authenticated.
+    evict: Option<oneshot::Receiver<()>>,
 }
 
 impl AdmittedStream {
-    /// Polls the deadline (registering the waker): an error once it passed without
-    /// an authenticated session; `None` from then on when there was one.
+    /// Polls the deadline and the eviction (registering the waker): true once the
+    /// deadline passed without an authenticated session, or the connection was
+    /// evicted before it had one.
     fn expired(&mut self, cx: &mut Context<'_>) -> bool {
-        let Some(deadline) = self.deadline.as_mut() else {
-            return false;
-        };
-        if deadline.as_mut().poll(cx).is_pending() {
+        if self.evict.is_none() {
             return false;
         }
         if self.authenticated.contains(&self.peer) {
+            self.unauthenticated.forget(self.id);
+            self.evict = None;
             self.deadline = None;
             return false;
         }
-        true
+        let evicted = self
+            .evict
+            .as_mut()
+            .is_some_and(|e| Pin::new(e).poll(cx).is_ready());
+        let late = self
+            .deadline
+            .as_mut()
+            .is_some_and(|d| d.as_mut().poll(cx).is_ready());
+        evicted || late
     }
 }
 
 impl Drop for AdmittedStream {
     fn drop(&mut self) {
         self.authenticated.forget(&self.peer);
+        self.unauthenticated.forget(self.id);
     }
 }
 
@@ -185,7 +290,7 @@ impl AsyncRead for AdmittedStream {
         if this.expired(cx) {
             return Poll::Ready(Err(std::io::Error::new(
                 std::io::ErrorKind::TimedOut,
-                "no authenticated session before the connection's deadline",
+                "no authenticated session before the connection's deadline or eviction",
             )));
         }
         Pin::new(&mut this.io).poll_read(cx, buf)

@@ -368,3 +368,68 @@ fn a_report_with_a_bad_domain_stops_naming_it() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no domain `nowhere` is registered"), "{err}");
 }
+
+/// A SIGKILLed learner leaves no environment server behind (issue 19, case 5): a
+/// server that watches nothing (here one still starting: `sleep`, which never
+/// prints its ready line) dies with the learner. Before, it lived on with PPID 1,
+/// and every restart by a supervisor leaked one server per rollout thread.
+#[test]
+fn no_server_outlives_a_sigkilled_learner() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let cfg = d.join("starting.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "seed = 3\n[domain]\nkind = \"external\"\ncommand = [\"sleep\", \"600\"]\n\
+             timeout_seconds = 300\n[train]\npolicy = \"new\"\nlocal_workers = 2\n\
+             [run]\ndir = {:?}\n",
+            d.join("run")
+        ),
+    )
+    .unwrap();
+    let marker = d.to_string_lossy().into_owned();
+    let mut learner = Reaped::spawn(
+        "learner",
+        &["--config", cfg.to_str().unwrap()],
+        &[("NO_SERVER_OUTLIVES_MARKER", marker.as_str())],
+        &d.join("learner.log"),
+    );
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    // The learner and the server it waits for.
+    while processes_marked(&marker).len() < 2 {
+        assert!(
+            std::time::Instant::now() < deadline && learner.running(),
+            "the server never started:\n{}",
+            learner.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    learner.signal("KILL");
+    learner.wait(Duration::from_secs(10));
+    let killed = std::time::Instant::now();
+    while !processes_marked(&marker).is_empty() {
+        assert!(
+            killed.elapsed() < Duration::from_secs(5),
+            "servers outlived the learner: {:?}",
+            processes_marked(&marker)
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    eprintln!("no server left {:?} after the SIGKILL", killed.elapsed());
+}
+
+/// The pids whose environment holds `NO_SERVER_OUTLIVES_MARKER=<marker>`, but for
+/// this test process.
+fn processes_marked(marker: &str) -> Vec<u32> {
+    let needle = format!("NO_SERVER_OUTLIVES_MARKER={marker}");
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|pid| *pid != std::process::id())
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/environ"))
+                .is_ok_and(|env| env.split(|b| *b == 0).any(|kv| kv == needle.as_bytes()))
+        })
+        .collect()
+}

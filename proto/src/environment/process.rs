@@ -1,5 +1,6 @@
 //! A server process a session started: its ready line read, its stdout drained,
-//! stopped and reaped when the session ends. It runs in a process group of its own,
+//! stopped and reaped when the session ends, and killed by the kernel if this
+//! process dies first. It runs in a process group of its own,
 //! so a wrapper (`bash`, `uv run`, `xvfb-run`) and whatever the server started go
 //! with it: SIGTERM first (the Python server then closes its environments), SIGKILL
 //! after a grace period.
@@ -26,15 +27,16 @@ impl ServerProcess {
             message: format!("server command {command:?}: {message}"),
             lost: true,
         };
-        let mut child = Command::new(&command[0])
+        let mut server = Command::new(&command[0]);
+        server
             .args(&command[1..])
             .env(LISTEN_VARIABLE, "127.0.0.1:0")
             .env(PARENT_VARIABLE, std::process::id().to_string())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
-            .process_group(0)
-            .spawn()
+            .process_group(0);
+        let mut child = spawn_dying_with_this_process(server)
             .map_err(|e| failed(format!("cannot start it: {e}")))?;
         let stdout = child.stdout.take().expect("stdout is piped");
         let mut process = ServerProcess { child };
@@ -121,6 +123,49 @@ impl ServerProcess {
             }
         }
     }
+}
+
+/// Starts `command` so that the kernel kills it (SIGKILL) when this process dies,
+/// however it dies: a SIGKILLed learner or worker leaves no server behind (a
+/// wrapper's own children, re-parented then, see that as the Python server does).
+/// `PR_SET_PDEATHSIG` fires when the *thread* that forked exits, so every server is
+/// forked by one thread that lives as long as the process.
+fn spawn_dying_with_this_process(mut command: Command) -> std::io::Result<Child> {
+    type Request = (Command, mpsc::Sender<std::io::Result<Child>>);
+    static SPAWNER: std::sync::OnceLock<std::sync::Mutex<mpsc::Sender<Request>>> =
+        std::sync::OnceLock::new();
+    let parent = std::process::id();
+    // SAFETY: between fork and exec only async-signal-safe calls (prctl, getppid,
+    // _exit), touching no memory of the parent's.
+    unsafe {
+        command.pre_exec(move || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+            // The parent died before prctl took effect: nothing would kill us later.
+            if libc::getppid() as u32 != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+    let spawner = SPAWNER.get_or_init(|| {
+        let (tx, requests) = mpsc::channel::<Request>();
+        let _ = std::thread::Builder::new()
+            .name("environment-spawner".into())
+            .spawn(move || {
+                for (mut command, reply) in requests {
+                    let _ = reply.send(command.spawn());
+                }
+            });
+        std::sync::Mutex::new(tx)
+    });
+    let (reply, child) = mpsc::channel();
+    let sent = spawner
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .send((command, reply));
+    let gone = || std::io::Error::other("the thread that starts servers is gone");
+    sent.map_err(|_| gone())?;
+    child.recv().map_err(|_| gone())?
 }
 
 /// How long a server has to exit after SIGTERM (its environments' close()).

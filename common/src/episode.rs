@@ -70,6 +70,8 @@ pub fn run(domain: &mut dyn Domain, seed: u64, actor: &mut dyn Actor) -> Result<
     let mut total = 0.0;
     domain.reset(seed);
     loop {
+        // An episode may last 10^7 steps: a stop is honoured mid-episode.
+        crate::interrupt::check("an episode")?;
         let action = actor.act(domain);
         let out = domain.step(&action)?;
         total += out.reward;

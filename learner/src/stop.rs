@@ -33,6 +33,8 @@ impl Stop {
                 }
                 tracing::info!("signal received: finishing the iteration and writing a checkpoint");
                 flag.request();
+                // Episodes, evaluations and environment servers starting stop too.
+                metapolicy_common::interrupt::request();
             });
         });
         stop

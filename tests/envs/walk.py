@@ -5,6 +5,9 @@ basis policies of its own (east, north, and a greedy one that is right half the 
 WALK_CRASH_MARKER / WALK_CRASH_AT: the first server process to take its
 WALK_CRASH_AT-th step creates the marker file and dies (os._exit), mid-episode: the
 fault the tests inject.
+
+WALK_HORIZON: the horizon the server states (40); WALK_ENDLESS_MARKER: once that file
+exists, no episode reaches the corner (for the tests of stops in long episodes).
 """
 
 import os
@@ -30,7 +33,7 @@ class Walk(gym.Env):
         crash_once()
         dx, dy = MOVES[int(action)]
         self.p = np.clip(self.p + (dx, dy), 0.0, 9.0)
-        done = bool(self.p[0] == 9.0 and self.p[1] == 9.0)
+        done = bool(self.p[0] == 9.0 and self.p[1] == 9.0) and not endless()
         return self.p.copy(), 5.0 if done else -0.1, done, False, {"is_success": done}
 
 
@@ -49,6 +52,11 @@ def crash_once():
         os._exit(3)
 
 
+def endless():
+    marker = os.environ.get("WALK_ENDLESS_MARKER")
+    return bool(marker) and os.path.exists(marker)
+
+
 def greedy(env, obs):
     # East until the column, then north; a coin flip (the env's own seeded rng) when both.
     x, y = obs
@@ -61,7 +69,7 @@ if __name__ == "__main__":
     serve(
         Walk,
         {"east": lambda env, obs: 0, "north": lambda env, obs: 1, "greedy": greedy},
-        horizon=40,
+        horizon=int(os.environ.get("WALK_HORIZON", "40")),
         reward_bound=5.0,
         measures={"distance": lambda env, info: float(np.abs(9.0 - env.unwrapped.p).sum())},
         position=lambda env: (float(env.unwrapped.p[0]), float(env.unwrapped.p[1])),

@@ -189,4 +189,35 @@ mod tests {
         assert_eq!(svg.matches("<polyline").count(), 1);
         assert!(svg.contains("#E69F00"));
     }
+
+    /// 100 rollouts of 20,000 steps that switch at every step (a valid horizon of
+    /// 10^7 makes such) still render, in a few seconds: a map of 2,000,000 polylines
+    /// once failed with "nodes limit reached".
+    #[test]
+    fn a_map_of_very_long_rollouts_still_renders() {
+        let room = Layout {
+            room: [-3.5, 3.5, -2.0, 2.0],
+            goal: [1.5, 0.0],
+            goal_radius: 0.2,
+            region_radius: None,
+            barrier: None,
+        };
+        let steps = 20_000;
+        let started = std::time::Instant::now();
+        let rollouts: Vec<MapRollout> = (0..100)
+            .map(|r| MapRollout {
+                positions: (0..=steps)
+                    .map(|i| {
+                        let a = (i + r) as f64 * 0.37;
+                        [3.0 * a.sin(), 1.8 * a.cos()]
+                    })
+                    .collect(),
+                choices: (0..steps).map(|i| i % 2).collect(),
+            })
+            .collect();
+        let svg = switching_map("long", &room, &rollouts, &["a".into(), "b".into()]);
+        assert!(svg.matches("<polyline").count() <= super::switching_map::MAX_STEPS_DRAWN);
+        super::png::render(&svg).expect("the map renders");
+        eprintln!("drawn and rendered in {:?}", started.elapsed());
+    }
 }

@@ -13,7 +13,14 @@ pub struct MapRollout {
     pub choices: Vec<usize>,
 }
 
-/// Rollouts on the room, each step coloured by the basis policy that acted.
+/// The steps drawn of all rollouts together, at most: a horizon of up to 10^7
+/// steps is valid, and a drawing of a million elements is one the renderer refuses
+/// (usvg's limit); 100,000 render in ~3 s here. The built-in domains' maps (100
+/// rollouts of at most 500 steps, but RC car's) are whole.
+pub const MAX_STEPS_DRAWN: usize = 100_000;
+
+/// Rollouts on the room, each step coloured by the basis policy that acted (the
+/// first steps of each, within [`MAX_STEPS_DRAWN`] shared equally).
 pub fn switching_map(
     title: &str,
     room: &Layout,
@@ -57,8 +64,13 @@ pub fn switching_map(
     // step: the same picture in 50-65% of the bytes (measured on Car-SD and Hybrid
     // maps; a policy that switches every step saves least), quicker to render. The
     // PNG beside it is the one to commit or share.
+    let share = MAX_STEPS_DRAWN / rollouts.len().max(1);
     for r in rollouts {
-        let steps = r.choices.len().min(r.positions.len().saturating_sub(1));
+        let steps = r
+            .choices
+            .len()
+            .min(r.positions.len().saturating_sub(1))
+            .min(share);
         let mut k = 0;
         while k < steps {
             let choice = r.choices[k];

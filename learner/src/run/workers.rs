@@ -52,6 +52,8 @@ impl LocalWorkers {
                     Ok(Ok(t)) => {
                         scheduler.submit(&a, t);
                     }
+                    // A signal mid-episode: the iteration is dropped, not failed.
+                    Ok(Err(metapolicy_common::Error::Interrupted { .. })) => return,
                     Ok(Err(e)) => {
                         scheduler.fail(format!("local worker {w}, episode {}: {e}", a.episode))
                     }

@@ -121,7 +121,11 @@ impl GrpcSession {
                 ),
             ));
         }
-        match self.connection.replies.recv_timeout(self.timeout) {
+        match metapolicy_common::interrupt::recv_timeout(
+            &self.connection.replies,
+            self.timeout,
+            "waiting for an environment server",
+        )? {
             // The environment itself raised: a new server would raise again, so the
             // episode fails (not `lost`: no rerun).
             Ok(Ok(pb::EnvironmentReply {

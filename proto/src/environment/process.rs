@@ -66,7 +66,9 @@ impl ServerProcess {
                 }
             }
         });
-        match ready.recv_timeout(timeout) {
+        // A server may take minutes to start: a stop is honoured meanwhile (the
+        // process is then stopped as it is dropped).
+        match metapolicy_common::interrupt::recv_timeout(&ready, timeout, "starting a server")? {
             Ok(address) => Ok((process, address)),
             Err(mpsc::RecvTimeoutError::Timeout) => {
                 process.kill();

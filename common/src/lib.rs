@@ -17,6 +17,7 @@ pub mod episode;
 pub mod error;
 pub mod evaluation;
 pub mod files;
+pub mod footprint;
 pub mod interrupt;
 pub mod math;
 pub mod networks;

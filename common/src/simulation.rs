@@ -72,6 +72,9 @@ impl Simulation {
         }
         let architecture =
             Architecture::for_experiment(cfg, domain.obs_dim(), domain.action_space(), basis.len());
+        // Before anything of the network's size is allocated, here or on a worker.
+        crate::footprint::Footprint::of(&architecture, cfg.train.batch_size)
+            .check(crate::footprint::memory_limit_gib(cfg))?;
         let input_scaling = if cfg.train.normalize_observations {
             let bounds = domain.observation_bounds();
             let scaling = InputScaling::from_bounds(&bounds.low, &bounds.high);

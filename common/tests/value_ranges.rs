@@ -137,6 +137,8 @@ fn values_too_large_for_the_learners_statistics_are_refused_when_loaded() {
     );
     car_sd_refusal("goal_reward = 1e300");
     let err = car_sd_refusal("start = [-2e9, 0.0, 0.0, 0.0]");
+    assert!(err.contains("lies outside the room"), "{err}");
+    let err = car_sd_refusal("jitter = [2e9, 0.0, 0.0]");
     assert!(err.contains("observation could reach"), "{err}");
     // Found by the config fuzzer: a finite noise that no observation can carry.
     let err = car_sd_refusal(

@@ -44,6 +44,18 @@ pub(crate) fn error_chain(e: &dyn std::error::Error) -> String {
     text
 }
 
+/// A string a peer supplied (a worker's name or failure, a learner's goodbye, an
+/// environment server's error) as it may enter a log line or an error: at most `max`
+/// characters, control characters (newlines, ANSI escapes) escaped, so a peer can
+/// neither forge log lines nor flood the log. Every such string goes through here.
+pub fn peer_text(s: &str, max: usize) -> String {
+    let mut out: String = s.chars().take(max).flat_map(char::escape_default).collect();
+    if s.chars().nth(max).is_some() {
+        out.push_str(&format!("… ({} bytes in all)", s.len()));
+    }
+    out
+}
+
 /// The binaries' `--version`: the crate version and the commit they were built from.
 pub const VERSION: &str = concat!(
     env!("CARGO_PKG_VERSION"),
@@ -51,3 +63,24 @@ pub const VERSION: &str = concat!(
     env!("METAPOLICY_COMMIT"),
     ")"
 );
+
+#[cfg(test)]
+mod tests {
+    use super::peer_text;
+
+    #[test]
+    fn peer_text_is_capped_and_escaped() {
+        assert_eq!(peer_text("worker-3", 64), "worker-3");
+        let forged = "w\n2026-01-01T00:00:00Z  INFO forged line\u{1b}[31m";
+        let shown = peer_text(forged, 64);
+        assert!(
+            !shown.contains('\n') && !shown.contains('\u{1b}'),
+            "{shown}"
+        );
+        assert!(shown.contains("\\n"), "{shown}");
+        let long = "x".repeat(1 << 20);
+        let shown = peer_text(&long, 64);
+        assert!(shown.starts_with(&"x".repeat(64)), "{shown}");
+        assert!(shown.ends_with("(1048576 bytes in all)"), "{shown}");
+    }
+}

@@ -483,3 +483,47 @@ fn sigterm_mid_update_is_honoured_at_once_and_the_run_resumes() {
     run_ok("learner", &["--config", cfg.to_str().unwrap(), "--resume"]);
     assert_same_results(&stopped, &whole);
 }
+
+/// A network valid key by key but too large for the machine or for the files a run
+/// reads back (issue 19, case 8: a GRU of 4,096 took > 3 GB before anything said
+/// so) is refused at once, naming the key; so is an angle no steering can mean.
+#[test]
+fn networks_too_large_and_unphysical_angles_are_refused_before_anything_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("big");
+    let cfg = car_sd_meta_config(dir.path(), "big", 0, "network = \"gru\"", &run_dir);
+    for (set, expected) in [
+        ("train.gru_hidden=4096", "train.gru_hidden"),
+        (
+            "train.memory_limit_gib=0.5",
+            "more than the limit of 0.50 GiB",
+        ),
+        ("domain.steer_bias_deg=400", "domain.steer_bias_deg"),
+    ] {
+        let started = Instant::now();
+        let cfg = cfg.to_str().unwrap();
+        let out = run(
+            "learner",
+            &[
+                "--config",
+                cfg,
+                "--set",
+                "train.gru_hidden=1000",
+                "--set",
+                set,
+            ],
+        );
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{set}: {err}");
+        assert!(err.contains(expected), "{set}: {err}");
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "{set}: {:?}",
+            started.elapsed()
+        );
+        assert!(
+            !run_dir.join("checkpoints").exists(),
+            "{set}: the run started"
+        );
+    }
+}

@@ -280,3 +280,44 @@ fn a_token_is_not_sent_in_plaintext_beyond_loopback() {
         "{log}"
     );
 }
+
+/// A learner's goodbye reaches the worker's log escaped and capped (issue 19, case
+/// 8): a reason with a forged log line, ANSI escapes and 1 MiB of text, sent at every
+/// reconnection, once made 20 MB of log in 7 s.
+#[test]
+fn a_learners_goodbye_cannot_forge_or_flood_the_workers_log() {
+    let reason = format!(
+        "bye\n2026-12-20T00:00:00Z  INFO FORGED run finished\x1b[2J{}",
+        "x".repeat(1 << 20)
+    );
+    let fake = FakeLearner {
+        messages: vec![
+            experiment(),
+            LearnerMessage {
+                body: Some(Out::Shutdown(metapolicy_proto::Shutdown {
+                    reason,
+                    finished: false,
+                })),
+            },
+        ],
+        hang_up: true,
+        sessions: Default::default(),
+    };
+    let runtime = runtime();
+    let url = serve(&runtime, fake);
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("worker.log");
+    let worker = Reaped::spawn("worker", &["--connect", &url, "--threads", "1"], &[], &log);
+    std::thread::sleep(Duration::from_secs(3));
+    let text = worker.log_text();
+    assert!(text.contains("the learner is stopping"), "{text}");
+    assert!(
+        !text
+            .lines()
+            .any(|l| l.contains("FORGED") && !l.contains("learner is stopping")),
+        "a forged line:\n{text}"
+    );
+    assert!(!text.contains('\x1b'), "an escape sequence reached the log");
+    let bytes = std::fs::metadata(&log).unwrap().len();
+    assert!(bytes < 64 << 10, "{bytes} bytes of log in 3 s");
+}

@@ -102,7 +102,7 @@ pub fn run(options: &ConnectOptions) -> Result<()> {
                         return Err(fatal);
                     }
                     let hint = hint(&e, &options.url);
-                    warn!(error = %shorten(&format!("{e:#}{hint}")), retry_in = ?backoff, "session failed");
+                    warn!(error = %metapolicy_proto::peer_text(&format!("{e:#}{hint}"), 2000), retry_in = ?backoff, "session failed");
                 }
             }
             if *stop.borrow() {
@@ -116,15 +116,6 @@ pub fn run(options: &ConnectOptions) -> Result<()> {
             backoff = (backoff * 2).min(MAX_BACKOFF);
         }
     })
-}
-
-/// An error as it goes into the log at every retry: at most 2,000 characters (a
-/// learner's config error may quote a 15 MB line).
-fn shorten(text: &str) -> String {
-    match text.char_indices().nth(2000) {
-        Some((cut, _)) => format!("{}… ({} bytes in all)", &text[..cut], text.len()),
-        None => text.to_string(),
-    }
 }
 
 /// Spreads reconnections of many workers over time (up to +25%).
@@ -288,7 +279,7 @@ async fn session(
                 }
             }
             Some(In::Shutdown(s)) => {
-                info!(reason = %s.reason, "the learner is stopping");
+                info!(reason = %metapolicy_proto::peer_text(&s.reason, 500), "the learner is stopping");
                 break Ok(SessionEnd::Closed {
                     finished: s.finished,
                 });
@@ -360,22 +351,5 @@ async fn send_results(mut results: mpsc::Receiver<Out>, out: mpsc::Sender<Worker
         {
             return;
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::shorten;
-
-    #[test]
-    fn a_huge_error_is_shortened_for_the_log() {
-        assert_eq!(shorten("short"), "short");
-        let line = format!("TOML parse error: {}", "x".repeat(15 << 20));
-        let s = shorten(&line);
-        assert!(s.chars().count() < 2100, "{}", s.len());
-        assert!(
-            s.ends_with(&format!("({} bytes in all)", line.len())),
-            "{s}"
-        );
     }
 }

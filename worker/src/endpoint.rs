@@ -30,11 +30,11 @@ pub fn fatal(e: &anyhow::Error, url: &str) -> Option<anyhow::Error> {
     match status.code() {
         tonic::Code::Unauthenticated => Some(anyhow!(
             "the learner at {url} refused this worker: {}",
-            status.message()
+            metapolicy_proto::peer_text(status.message(), 500)
         )),
         tonic::Code::FailedPrecondition => Some(anyhow!(
             "the learner at {url} cannot work with this worker: {}",
-            status.message()
+            metapolicy_proto::peer_text(status.message(), 500)
         )),
         _ => untrusted_certificate(e, url),
     }

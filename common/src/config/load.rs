@@ -187,7 +187,7 @@ impl ExperimentConfig {
 
     /// What decides a run's results, as TOML: the config less where the run writes
     /// (`[run]`), how it serves workers (`[service]`, an external domain's
-    /// `environment` name), and the thread counts and checkpoint interval (results are bit-identical for any of them). Two runs
+    /// `environment` name), and the thread counts, memory limit and checkpoint interval (results are bit-identical for any of them). Two runs
     /// whose results tables agree are the same run, whatever their seeds' directories.
     pub fn results_toml(&self) -> String {
         let mut cfg = self.clone();
@@ -196,6 +196,7 @@ impl ExperimentConfig {
         let defaults = super::TrainConfig::default();
         cfg.train.local_workers = defaults.local_workers;
         cfg.train.update_threads = defaults.update_threads;
+        cfg.train.memory_limit_gib = defaults.memory_limit_gib;
         cfg.train.checkpoint_every = defaults.checkpoint_every;
         // What remote workers call the server, not what it computes.
         if let crate::domains::DomainConfig::External(external) = &mut cfg.domain {

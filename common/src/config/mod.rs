@@ -138,6 +138,10 @@ pub struct TrainConfig {
     /// which the local workers' rollouts and the update take turns, has the larger of
     /// this and `local_workers` threads. Results depend on neither.
     pub update_threads: Option<usize>,
+    /// The memory a run may take, GiB, checked against an estimate before anything
+    /// large is allocated (absent: half this machine's memory; `footprint.rs`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub memory_limit_gib: Option<f64>,
     /// Write a checkpoint every this many iterations (and at the end).
     pub checkpoint_every: usize,
     /// Initial log standard deviation of the Gaussian policy (continuous actions).
@@ -263,6 +267,7 @@ impl Default for TrainConfig {
             gae_lambda: 1.0,
             local_workers: 2,
             update_threads: None,
+            memory_limit_gib: None,
             checkpoint_every: 10,
             map_at: Vec::new(),
             initial_log_std: 0.0,

@@ -132,6 +132,9 @@ impl ExperimentConfig {
         for (key, v, max) in counts {
             count(key, v, max)?;
         }
+        if let Some(limit) = t.memory_limit_gib {
+            check::within("train", "memory_limit_gib", limit, 0.01, 1e6)?;
+        }
         if t.map_at.len() > 64 || t.map_at.iter().any(|&i| i > MAX_ITERATIONS) {
             return Err(Error::invalid(
                 "train.map_at",

@@ -44,7 +44,9 @@ impl CarConstants {
         let key = format!("{key}.car");
         check::within(&key, "length", self.length, 1e-3, 1e3)?;
         check::positive(&key, "accel", self.accel)?;
-        check::finite(&key, "turn_deg", &[self.turn_deg])?;
+        // A front wheel turns less than a right angle: beyond it "steering" means
+        // nothing a car does (the angle would wrap, not saturate).
+        check::within(&key, "turn_deg", self.turn_deg, -90.0, 90.0)?;
         if !(self.vmin.is_finite() && self.vmax.is_finite() && self.vmin < self.vmax) {
             return Err(crate::Error::invalid(
                 format!("{key}.vmin"),

@@ -110,9 +110,31 @@ pub(crate) fn validate_layout(
         ));
     }
     check::finite(key, "start", start)?;
+    if !(room.xmin..=room.xmax).contains(&start[0]) || !(room.ymin..=room.ymax).contains(&start[1])
+    {
+        return Err(crate::Error::invalid(
+            format!("{key}.start"),
+            format!(
+                "({}, {}) lies outside the room {:?}",
+                start[0],
+                start[1],
+                <[f64; 4]>::from(*room)
+            ),
+        ));
+    }
+    // A heading (radians) beyond one turn either way is a number that would wrap.
+    let turn = 2.0 * std::f64::consts::PI;
+    check::within(key, "start[3] (heading, radians)", start[3], -turn, turn)?;
     for (i, j) in jitter.iter().enumerate() {
         check::non_negative(key, &format!("jitter[{i}]"), *j)?;
     }
+    check::within(
+        key,
+        "jitter[2] (heading, radians)",
+        jitter[2],
+        0.0,
+        std::f64::consts::PI,
+    )?;
     check::finite(key, "goal", goal)?;
     if !(room.xmin..=room.xmax).contains(&goal[0]) || !(room.ymin..=room.ymax).contains(&goal[1]) {
         return Err(crate::Error::invalid(

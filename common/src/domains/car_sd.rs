@@ -115,7 +115,8 @@ impl CarSdConfig {
         self.shaping.validate(&format!("{key}.shaping"))?;
         check::finite(key, "slip", &self.slip)?;
         check::non_negative(key, "slip_radius", self.slip_radius)?;
-        check::finite(key, "steer_bias_deg", &[self.steer_bias_deg])?;
+        // A bias of the steering itself: within a right angle either way.
+        check::within(key, "steer_bias_deg", self.steer_bias_deg, -90.0, 90.0)?;
         self.car.validate(key)
     }
 

@@ -123,6 +123,9 @@ fn run_from(
         ));
     }
     guard::check_run_directory(dir, cfg, resuming, options.overwrite)?;
+    // Built (and its footprint checked) before the directory is touched: a run that
+    // cannot be made leaves nothing behind.
+    let simulation = Simulation::new(cfg, &basis.files)?;
     std::fs::create_dir_all(dir.join("checkpoints"))
         .map_err(|e| Error::io(format!("creating run directory {}", dir.display()), e))?;
     // An earlier run's summary would mark this one finished (to a report, a merge)
@@ -149,7 +152,6 @@ fn run_from(
         std::fs::copy(summary, dir.join("basis_summary.json"))
             .map_err(|e| Error::io(format!("copying {}", summary.display()), e))?;
     }
-    let simulation = Simulation::new(cfg, &basis.files)?;
     let basis_names = basis.names();
 
     let checkpoint = CheckpointFile::in_dir(dir);

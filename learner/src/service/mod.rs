@@ -195,17 +195,6 @@ impl RolloutService {
 /// How long a throttled address waits for each refusal.
 const THROTTLE_DELAY: Duration = Duration::from_secs(1);
 
-/// A peer-supplied string as it may enter a log line: at most `max` characters,
-/// control characters (newlines, ANSI escapes) escaped, so a worker cannot forge log
-/// lines or flood the log.
-fn printable(s: &str, max: usize) -> String {
-    let mut out: String = s.chars().take(max).flat_map(char::escape_default).collect();
-    if s.chars().nth(max).is_some() {
-        out.push('…');
-    }
-    out
-}
-
 /// Compares without an early exit, so timing does not reveal the token.
 fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
@@ -254,7 +243,7 @@ impl Rollout for RolloutService {
         }
         let threads = register.threads.clamp(1, MAX_THREADS_PER_WORKER);
         let id = self.next_worker.fetch_add(1, Ordering::SeqCst);
-        let name = printable(&register.name, 64);
+        let name = metapolicy_proto::peer_text(&register.name, 64);
         info!(worker = id, name = %name, threads, "worker connected");
         let guard = SessionGuard {
             id,
@@ -302,7 +291,7 @@ impl Rollout for RolloutService {
             limits: self.limits.clone(),
             shutdown: self.shutdown.clone(),
             failures: self.failures.clone(),
-            identity: (peer, printable(&register.name, 64)),
+            identity: (peer, metapolicy_proto::peer_text(&register.name, 64)),
         };
         tokio::spawn(session.run());
         Ok(Response::new(ReceiverStream::new(rx)))
@@ -465,20 +454,4 @@ pub fn start(
         }
     }
     Ok(Some(server))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::printable;
-
-    #[test]
-    fn peer_strings_cannot_forge_log_lines() {
-        assert_eq!(printable("worker-3", 64), "worker-3");
-        let forged = "w\n2026-12-15T00:00:00Z INFO run finished\x1b[2J";
-        let shown = printable(forged, 64);
-        assert!(!shown.contains('\n') && !shown.contains('\x1b'), "{shown}");
-        assert!(shown.starts_with("w\\n2026"), "{shown}");
-        let long = "x".repeat(15 << 20);
-        assert_eq!(printable(&long, 64).chars().count(), 65);
-    }
 }

@@ -290,7 +290,7 @@ impl Session {
                         f.episode, f.iteration
                     ))));
                 }
-                let message = super::printable(&f.message, 1000);
+                let message = metapolicy_proto::peer_text(&f.message, 1000);
                 tracing::error!(worker = self.id, episode = f.episode, %message, "a worker could not simulate an episode");
                 // One worker's failure may be its own fault; two workers failing
                 // the same episode means the experiment cannot run.

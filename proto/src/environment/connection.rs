@@ -93,7 +93,7 @@ async fn drive(
         Err(status) => {
             let _ = replies.send(Err(format!(
                 "the server refused the session: {}",
-                status.message()
+                crate::peer_text(status.message(), 2000)
             )));
             return;
         }
@@ -102,7 +102,10 @@ async fn drive(
         let next = match inbound.message().await {
             Ok(Some(m)) => Ok(m),
             Ok(None) => Err("the server ended the session".to_string()),
-            Err(status) => Err(format!("the stream failed: {}", status.message())),
+            Err(status) => Err(format!(
+                "the stream failed: {}",
+                crate::peer_text(status.message(), 2000)
+            )),
         };
         let end = next.is_err();
         if replies.send(next).is_err() || end {

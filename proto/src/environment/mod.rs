@@ -131,7 +131,11 @@ impl GrpcSession {
             Ok(Ok(pb::EnvironmentReply {
                 body: Some(pb::environment_reply::Body::Error(e)),
             })) => Err(Error::Environment {
-                message: format!("{}: the {what} failed on the server: {e}", self.server()),
+                message: format!(
+                    "{}: the {what} failed on the server: {}",
+                    self.server(),
+                    crate::peer_text(&e, 2000)
+                ),
                 lost: false,
             }),
             Ok(Ok(pb::EnvironmentReply { body: Some(reply) })) => Ok(reply),

@@ -302,3 +302,24 @@ fn values_that_would_make_the_work_endless_or_unbounded_are_refused() {
         assert!(e.contains(key) && e.contains("exp.toml"), "{text}: {e}");
     }
 }
+
+/// A weight changed in a policy file's text (issue 19, case 6: a basis-cache policy
+/// with negated weights, an edited policy.json under `learner eval`, were used
+/// silently) is an error naming the file; a file of an older release, without a
+/// checksum, still loads.
+#[test]
+fn an_edited_policy_file_fails_its_checksum() {
+    let mut v: serde_json::Value = serde_json::from_slice(&lqr_file().to_bytes()).unwrap();
+    assert!(v["checksum"].is_u64(), "{v}");
+    let gain = v["policy"]["gain"][0][0].as_f64().unwrap();
+    v["policy"]["gain"][0][0] = (-gain).into();
+    let e = PolicyFile::from_bytes(v.to_string().as_bytes(), Path::new("p.json"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("p.json") && e.contains("checksum does not match"),
+        "{e}"
+    );
+    v.as_object_mut().unwrap().remove("checksum");
+    PolicyFile::from_bytes(v.to_string().as_bytes(), Path::new("p.json")).unwrap();
+}

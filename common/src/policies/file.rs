@@ -62,6 +62,14 @@ pub struct PolicyFile {
     /// Free-form provenance: what it was trained on, how well it did.
     #[serde(default)]
     pub metadata: serde_json::Value,
+    /// FNV-1a of the file's JSON without this field, written by [`to_bytes`]
+    /// (`Self::to_bytes`) and checked by [`from_bytes`](Self::from_bytes) wherever a
+    /// file is read back (basis cache, `--resume`, `learner eval`, a report's reuse,
+    /// a worker): a negated weight is an error, not a different policy. Integrity
+    /// against accidents and edits by mistake, not authentication. `None` in memory
+    /// and in files of older releases.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checksum: Option<u64>,
 }
 
 impl PolicyFile {
@@ -79,6 +87,7 @@ impl PolicyFile {
             action_space,
             policy,
             metadata: serde_json::Value::Null,
+            checksum: None,
         }
     }
 
@@ -109,7 +118,14 @@ impl PolicyFile {
                 envelope.version
             )));
         }
-        let file: PolicyFile = serde_json::from_slice(bytes).map_err(|e| err(e.to_string()))?;
+        let mut file: PolicyFile = serde_json::from_slice(bytes).map_err(|e| err(e.to_string()))?;
+        if let Some(sum) = file.checksum.take()
+            && sum != file.content_hash()
+        {
+            return Err(err(
+                "its checksum does not match its content (the file was changed or damaged)".into(),
+            ));
+        }
         file.build().map_err(|e| match e {
             Error::PolicyFile { message, .. } => err(message),
             other => other,
@@ -122,8 +138,22 @@ impl PolicyFile {
         Self::from_bytes(&bytes, path)
     }
 
+    /// The file's JSON, with its checksum.
     pub fn to_bytes(&self) -> Vec<u8> {
-        serde_json::to_vec(self).expect("policy files serialise")
+        let signed = PolicyFile {
+            checksum: Some(self.content_hash()),
+            ..self.clone()
+        };
+        serde_json::to_vec(&signed).expect("policy files serialise")
+    }
+
+    /// FNV-1a of the JSON of this file without its checksum.
+    fn content_hash(&self) -> u64 {
+        let unsigned = PolicyFile {
+            checksum: None,
+            ..self.clone()
+        };
+        crate::files::fnv1a(&serde_json::to_vec(&unsigned).expect("policy files serialise"))
     }
 
     /// Writes the file atomically (temp file, fsync, rename).

@@ -82,7 +82,8 @@ pub fn plan(
             let results = cfg.results_toml();
             let reusable = ExperimentConfig::load(&run_dir.join("config.toml"))
                 .is_ok_and(|done| done.results_toml() == results)
-                && crate::run::summary::is_finished(&run_dir);
+                && crate::run::summary::is_finished_intact(&run_dir)
+                    .context(|| format!("experiment {} seed {seed}", e.name))?;
             plan.push(PlannedRun {
                 experiment,
                 seed,

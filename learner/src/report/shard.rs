@@ -202,11 +202,15 @@ pub fn gather(plan: &[PlannedRun], shards: &[PathBuf], out: &Path) -> Result<Gat
             .strip_prefix(out)
             .map_err(|_| Error::invalid("--merge", format!("{} is outside --out", r.name)))?;
         let results = r.run.config.results_toml();
-        let found = shards.iter().map(|s| s.join(relative)).find(|dir| {
-            ExperimentConfig::load(&dir.join("config.toml"))
-                .is_ok_and(|done| done.results_toml() == results)
-                && crate::run::summary::is_finished(dir)
-        });
+        let mut found = None;
+        for dir in shards.iter().map(|s| s.join(relative)) {
+            let same = ExperimentConfig::load(&dir.join("config.toml"))
+                .is_ok_and(|done| done.results_toml() == results);
+            if same && crate::run::summary::is_finished_intact(&dir)? {
+                found = Some(dir);
+                break;
+            }
+        }
         let Some(source) = found else {
             if skipped.iter().any(|s| s.experiment == r.name) {
                 continue;

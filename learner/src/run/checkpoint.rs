@@ -95,13 +95,7 @@ impl CheckpointFile {
     /// must be there, in order, ending at its env steps).
     pub fn load(&self, shape: RunShape, progress: &[ProgressRow]) -> Result<Checkpoint> {
         let (parameter_count, iterations) = (shape.parameters, shape.iterations);
-        let bytes = metapolicy_common::files::read_bounded(&self.path, "--resume: checkpoint")?;
-        let c: Checkpoint = serde_json::from_slice(&bytes).map_err(|e| {
-            Error::parse(
-                format!("--resume: {} is not a checkpoint", self.path.display()),
-                e,
-            )
-        })?;
+        let c = self.read_signed()?;
         if c.params.len() != parameter_count {
             return Err(Error::invalid(
                 "--resume",
@@ -111,16 +105,6 @@ impl CheckpointFile {
                     c.params.len()
                 ),
             ));
-        }
-        if let Some(sum) = c.checksum
-            && sum != c.content_hash()?
-        {
-            return Err(Error::File {
-                path: self.path.clone(),
-                message:
-                    "its checksum does not match its content (the file was changed or damaged)"
-                        .into(),
-            });
         }
         let bad = |message: String| {
             Err(Error::File {
@@ -179,6 +163,24 @@ impl CheckpointFile {
                 "says {} env steps, progress.csv {steps} after iteration {}",
                 c.env_steps, c.iteration
             ));
+        }
+        Ok(c)
+    }
+
+    /// The checkpoint as written, its checksum checked (not yet its fit to a run).
+    pub fn read_signed(&self) -> Result<Checkpoint> {
+        let bytes = metapolicy_common::files::read_bounded(&self.path, "checkpoint")?;
+        let c: Checkpoint = serde_json::from_slice(&bytes)
+            .map_err(|e| Error::parse(format!("{} is not a checkpoint", self.path.display()), e))?;
+        if let Some(sum) = c.checksum
+            && sum != c.content_hash()?
+        {
+            return Err(Error::File {
+                path: self.path.clone(),
+                message:
+                    "its checksum does not match its content (the file was changed or damaged)"
+                        .into(),
+            });
         }
         Ok(c)
     }

@@ -50,6 +50,34 @@ pub fn is_finished(dir: &std::path::Path) -> bool {
         .is_ok_and(|s| s.evaluation.is_some())
 }
 
+/// Whether `dir` holds a finished run whose files are as the run left them, for
+/// whoever reads them back instead of running it (a report's reuse, a merge): its
+/// final checkpoint's checksum holds and progress.csv's rows are the ones it
+/// recorded. A changed row is an error naming the file, not a figure drawn from it.
+pub fn is_finished_intact(dir: &std::path::Path) -> crate::error::Result<bool> {
+    if !is_finished(dir) {
+        return Ok(false);
+    }
+    let checkpoint = super::checkpoint::CheckpointFile::in_dir(dir).read_signed()?;
+    let progress = super::progress::ProgressFile::in_dir(dir);
+    let rows = progress.read()?.len();
+    let changed = match checkpoint.progress_hash {
+        Some(recorded) => progress.prefix_hash(rows)? != recorded,
+        None => false,
+    };
+    if rows != checkpoint.iteration || changed {
+        return Err(crate::error::Error::File {
+            path: dir.join("progress.csv"),
+            message: format!(
+                "its {rows} rows are not the {} its run's checkpoint recorded (changed or \
+                 damaged): remove the run directory to make the run again",
+                checkpoint.iteration
+            ),
+        });
+    }
+    Ok(true)
+}
+
 impl Record for RunSummary {
     const FILE: &'static str = "summary.json";
     const WHAT: &'static str = "run summary";

@@ -5,8 +5,37 @@ use std::path::Path;
 
 use crate::{Error, Result};
 
+/// A new, empty regular file at `path` to write, never opened through a link:
+/// whatever stands at `path` (an old file, a planted symbolic link) is removed
+/// first, the link itself and not its target, and the file is created exclusively
+/// with `O_NOFOLLOW`, so nothing can be slipped in between.
+pub fn create_fresh(path: &Path) -> std::io::Result<std::fs::File> {
+    use std::os::unix::fs::OpenOptionsExt;
+    match std::fs::remove_file(path) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e),
+    }
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(path)
+}
+
+/// An existing regular file at `path` opened to append to; a symbolic link there is
+/// an error (ELOOP), never a way to write elsewhere.
+pub fn open_to_append(path: &Path) -> std::io::Result<std::fs::File> {
+    use std::os::unix::fs::OpenOptionsExt;
+    std::fs::OpenOptions::new()
+        .append(true)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(path)
+}
+
 /// Writes `bytes` to `path` so that a reader sees the old file or the new one, never a
-/// torn one: write a temp file beside it, fsync, rename.
+/// torn one: write a temp file beside it (never through a link), fsync, rename (which
+/// replaces a link at `path` rather than writing through it).
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     let dir = path
         .parent()
@@ -18,7 +47,7 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let io = |what: &str, e| Error::io(format!("{what} {}", path.display()), e);
-    let mut file = std::fs::File::create(&tmp).map_err(|e| io("creating a temp file for", e))?;
+    let mut file = create_fresh(&tmp).map_err(|e| io("creating a temp file for", e))?;
     file.write_all(bytes).map_err(|e| io("writing", e))?;
     file.sync_all().map_err(|e| io("syncing", e))?;
     drop(file);

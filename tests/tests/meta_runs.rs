@@ -527,3 +527,52 @@ fn networks_too_large_and_unphysical_angles_are_refused_before_anything_runs() {
         );
     }
 }
+
+/// A run directory cannot be used against its owner (issue 19, cases 7 and 9): a
+/// symbolic link planted where the run writes its event file is replaced, never
+/// written through (it truncated its target); a second learner on a directory in use
+/// is refused; a `checkpoints` that is a file is named as such (it said "File
+/// exists").
+#[test]
+fn a_run_directory_is_written_never_through_a_link_and_by_one_learner() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    std::fs::create_dir_all(&run_dir).unwrap();
+    let victim = dir.path().join("victim.txt");
+    std::fs::write(&victim, "keep me").unwrap();
+    for name in [
+        "events.out.tfevents.metapolicy",
+        "progress.csv",
+        "policy.json",
+    ] {
+        std::os::unix::fs::symlink(&victim, run_dir.join(name)).unwrap();
+    }
+    let cfg = car_sd_meta_config(dir.path(), "linked", 0, "iterations = 3", &run_dir);
+    run_ok("learner", &["--config", cfg.to_str().unwrap()]);
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep me");
+    assert!(!run_dir.join("events.out.tfevents.metapolicy").is_symlink());
+
+    // Two learners on one directory: the second is refused while the first runs.
+    let busy = dir.path().join("busy");
+    let cfg = car_sd_meta_config(dir.path(), "busy", 0, "iterations = 100000", &busy);
+    let mut first = start_and_wait(&cfg, &busy, 2);
+    let out = run("learner", &["--config", cfg.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    let _ = first.kill();
+    let _ = first.wait();
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("in use by another learner"), "{err}");
+
+    let file_dir = dir.path().join("file-checkpoints");
+    std::fs::create_dir_all(&file_dir).unwrap();
+    std::fs::write(dir.path().join("a-file"), "").unwrap();
+    std::os::unix::fs::symlink(dir.path().join("a-file"), file_dir.join("checkpoints")).unwrap();
+    let cfg = car_sd_meta_config(dir.path(), "file", 0, "iterations = 3", &file_dir);
+    let out = run("learner", &["--config", cfg.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("checkpoints") && err.contains("is not a directory"),
+        "{err}"
+    );
+}

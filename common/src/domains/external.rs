@@ -72,10 +72,20 @@ impl ExternalConfig {
                  `address = \"host:port\"` (a server already running)",
             )),
             (false, Some(_)) => Err(Error::invalid(key, "give `command` or `address`, not both")),
-            (true, Some(a)) if a.trim().is_empty() || !a.contains(':') => Err(Error::invalid(
+            (true, Some(a)) if a.contains("://") => Err(Error::invalid(
                 format!("{key}.address"),
-                format!("must be host:port, got {a:?}"),
+                format!("must be host:port, without a scheme such as http://, got {a:?}"),
             )),
+            (true, Some(a))
+                if a.rsplit_once(':').is_none_or(|(host, port)| {
+                    host.trim().is_empty() || port.parse::<u16>().is_err()
+                }) =>
+            {
+                Err(Error::invalid(
+                    format!("{key}.address"),
+                    format!("must be host:port with a port number, got {a:?}"),
+                ))
+            }
             (false, None) if self.command[0].trim().is_empty() => Err(Error::invalid(
                 format!("{key}.command"),
                 "the program (its first element) is empty",
@@ -442,5 +452,33 @@ impl Domain for ExternalDomain {
             self.spec.clone(),
             self.horizon,
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ExternalConfig;
+
+    /// A URL where an address goes is named (it once failed later with "dns error").
+    #[test]
+    fn an_address_is_host_and_port() {
+        let at = |a: &str| ExternalConfig {
+            address: Some(a.into()),
+            ..Default::default()
+        };
+        let e = at("http://127.0.0.1:1")
+            .validate("domain")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("domain.address") && e.contains("without a scheme"),
+            "{e}"
+        );
+        for bad in ["127.0.0.1", "host:", ":80", "host:http"] {
+            let e = at(bad).validate("domain").unwrap_err().to_string();
+            assert!(e.contains("host:port"), "{bad}: {e}");
+        }
+        at("127.0.0.1:7000").validate("domain").unwrap();
+        at("[::1]:7000").validate("domain").unwrap();
     }
 }

@@ -14,6 +14,39 @@ use super::Resume;
 use super::checkpoint::CheckpointFile;
 use crate::error::{Error, Result};
 
+/// A learner's hold on a run directory while it runs (an exclusive lock on its
+/// `.lock`, released when dropped or when the process dies): a second learner on the
+/// same directory is refused, as their rows and checkpoints would interleave.
+pub struct RunLock {
+    _file: std::fs::File,
+}
+
+impl RunLock {
+    pub fn take(dir: &Path) -> Result<RunLock> {
+        use std::os::unix::fs::OpenOptionsExt;
+        let path = dir.join(".lock");
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .custom_flags(libc::O_NOFOLLOW)
+            .open(&path)
+            .map_err(|e| Error::io(format!("opening {}", path.display()), e))?;
+        match file.try_lock() {
+            Ok(()) => Ok(RunLock { _file: file }),
+            Err(std::fs::TryLockError::WouldBlock) => Err(Error::File {
+                path: dir.to_path_buf(),
+                message: "is in use by another learner (it holds the directory's .lock): \
+                          wait for it to finish, or give this run another --run-dir"
+                    .into(),
+            }),
+            Err(std::fs::TryLockError::Error(e)) => {
+                Err(Error::io(format!("locking {}", path.display()), e))
+            }
+        }
+    }
+}
+
 /// What a run told neither `--resume` nor `--overwrite` does: it continues the
 /// run of the same config that `dir` holds, from its checkpoint (resuming is
 /// bit-identical to an uninterrupted run, so nothing is lost and nothing changes),

@@ -27,7 +27,7 @@ mod workers;
 
 pub use guard::{check_run_directory, resumes, unless_told};
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -53,6 +53,23 @@ use crate::metrics::{RunMetrics, RunningMetricsServer};
 use crate::scheduler::EpisodeScheduler;
 use crate::service::{self, Goodbye};
 use crate::stop::Stop;
+
+/// Why `dir` (and its `checkpoints/`) could not be made, said plainly where a file
+/// stands in the way ("File exists" said nothing of which).
+fn creating_run_directory(dir: &Path, e: std::io::Error) -> Error {
+    let in_the_way = [dir.to_path_buf(), dir.join("checkpoints")]
+        .into_iter()
+        .find(|p| p.symlink_metadata().is_ok_and(|m| !m.is_dir()) && !p.is_dir());
+    match in_the_way {
+        Some(p) => Error::File {
+            path: p,
+            message: "is not a directory, and the run needs one there (remove it, or give \
+                      this run another --run-dir)"
+                .into(),
+        },
+        None => Error::io(format!("creating run directory {}", dir.display()), e),
+    }
+}
 
 /// Whether a run starts afresh or continues from its checkpoint.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -126,8 +143,9 @@ fn run_from(
     // Built (and its footprint checked) before the directory is touched: a run that
     // cannot be made leaves nothing behind.
     let simulation = Simulation::new(cfg, &basis.files)?;
-    std::fs::create_dir_all(dir.join("checkpoints"))
-        .map_err(|e| Error::io(format!("creating run directory {}", dir.display()), e))?;
+    std::fs::create_dir_all(dir.join("checkpoints")).map_err(|e| creating_run_directory(dir, e))?;
+    // Held until the run returns: nothing below writes while another learner does.
+    let _lock = guard::RunLock::take(dir)?;
     // An earlier run's summary would mark this one finished (to a report, a merge)
     // before it is: it goes before the new config comes.
     let summary_file = SummaryFile::in_dir(dir);

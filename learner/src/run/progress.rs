@@ -224,9 +224,7 @@ impl ProgressFile {
         let hash = self.prefix_hash(usize::MAX - 1)?;
         let dir = self.path.parent().unwrap_or(Path::new("."));
         let events = EventFile::rewrite(dir, &self.read()?)?;
-        let file = std::fs::OpenOptions::new()
-            .append(true)
-            .open(&self.path)
+        let file = metapolicy_common::files::open_to_append(&self.path)
             .map_err(|e| Error::io(format!("opening {}", self.path.display()), e))?;
         Ok(ProgressAppender {
             path: self.path.clone(),

@@ -30,7 +30,7 @@ impl EventFile {
     pub fn rewrite(dir: &Path, rows: &[ProgressRow]) -> Result<EventFile> {
         let path = dir.join(EVENT_FILE);
         let fail = |e| Error::io(format!("writing {}", path.display()), e);
-        let file = std::fs::File::create(&path).map_err(fail)?;
+        let file = metapolicy_common::files::create_fresh(&path).map_err(fail)?;
         let mut events = EventFile {
             out: std::io::BufWriter::new(file),
             path: path.clone(),

@@ -207,7 +207,20 @@ impl EnvironmentSession for GrpcSession {
     }
 
     fn reset(&mut self, seed: u64) -> Result<EnvironmentState> {
-        self.observation(pb::environment_request::Body::Reset(pb::Reset { seed }))
+        let state = self.observation(pb::environment_request::Body::Reset(pb::Reset { seed }))?;
+        // An episode that ends at its reset has no step to act on (it once read as
+        // "action 18446744073709551615 is out of range").
+        if state.terminated || state.truncated {
+            return Err(protocol_error(
+                &self.address,
+                format!(
+                    "answered the reset with an observation that ends the episode \
+                     (terminated: {}, truncated: {}); a reset starts one",
+                    state.terminated, state.truncated
+                ),
+            ));
+        }
+        Ok(state)
     }
 
     fn step(&mut self, action: &Action) -> Result<EnvironmentState> {

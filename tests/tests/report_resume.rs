@@ -41,16 +41,12 @@ fn a_stopped_report_continues_its_run_and_refuses_edited_results() {
     assert_eq!(status.code(), Some(75), "{}", report.log_text());
     assert!(rows() < 301, "the run finished before the signal");
 
-    let again = run(
-        "learner",
-        &[
-            "report",
-            "--config",
-            suite.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    // The same command again, to its end.
+    let report_again = || {
+        let (suite, out) = (suite.to_str().unwrap(), out.to_str().unwrap());
+        run("learner", &["report", "--config", suite, "--out", out])
+    };
+    let again = report_again();
     let log = String::from_utf8_lossy(&again.stderr);
     assert!(again.status.success(), "{log}");
     assert!(
@@ -71,16 +67,7 @@ fn a_stopped_report_continues_its_run_and_refuses_edited_results() {
         .collect::<Vec<_>>()
         .join(",");
     std::fs::write(&progress, lines.join("\n") + "\n").unwrap();
-    let refused = run(
-        "learner",
-        &[
-            "report",
-            "--config",
-            suite.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let refused = report_again();
     let err = String::from_utf8_lossy(&refused.stderr);
     assert!(
         !refused.status.success(),

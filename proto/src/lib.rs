@@ -46,10 +46,17 @@ pub(crate) fn error_chain(e: &dyn std::error::Error) -> String {
 
 /// A string a peer supplied (a worker's name or failure, a learner's goodbye, an
 /// environment server's error) as it may enter a log line or an error: at most `max`
-/// characters, control characters (newlines, ANSI escapes) escaped, so a peer can
+/// characters, control characters (newlines, ANSI escapes) escaped and nothing else, so a peer can
 /// neither forge log lines nor flood the log. Every such string goes through here.
 pub fn peer_text(s: &str, max: usize) -> String {
-    let mut out: String = s.chars().take(max).flat_map(char::escape_default).collect();
+    let mut out = String::new();
+    for c in s.chars().take(max) {
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
     if s.chars().nth(max).is_some() {
         out.push_str(&format!("… ({} bytes in all)", s.len()));
     }

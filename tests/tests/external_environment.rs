@@ -231,6 +231,30 @@ fn a_server_that_breaks_the_protocol_is_an_error_naming_the_field() {
     );
     assert!(!err.contains("panicked"), "{err}");
 
+    // A reset reply that already ends the episode (issue 19, case 9: it read "action
+    // 18446744073709551615 is out of range").
+    std::fs::write(
+        &server,
+        format!(
+            "import runpy, sys\nsys.argv = ['walk']\nwalk = runpy.run_path({:?}, run_name='walk')\n\
+             from metapolicy_env import server\nplain = server._Session.reset\n\
+             def ended(self, seed):\n    plain(self, seed)\n    \
+             return self._observation(self.env.unwrapped.p.copy(), {{}}, 0.0, True, False)\n\
+             server._Session.reset = ended\n\
+             server.serve(walk['Walk'], {{'east': lambda env, obs: 0}}, horizon=40)\n",
+            workspace().join("tests/envs/walk.py")
+        ),
+    )
+    .unwrap();
+    let out = metapolicy_tests::run("learner", &["--config", cfg.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("answered the reset with an observation that ends the episode"),
+        "{err}"
+    );
+    assert!(!err.contains("out of range"), "{err}");
+
     // Neither command nor address: the config says so before anything starts.
     std::fs::write(&cfg, "[domain]\nkind = \"external\"\n").unwrap();
     let out = metapolicy_tests::run("learner", &["--config", cfg.to_str().unwrap(), "--check"]);

@@ -187,4 +187,34 @@ fn two_shards_merged_give_the_report_made_in_one_go() {
     assert!(md.contains("gathered from 2 shards"), "{md}");
     // Nothing was made again: the merge reused every run.
     assert!(md.contains("made 0 run(s)"), "{md}");
+
+    // A shard's finished run with one return changed (issue 19, case 6: the merge
+    // gave changed figures and exit 0) is an error naming its progress.csv, and the
+    // merge writes nothing.
+    let edited_run = shards[0].join("runs").join(&first[0]).join("progress.csv");
+    let text = std::fs::read_to_string(&edited_run).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let mut row: Vec<String> = lines[1].split(',').map(String::from).collect();
+    row[1] = (row[1].parse::<f64>().unwrap() + 1.0).to_string();
+    lines[1] = row.join(",");
+    std::fs::write(&edited_run, lines.join("\n") + "\n").unwrap();
+    let refused = dir.path().join("refused");
+    let mut merge = spawn_report(
+        dir.path(),
+        &suite,
+        &refused,
+        &[
+            "--merge",
+            shards[0].to_str().unwrap(),
+            shards[1].to_str().unwrap(),
+        ],
+    );
+    let status = merge.wait(Duration::from_secs(120));
+    let log = merge.log_text();
+    assert_eq!(status.code(), Some(1), "{log}");
+    assert!(
+        log.contains("progress.csv") && log.contains("changed or damaged"),
+        "{log}"
+    );
+    assert!(!refused.exists(), "a refused merge left its --out behind");
 }

@@ -319,6 +319,11 @@ fn update_on(
     let dist = net.distribution();
     let p = dist.parameter_count();
     let theta_old: &[f64] = params;
+    // A signal also ends the shards' work at once (a product of a large network takes
+    // seconds): a shard skipped for it is never summed into a kept result, since the
+    // update then returns `None` at the next check.
+    let interrupted = metapolicy_common::interrupt::requested;
+    let halted = || stop() || interrupted();
     // The old distribution of every shard, its forward pass's cache and its Fisher
     // metric: all at theta_old, so made once for the gradient and every product.
     let old: Vec<(Vec<f64>, Cache, Vec<f64>)> = pool.map(parts.len(), |s| {
@@ -326,6 +331,9 @@ fn update_on(
         let metric = fisher_metrics(net, &d);
         (d, cache, metric)
     });
+    if halted() {
+        return None;
+    }
     let entropy = old
         .iter()
         .map(|(d, _, _)| {
@@ -337,11 +345,17 @@ fn update_on(
         / n.max(1) as f64;
     // (1) and its gradient at theta_old.
     let sums = pool.map(parts.len(), |s| {
+        if interrupted() {
+            return (0.0, Vec::new());
+        }
         let ((b, adv), (d, cache, _)) = (&parts[s], &old[s]);
         let loss = surrogate_sum(net, b, d, d, adv);
         let grad = surrogate_gradient_part(net, theta_old, b, cache, d, d, adv, n);
         (loss, grad)
     });
+    if halted() {
+        return None;
+    }
     let loss_before = -sums.iter().map(|(l, _)| l).sum::<f64>() / n as f64;
     let g = sum_in_order(sums.into_iter().map(|(_, g)| g).collect());
     let rejected = |loss_after| UpdateStats {
@@ -358,6 +372,9 @@ fn update_on(
     let fisher_steps: usize = fisher.iter().map(|&s| parts[s].0.steps()).sum();
     let fvp = |v: &[f64]| {
         let mut hv = sum_in_order(pool.map(fisher.len(), |i| {
+            if interrupted() {
+                return vec![0.0; v.len()];
+            }
             let s = fisher[i];
             let ((b, _), (_, cache, metric)) = (&parts[s], &old[s]);
             fisher_vector_part(net, theta_old, b, cache, metric, v, fisher_steps)
@@ -367,9 +384,12 @@ fn update_on(
         }
         hv
     };
-    let x = conjugate_gradient(fvp, &g, cfg.cg_iterations, stop)?;
+    let x = conjugate_gradient(fvp, &g, cfg.cg_iterations, &halted)?;
     // (5): the step's scale.
     let xhx = dot(&x, &fvp(&x));
+    if halted() {
+        return None;
+    }
     if !(xhx.is_finite() && xhx > 0.0) {
         return Some(rejected(loss_before));
     }
@@ -378,7 +398,7 @@ fn update_on(
     let old_params = theta_old.to_vec();
     let mut candidate = vec![0.0; old_params.len()];
     for j in 0..cfg.max_backtracks {
-        if stop() {
+        if halted() {
             return None;
         }
         let frac = cfg.backtrack_ratio.powi(j as i32) * scale;

@@ -158,17 +158,13 @@ fn two_shards_merged_give_the_report_made_in_one_go() {
     );
     assert!(!partial.exists(), "a failed merge left its --out behind");
 
+    // A merge of both shards into `out`.
+    let merge_into = |out: &Path| {
+        let shards = [shards[0].to_str().unwrap(), shards[1].to_str().unwrap()];
+        spawn_report(dir.path(), &suite, out, &["--merge", shards[0], shards[1]])
+    };
     let merged = dir.path().join("merged");
-    let mut merge = spawn_report(
-        dir.path(),
-        &suite,
-        &merged,
-        &[
-            "--merge",
-            shards[0].to_str().unwrap(),
-            shards[1].to_str().unwrap(),
-        ],
-    );
+    let mut merge = merge_into(&merged);
     let status = merge.wait(Duration::from_secs(120));
     assert!(status.success(), "{}", merge.log_text());
     assert_eq!(report_json(&merged), report_json(&whole));
@@ -199,16 +195,7 @@ fn two_shards_merged_give_the_report_made_in_one_go() {
     lines[1] = row.join(",");
     std::fs::write(&edited_run, lines.join("\n") + "\n").unwrap();
     let refused = dir.path().join("refused");
-    let mut merge = spawn_report(
-        dir.path(),
-        &suite,
-        &refused,
-        &[
-            "--merge",
-            shards[0].to_str().unwrap(),
-            shards[1].to_str().unwrap(),
-        ],
-    );
+    let mut merge = merge_into(&refused);
     let status = merge.wait(Duration::from_secs(120));
     let log = merge.log_text();
     assert_eq!(status.code(), Some(1), "{log}");

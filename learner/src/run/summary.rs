@@ -44,7 +44,7 @@ pub type SummaryFile = RecordFile<RunSummary>;
 
 /// Whether `dir` holds a finished run: a summary.json that reads, with the final
 /// evaluation (a run stopped by a signal writes its summary without one).
-pub fn is_finished(dir: &std::path::Path) -> bool {
+fn is_finished(dir: &std::path::Path) -> bool {
     SummaryFile::in_dir(dir)
         .read()
         .is_ok_and(|s| s.evaluation.is_some())

@@ -74,6 +74,33 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
     fnv1a_continue(FNV_START, bytes)
 }
 
+/// The JSON of `value`, an object whose last field is `checksum: Option<u64>` left
+/// `None` (and skipped when `None`), with that field set to the FNV-1a of the JSON
+/// without it: the same bytes as encoding the signed value, at the cost of one
+/// encoding (a large network's file takes seconds to encode).
+pub fn signed_json<T: serde::Serialize>(value: &T) -> serde_json::Result<Vec<u8>> {
+    let mut bytes = serde_json::to_vec(value)?;
+    let sum = fnv1a(&bytes);
+    if bytes.pop() != Some(b'}') {
+        return Err(serde::ser::Error::custom("a signed file is a JSON object"));
+    }
+    if bytes != b"{" {
+        bytes.push(b',');
+    }
+    bytes.extend_from_slice(format!("\"checksum\":{sum}}}").as_bytes());
+    Ok(bytes)
+}
+
+/// Whether `bytes` are [`signed_json`]'s text of a value signed with `checksum`:
+/// checked on the text alone, without encoding again. False for any other layout
+/// (a file reformatted by hand), which its reader then checks on its content.
+pub fn signed_json_matches(bytes: &[u8], checksum: u64) -> bool {
+    let tail = format!(",\"checksum\":{checksum}}}");
+    bytes
+        .strip_suffix(tail.as_bytes())
+        .is_some_and(|body| fnv1a_continue(fnv1a(body), b"}") == checksum)
+}
+
 /// Most bytes any file the system reads back may hold: configs, policy files,
 /// checkpoints, progress and summaries are far smaller; a larger one is a mistake
 /// (or `/dev/zero`), not something to read into memory.
@@ -132,6 +159,38 @@ pub fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Resul
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(serde::Serialize)]
+    struct Signed {
+        weights: Vec<f64>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        checksum: Option<u64>,
+    }
+
+    #[test]
+    fn signed_json_is_the_signed_values_encoding_and_checks_on_its_text() {
+        let mut value = Signed {
+            weights: vec![0.5, -1.25e-7, 3.0],
+            checksum: None,
+        };
+        let bytes = signed_json(&value).unwrap();
+        let sum = fnv1a(&serde_json::to_vec(&value).unwrap());
+        value.checksum = Some(sum);
+        assert_eq!(bytes, serde_json::to_vec(&value).unwrap());
+        assert!(signed_json_matches(&bytes, sum));
+        assert!(!signed_json_matches(&bytes, sum ^ 1));
+        let mut edited = bytes.clone();
+        edited[12] = b'7';
+        assert!(
+            !signed_json_matches(&edited, sum),
+            "{:?}",
+            String::from_utf8_lossy(&edited)
+        );
+        let mut pretty = serde_json::to_vec_pretty(&value).unwrap();
+        pretty.push(b'\n');
+        assert!(!signed_json_matches(&pretty, sum));
+        assert!(signed_json(&[1.0]).is_err());
+    }
 
     #[test]
     fn devices_fifos_and_directories_are_refused_at_once() {

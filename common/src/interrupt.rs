@@ -8,6 +8,7 @@
 //! Process-wide because a signal is: the learner's signal handler sets it. A worker
 //! does not (a stopping worker finishes the episodes it holds).
 
+use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -27,6 +28,35 @@ pub fn request() {
 /// Whether a stop was asked for (a relaxed load: cheap enough for every step).
 pub fn requested() -> bool {
     REQUESTED.load(Ordering::Relaxed)
+}
+
+thread_local! {
+    /// Whether this thread's work is inside [`abandonable`].
+    static ABANDONABLE: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Runs `work` so that the loops inside it that ask [`abandon_now`] (a network's
+/// recurrence over a batch, seconds for a large one) may end early once a stop is
+/// asked for; `None` then, so that no result of work cut short is ever seen. Outside
+/// such a call, [`abandon_now`] is always false: a network's output is whole.
+pub fn abandonable<T>(work: impl FnOnce() -> T) -> Option<T> {
+    /// Restores the thread's setting, also when `work` panics.
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            ABANDONABLE.with(|a| a.set(self.0));
+        }
+    }
+    let _restore = Restore(ABANDONABLE.with(|a| a.replace(true)));
+    let result = work();
+    // The flag is never cleared while work runs, so work that saw it is discarded.
+    (!requested()).then_some(result)
+}
+
+/// Whether the work in hand may stop now: a stop was asked for and the work runs
+/// inside [`abandonable`], which discards its result.
+pub fn abandon_now() -> bool {
+    requested() && ABANDONABLE.with(Cell::get)
 }
 
 /// `Err(Interrupted { what })` once a stop was asked for.

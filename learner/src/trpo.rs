@@ -19,6 +19,7 @@
 //! update threads (or of rollout workers). With `fvp_subsample` < 1, H in (3)-(5) is
 //! the mean over a fixed, evenly spaced subset of the shards ([`Shards::fisher_subset`]).
 
+use metapolicy_common::interrupt;
 use metapolicy_common::math::exp;
 use metapolicy_common::networks::distributions::ActionRef;
 use metapolicy_common::networks::{Cache, EpisodeBatch, PolicyNetwork};
@@ -319,17 +320,20 @@ fn update_on(
     let dist = net.distribution();
     let p = dist.parameter_count();
     let theta_old: &[f64] = params;
-    // A signal also ends the shards' work at once (a product of a large network takes
-    // seconds): a shard skipped for it is never summed into a kept result, since the
-    // update then returns `None` at the next check.
-    let interrupted = metapolicy_common::interrupt::requested;
-    let halted = || stop() || interrupted();
+    // A signal also ends the shards' work at once (a pass of a large network takes
+    // seconds): each shard's work is `abandonable`, and every result is read only
+    // after `halted()` said no, so no work cut short is ever used (the signal's flag
+    // stays set once raised).
+    let halted = || stop() || interrupt::requested();
     // The old distribution of every shard, its forward pass's cache and its Fisher
     // metric: all at theta_old, so made once for the gradient and every product.
     let old: Vec<(Vec<f64>, Cache, Vec<f64>)> = pool.map(parts.len(), |s| {
-        let (d, cache) = net.forward(theta_old, &parts[s].0);
-        let metric = fisher_metrics(net, &d);
-        (d, cache, metric)
+        interrupt::abandonable(|| {
+            let (d, cache) = net.forward(theta_old, &parts[s].0);
+            let metric = fisher_metrics(net, &d);
+            (d, cache, metric)
+        })
+        .unwrap_or_default()
     });
     if halted() {
         return None;
@@ -345,13 +349,13 @@ fn update_on(
         / n.max(1) as f64;
     // (1) and its gradient at theta_old.
     let sums = pool.map(parts.len(), |s| {
-        if interrupted() {
-            return (0.0, Vec::new());
-        }
-        let ((b, adv), (d, cache, _)) = (&parts[s], &old[s]);
-        let loss = surrogate_sum(net, b, d, d, adv);
-        let grad = surrogate_gradient_part(net, theta_old, b, cache, d, d, adv, n);
-        (loss, grad)
+        interrupt::abandonable(|| {
+            let ((b, adv), (d, cache, _)) = (&parts[s], &old[s]);
+            let loss = surrogate_sum(net, b, d, d, adv);
+            let grad = surrogate_gradient_part(net, theta_old, b, cache, d, d, adv, n);
+            (loss, grad)
+        })
+        .unwrap_or_default()
     });
     if halted() {
         return None;
@@ -372,12 +376,12 @@ fn update_on(
     let fisher_steps: usize = fisher.iter().map(|&s| parts[s].0.steps()).sum();
     let fvp = |v: &[f64]| {
         let mut hv = sum_in_order(pool.map(fisher.len(), |i| {
-            if interrupted() {
-                return vec![0.0; v.len()];
-            }
             let s = fisher[i];
             let ((b, _), (_, cache, metric)) = (&parts[s], &old[s]);
-            fisher_vector_part(net, theta_old, b, cache, metric, v, fisher_steps)
+            interrupt::abandonable(|| {
+                fisher_vector_part(net, theta_old, b, cache, metric, v, fisher_steps)
+            })
+            .unwrap_or_else(|| vec![0.0; v.len()])
         }));
         for (h, &vi) in hv.iter_mut().zip(v) {
             *h += cfg.cg_damping * vi;
@@ -407,12 +411,18 @@ fn update_on(
         }
         let sums = pool.map(parts.len(), |s| {
             let ((b, adv), (d, _, _)) = (&parts[s], &old[s]);
-            let (new_dist, _) = net.forward(&candidate, b);
-            (
-                surrogate_sum(net, b, d, &new_dist, adv),
-                kl_sum(net, d, &new_dist),
-            )
+            interrupt::abandonable(|| {
+                let (new_dist, _) = net.forward(&candidate, b);
+                (
+                    surrogate_sum(net, b, d, &new_dist, adv),
+                    kl_sum(net, d, &new_dist),
+                )
+            })
+            .unwrap_or_default()
         });
+        if halted() {
+            return None;
+        }
         let loss = -sums.iter().map(|(l, _)| l).sum::<f64>() / n as f64;
         let kl = sums.iter().map(|(_, k)| k).sum::<f64>() / n as f64;
         if loss < loss_before && kl <= cfg.step_size {

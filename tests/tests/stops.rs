@@ -1,9 +1,10 @@
 //! A stop is honoured in every phase (issue 19, case 4): SIGTERM makes the learner
 //! exit 75 within 5 s (the target is 2 s; each test prints its latency) while an
-//! environment server starts, in a training episode of ten million steps, and in
-//! the final evaluation's; and a SIGKILLed learner leaves no server behind (case 5).
-//! Before, a 10^7-step evaluation took 40-68 s to stop and a starting server was
-//! waited for up to its `timeout_seconds` (86,400 allowed).
+//! environment server starts, in a training episode of ten million steps, in the
+//! final evaluation's, in the update of a network near the file limit and while its
+//! checkpoint is read back; and a SIGKILLed learner leaves no server behind (case 5).
+//! Before, a 10^7-step evaluation took 40-68 s to stop, a starting server was waited
+//! for up to its `timeout_seconds` (86,400 allowed) and the large network 16.5 s.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -181,5 +182,67 @@ fn a_stop_is_honoured_in_a_ten_million_step_final_evaluation() {
     assert!(
         !dir.path().join("run/summary.json").exists(),
         "a stopped evaluation wrote a summary"
+    );
+}
+
+/// A new-policy Car-SD run of a GRU of 1,600 units: 7.8 M parameters, a 164 MB
+/// checkpoint (the file limit is 256 MiB).
+fn large_network(dir: &Path) -> String {
+    format!(
+        "seed = 0\n[domain]\nkind = \"car-sd\"\n[train]\npolicy = \"new\"\n\
+         network = \"gru\"\ngru_hidden = 1600\niterations = 50\nbatch_size = 300\n\
+         local_workers = 2\n[run]\ndir = {:?}\n",
+        dir.join("run")
+    )
+}
+
+/// Waits for `line` in the learner's log.
+fn wait_for_log(learner: &mut Reaped, line: &str) {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !learner.log_text().contains(line) {
+        assert!(
+            Instant::now() < deadline && learner.running(),
+            "never logged {line:?}:\n{}",
+            learner.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// A large network's TRPO update (a pass over the batch takes seconds) ends at its
+/// next step and its checkpoint is written at once; read back on the rerun, it is
+/// not written again when a stop comes while it loads.
+#[test]
+fn a_stop_is_honoured_in_a_large_networks_update_and_while_its_checkpoint_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = large_network(dir.path());
+    let env = [("RUST_LOG", "info,metapolicy_learner::run=debug")];
+    let mut learner = learner(dir.path(), "large", &config, &env);
+    wait_for_log(&mut learner, "updating");
+    std::thread::sleep(Duration::from_millis(1000));
+    stop_within_5_s(&mut learner, "a 7.8 M-parameter GRU's update");
+    let checkpoint = dir.path().join("run/checkpoints/latest.json");
+    let written = std::fs::metadata(&checkpoint).unwrap();
+    assert!(written.len() > 150_000_000, "{} bytes", written.len());
+    assert!(
+        !dir.path().join("run/policy.json").exists(),
+        "a stopped run wrote its policy.json"
+    );
+
+    let mut rerun = self::learner(dir.path(), "large-again", &config, &env);
+    wait_for_log(&mut rerun, "reading the checkpoint");
+    stop_within_5_s(&mut rerun, "reading a 164 MB checkpoint");
+    assert!(
+        rerun
+            .log_text()
+            .contains("resuming the run from its checkpoint"),
+        "{}",
+        rerun.log_text()
+    );
+    let again = std::fs::metadata(&checkpoint).unwrap();
+    assert_eq!(
+        again.modified().unwrap(),
+        written.modified().unwrap(),
+        "the checkpoint read back was written again"
     );
 }

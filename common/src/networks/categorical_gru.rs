@@ -13,7 +13,9 @@
 //! ```
 //! Parameters, in order: W_x (3H x in), b (3H), W_h (3H x H), h0 (H), W_o (k x H), b_o (k).
 //! `jvp` runs forward mode through time; `vjp` is back-propagation through each
-//! whole episode.
+//! whole episode. Each recurrence ends at its next step when a stop is asked inside
+//! `interrupt::abandonable` (which then discards the output): a large GRU's pass over
+//! a batch takes seconds.
 
 use super::kernels::{axpy_rows, gemm_acc, gemm_tn_acc, repeat_rows, transpose};
 use super::{Cache, Distribution, EpisodeBatch, PolicyNetwork};
@@ -203,6 +205,9 @@ impl PolicyNetwork for CategoricalGru {
         let mut h = repeat_rows(p.h0, lock.count());
         let mut ah = vec![0.0; lock.count() * 3 * n];
         for s in 0..lock.longest() {
+            if crate::interrupt::abandon_now() {
+                break;
+            }
             let running = lock.running(s);
             let ah = &mut ah[..running * 3 * n];
             ah.fill(0.0);
@@ -265,6 +270,9 @@ impl PolicyNetwork for CategoricalGru {
         let mut dah = vec![0.0; lock.count() * 3 * n];
         let mut dhn_all = vec![0.0; steps * n];
         for s in 0..lock.longest() {
+            if crate::interrupt::abandon_now() {
+                break;
+            }
             let running = lock.running(s);
             for (row, t) in lock.rows(s) {
                 dah[row * 3 * n..(row + 1) * 3 * n]
@@ -330,6 +338,9 @@ impl PolicyNetwork for CategoricalGru {
         let mut gah = vec![0.0; lock.count() * 3 * n];
         let mut gh = vec![0.0; n];
         for s in (0..lock.longest()).rev() {
+            if crate::interrupt::abandon_now() {
+                break;
+            }
             let running = lock.running(s);
             for (row, t) in lock.rows(s) {
                 let StepCache { h, r, u, c, ah } = StepCache::at(cache, t, n);

@@ -120,6 +120,7 @@ impl PolicyFile {
         }
         let mut file: PolicyFile = serde_json::from_slice(bytes).map_err(|e| err(e.to_string()))?;
         if let Some(sum) = file.checksum.take()
+            && !crate::files::signed_json_matches(bytes, sum)
             && sum != file.content_hash()
         {
             return Err(err(
@@ -140,14 +141,18 @@ impl PolicyFile {
 
     /// The file's JSON, with its checksum.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let signed = PolicyFile {
-            checksum: Some(self.content_hash()),
-            ..self.clone()
-        };
-        serde_json::to_vec(&signed).expect("policy files serialise")
+        if self.checksum.is_some() {
+            return PolicyFile {
+                checksum: None,
+                ..self.clone()
+            }
+            .to_bytes();
+        }
+        crate::files::signed_json(self).expect("policy files serialise")
     }
 
-    /// FNV-1a of the JSON of this file without its checksum.
+    /// FNV-1a of the JSON of this file without its checksum (for a file whose text
+    /// is not as `to_bytes` laid it out).
     fn content_hash(&self) -> u64 {
         let unsigned = PolicyFile {
             checksum: None,

@@ -38,7 +38,8 @@ pub struct Checkpoint {
 }
 
 impl Checkpoint {
-    /// The checksum of the checkpoint's content.
+    /// The checksum of the checkpoint's content (for a file whose text is not as
+    /// `save` laid it out).
     fn content_hash(&self) -> Result<u64> {
         let unsigned = Checkpoint {
             checksum: None,
@@ -94,6 +95,7 @@ impl CheckpointFile {
     /// `shape.iterations` iterations, checked against `progress` (the rows it covers
     /// must be there, in order, ending at its env steps).
     pub fn load(&self, shape: RunShape, progress: &[ProgressRow]) -> Result<Checkpoint> {
+        tracing::debug!(path = %self.path.display(), "reading the checkpoint");
         let (parameter_count, iterations) = (shape.parameters, shape.iterations);
         let c = self.read_signed()?;
         if c.params.len() != parameter_count {
@@ -173,6 +175,7 @@ impl CheckpointFile {
         let c: Checkpoint = serde_json::from_slice(&bytes)
             .map_err(|e| Error::parse(format!("{} is not a checkpoint", self.path.display()), e))?;
         if let Some(sum) = c.checksum
+            && !metapolicy_common::files::signed_json_matches(&bytes, sum)
             && sum != c.content_hash()?
         {
             return Err(Error::File {
@@ -185,13 +188,19 @@ impl CheckpointFile {
         Ok(c)
     }
 
+    /// Writes `checkpoint` signed (its own `checksum` is ignored).
     pub fn save(&self, checkpoint: &Checkpoint) -> Result<()> {
-        let signed = Checkpoint {
-            checksum: Some(checkpoint.content_hash()?),
-            ..checkpoint.clone()
+        let encode = |c: &Checkpoint| {
+            metapolicy_common::files::signed_json(c)
+                .map_err(|e| Error::parse(format!("encoding {}", self.path.display()), e))
         };
-        let bytes = serde_json::to_vec(&signed)
-            .map_err(|e| Error::parse(format!("encoding {}", self.path.display()), e))?;
+        let bytes = match checkpoint.checksum {
+            None => encode(checkpoint)?,
+            Some(_) => encode(&Checkpoint {
+                checksum: None,
+                ..checkpoint.clone()
+            })?,
+        };
         write_atomically(&self.path, &bytes)?;
         Ok(())
     }

@@ -147,11 +147,21 @@ fn run_from(
     // Held until the run returns: nothing below writes while another learner does.
     let _lock = guard::RunLock::take(dir)?;
     // An earlier run's summary would mark this one finished (to a report, a merge)
-    // before it is: it goes before the new config comes.
-    let summary_file = SummaryFile::in_dir(dir);
-    if summary_file.exists() {
-        std::fs::remove_file(summary_file.path())
-            .map_err(|e| Error::io(format!("removing {}", summary_file.path().display()), e))?;
+    // before it is, and its policy.json is not this run's: both go before the new
+    // config comes (a finished run writes them again).
+    for finished_mark in [
+        SummaryFile::in_dir(dir).path().to_path_buf(),
+        dir.join("policy.json"),
+    ] {
+        match std::fs::remove_file(&finished_mark) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(Error::io(
+                    format!("removing {}", finished_mark.display()),
+                    e,
+                ));
+            }
+            _ => {}
+        }
     }
     write_atomically(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
     // viskit's params.json: it groups and filters runs by these hyper-parameters.
@@ -288,6 +298,7 @@ fn run_from(
         snapshot: &snapshot,
         label: &label,
         metrics: &metrics,
+        resumed: resuming,
     };
     let sampler = Sampler {
         scheduler: &scheduler,
@@ -351,30 +362,35 @@ fn run_from(
         final_map = Some(map);
     }
 
-    let architecture = simulation.architecture();
-    let final_file = PolicyFile {
-        metadata: serde_json::json!({
-            "config": experiment
-                .source
-                .as_ref()
-                .map_or_else(|| dir.join("config.toml"), Clone::clone)
-                .display()
-                .to_string(),
-            "iterations": state.iteration,
-            "seed": cfg.seed,
-        }),
-        ..PolicyFile::new(
-            "final",
-            architecture.obs_dim(),
-            architecture.action_space(),
-            PolicyParameters::Trpo(NetworkParameters {
-                architecture: architecture.clone(),
-                input_scaling: simulation.input_scaling().cloned(),
-                parameters: state.params.clone(),
+    // Only a finished run has a policy.json (a stopped one's state is its
+    // checkpoint, `eval --checkpoint` reads it): a large network's takes a second or
+    // more to write, which a stop does not wait for.
+    if finished {
+        let architecture = simulation.architecture();
+        let final_file = PolicyFile {
+            metadata: serde_json::json!({
+                "config": experiment
+                    .source
+                    .as_ref()
+                    .map_or_else(|| dir.join("config.toml"), Clone::clone)
+                    .display()
+                    .to_string(),
+                "iterations": state.iteration,
+                "seed": cfg.seed,
             }),
-        )
-    };
-    final_file.save(&dir.join("policy.json"))?;
+            ..PolicyFile::new(
+                "final",
+                architecture.obs_dim(),
+                architecture.action_space(),
+                PolicyParameters::Trpo(NetworkParameters {
+                    architecture: architecture.clone(),
+                    input_scaling: simulation.input_scaling().cloned(),
+                    parameters: state.params.clone(),
+                }),
+            )
+        };
+        final_file.save(&dir.join("policy.json"))?;
+    }
     // What the bandit did, from bandit.json; a file gone missing costs the summary
     // that record, not the run.
     if cfg.train.init == InitKind::Bandit {

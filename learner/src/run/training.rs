@@ -49,6 +49,9 @@ pub struct LoopFiles<'a> {
     pub label: &'a str,
     /// The run's Prometheus metrics, updated after each iteration.
     pub metrics: &'a RunMetrics,
+    /// Whether the state the loop starts from is the checkpoint on disk (a resumed
+    /// run): a stop before its first iteration then writes nothing.
+    pub resumed: bool,
 }
 
 /// Where the loop's batches come from: the scheduler, fed by the local workers (run
@@ -78,11 +81,16 @@ pub fn train(
     };
     let bar = IterationProgress::new(files.label, t.iterations, state.iteration);
     let mut progress = files.progress.appender()?;
+    // Whether `state` is the checkpoint on disk: a large network's takes a second or
+    // more to write, so it is never written twice.
+    let mut on_disk = files.resumed;
     while state.iteration < t.iterations {
         if stop.requested() {
             // Also before the first iteration (a signal during setup), so that
             // `--resume` finds this run's state, not an older run's.
-            checkpoint(files, &mut progress, state, started, &totals)?;
+            if !on_disk {
+                checkpoint(files, &mut progress, state, started, &totals)?;
+            }
             info!(
                 iteration = state.iteration,
                 "stopping on a signal; checkpoint written"
@@ -105,7 +113,9 @@ pub fn train(
         let Some(trajectories) = scheduler.wait_for_batch(&|| stop.requested())? else {
             // A signal mid-rollouts: this iteration is dropped (a resumed run redoes
             // it, with the same episodes), the state before it is checkpointed.
-            checkpoint(files, &mut progress, state, started, &totals)?;
+            if !on_disk {
+                checkpoint(files, &mut progress, state, started, &totals)?;
+            }
             info!(
                 iteration = state.iteration,
                 "stopping on a signal mid-iteration; checkpoint written"
@@ -134,7 +144,9 @@ pub fn train(
             // A signal mid-update: dropped like one mid-rollouts, with the baseline
             // as it was before this iteration's refit.
             state.baseline = baseline_before;
-            checkpoint(files, &mut progress, state, started, &totals)?;
+            if !on_disk {
+                checkpoint(files, &mut progress, state, started, &totals)?;
+            }
             info!(
                 iteration = state.iteration,
                 "stopping on a signal mid-update; checkpoint written"
@@ -187,6 +199,7 @@ pub fn train(
         bar.iteration_done(it, mean, success, stats.mean_kl);
 
         state.iteration += 1;
+        on_disk = false;
         if t.map_at.contains(&state.iteration) {
             (files.snapshot)(state.iteration, &state.params)?;
         }
@@ -195,6 +208,7 @@ pub fn train(
             || stop.requested()
         {
             checkpoint(files, &mut progress, state, started, &totals)?;
+            on_disk = true;
         }
     }
     progress.flush()?;

@@ -364,7 +364,8 @@ pub fn with_highway_env(python: &Path) -> Option<PathBuf> {
     Some(python.to_path_buf())
 }
 
-/// A Python venv with `python/` (metapolicy_env and its test extras) installed, made
+/// A Python venv with `python/` (metapolicy_env and its test extras) and rliable
+/// installed, one for every Python test (CI's time), made
 /// once under `target/test-venvs/metapolicy-env` and reused by later test binaries
 /// (pip re-installs the package each time, so it is the tree's). `None`, with the
 /// reason printed, when no `python3 -m venv` or no package index is reachable.
@@ -372,7 +373,11 @@ pub fn metapolicy_env_python() -> Option<PathBuf> {
     static VENV: std::sync::OnceLock<Option<PathBuf>> = std::sync::OnceLock::new();
     VENV.get_or_init(|| {
         let package = format!("{}[test]", workspace().join("python").display());
-        test_venv("metapolicy-env", &[&package])
+        // rliable for the report's aggregates (its arch needs a pandas before 3).
+        test_venv(
+            "metapolicy-env",
+            &[&package, "rliable==1.2.0", "pandas>=2,<3"],
+        )
     })
     .clone()
 }

@@ -9,12 +9,15 @@
 //! - [`shard`]: a share of the runs for one machine (`--shard K/N`), and the
 //!   shards' runs gathered into one report (`--merge DIR...`);
 //! - [`stats`]: the statistics every table uses (with their definitions);
+//! - [`inference`]: the named tests verdicts are decided by, and rliable's
+//!   aggregates;
 //! - [`render`]: the report being written, and its files;
 //! - `sections/`: one file per section family.
 //!
 //! Runs already finished with the same config are reused, so a stopped report
 //! continues where it was.
 
+pub mod inference;
 pub mod plan;
 pub mod render;
 mod sections;

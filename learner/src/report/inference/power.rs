@@ -1,0 +1,112 @@
+//! How many seeds would decide an inconclusive claim at the effect observed, at
+//! two-sided α = 0.05 and power 0.8 (Colas et al., 2018): for a t test on the
+//! smallest n whose t quantiles satisfy the normal-approximation formula, for a
+//! sign test from the exact binomial power.
+
+use statrs::distribution::{ContinuousCDF, StudentsT};
+
+use super::signs::upper_tail;
+
+/// The power every estimate aims at.
+pub const POWER: f64 = 0.8;
+
+/// Most seeds an estimate looks for; beyond it, `None` ("more than 1,000").
+pub const MAX_SEEDS: usize = 1_000;
+
+fn t_quantile(q: f64, dof: f64) -> f64 {
+    StudentsT::new(0.0, 1.0, dof).map_or(f64::NAN, |d| d.inverse_cdf(q))
+}
+
+/// Pairs a paired t test needs to find a mean difference `effect` with the
+/// differences' standard deviation `sd`: the smallest n >= 2 with
+/// n >= ((t_{1-α/2, n-1} + t_{power, n-1}) sd / effect)^2.
+pub fn paired_seeds(effect: f64, sd: f64, alpha: f64) -> Option<usize> {
+    let ratio = sd / effect.abs();
+    if !ratio.is_finite() {
+        return if sd == 0.0 && effect != 0.0 {
+            Some(2)
+        } else {
+            None
+        };
+    }
+    (2..=MAX_SEEDS).find(|&n| {
+        let dof = (n - 1) as f64;
+        let need = ((t_quantile(1.0 - alpha / 2.0, dof) + t_quantile(POWER, dof)) * ratio).powi(2);
+        n as f64 >= need
+    })
+}
+
+/// Seeds per method a Welch test needs for a difference `effect` between methods
+/// whose seeds' standard deviations are `sd_a` and `sd_b`.
+pub fn welch_seeds(effect: f64, sd_a: f64, sd_b: f64, alpha: f64) -> Option<usize> {
+    let var = sd_a * sd_a + sd_b * sd_b;
+    let ratio = var.sqrt() / effect.abs();
+    if !ratio.is_finite() {
+        return if var == 0.0 && effect != 0.0 {
+            Some(2)
+        } else {
+            None
+        };
+    }
+    (2..=MAX_SEEDS).find(|&n| {
+        let dof = (2 * n - 2) as f64;
+        let need = ((t_quantile(1.0 - alpha / 2.0, dof) + t_quantile(POWER, dof)) * ratio).powi(2);
+        n as f64 >= need
+    })
+}
+
+/// Seeds a two-sided sign test needs when each seed agrees with probability
+/// `share`: the smallest n at which the exact test rejects with probability
+/// >= `POWER`.
+pub fn sign_seeds(share: f64, alpha: f64) -> Option<usize> {
+    if !(share.is_finite() && share != 0.5) {
+        return None;
+    }
+    let p = share.max(1.0 - share);
+    (1..=MAX_SEEDS).find(|&n| {
+        // The smallest count that rejects two-sided at alpha.
+        let Some(k) = (0..=n).find(|&k| 2.0 * upper_tail(k, n) <= alpha) else {
+            return false;
+        };
+        binomial_upper(k, n, p) >= POWER
+    })
+}
+
+/// P(X >= k) for X ~ Binomial(n, p).
+fn binomial_upper(k: usize, n: usize, p: f64) -> f64 {
+    let ln_f = |m: usize| (2..=m).map(|i| (i as f64).ln()).sum::<f64>();
+    (k..=n)
+        .map(|i| {
+            (ln_f(n) - ln_f(i) - ln_f(n - i)).exp()
+                * p.powi(i as i32)
+                * (1.0 - p).powi((n - i) as i32)
+        })
+        .sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seeds_for_an_effect_of_one_standard_deviation() {
+        // d = 1 sd: the normal formula gives (1.96 + 0.84)^2 = 7.85; with t
+        // quantiles n = 10 (t_{0.975,9} + t_{0.8,9} = 2.262 + 0.883 = 3.145, 9.9).
+        assert_eq!(paired_seeds(1.0, 1.0, 0.05), Some(10));
+        // Half a standard deviation needs about four times as many.
+        let n = paired_seeds(0.5, 1.0, 0.05).unwrap();
+        assert!((33..=35).contains(&n), "{n}");
+        assert_eq!(paired_seeds(0.0, 1.0, 0.05), None);
+        // Two samples of sd 1: 2 x 7.85 -> 17 per method with t quantiles.
+        assert_eq!(welch_seeds(1.0, 1.0, 1.0, 0.05), Some(17));
+    }
+
+    #[test]
+    fn seeds_for_a_sign_test() {
+        // Every seed agreeing: 6 seeds reject two-sided (2/64 = 0.031) for certain.
+        assert_eq!(sign_seeds(1.0, 0.05), Some(6));
+        let n = sign_seeds(0.8, 0.05).unwrap();
+        assert!((20..=40).contains(&n), "{n}");
+        assert_eq!(sign_seeds(0.5, 0.05), None);
+    }
+}

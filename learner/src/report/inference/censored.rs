@@ -144,14 +144,7 @@ pub fn gehan(a: &[Time], b: &[Time], side: Side) -> TestResult {
     } else {
         (normal.sf(z), normal.cdf(z))
     };
-    let (p_value, p_opposite) = match side {
-        Side::Greater => (above, below),
-        Side::Less => (below, above),
-        Side::TwoSided => {
-            let p = (2.0 * above.min(below)).min(1.0);
-            (p, p)
-        }
-    };
+    let (p_value, p_opposite) = side.p_values(above, below);
     TestResult {
         test: TestName::Gehan,
         side,

@@ -58,14 +58,7 @@ fn t_test(
     } else {
         tails(t, dof)
     };
-    let (p_value, p_opposite) = match side {
-        Side::Greater => (above, below),
-        Side::Less => (below, above),
-        Side::TwoSided => {
-            let p = (2.0 * above.min(below)).min(1.0);
-            (p, p)
-        }
-    };
+    let (p_value, p_opposite) = side.p_values(above, below);
     let half = t_975(dof) * se;
     TestResult {
         test,

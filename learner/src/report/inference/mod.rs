@@ -43,6 +43,20 @@ pub enum Side {
 }
 
 impl Side {
+    /// (p-value, opposite p-value) on this side from a test's two tails: P(effect
+    /// at least as far above the null) and P(as far below). Two-sided: twice the
+    /// smaller, both ways.
+    pub fn p_values(self, above: f64, below: f64) -> (f64, f64) {
+        match self {
+            Side::Greater => (above, below),
+            Side::Less => (below, above),
+            Side::TwoSided => {
+                let p = (2.0 * above.min(below)).min(1.0);
+                (p, p)
+            }
+        }
+    }
+
     /// The other direction of a one-sided alternative (two-sided stays so).
     pub fn opposite(self) -> Side {
         match self {

@@ -32,14 +32,7 @@ fn ln_factorial(n: usize) -> f64 {
 pub fn sign_test(agree: usize, n: usize, side: Side) -> TestResult {
     let against = n - agree.min(n);
     let (above, below) = (upper_tail(agree, n), upper_tail(against, n));
-    let (p_value, p_opposite) = match side {
-        Side::Greater => (above, below),
-        Side::Less => (below, above),
-        Side::TwoSided => {
-            let p = (2.0 * above.min(below)).min(1.0);
-            (p, p)
-        }
-    };
+    let (p_value, p_opposite) = side.p_values(above, below);
     TestResult {
         test: TestName::Sign,
         side,

@@ -17,7 +17,7 @@ use std::path::Path;
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0x797a_0bee_f67d_8660;
+const REPORT_JSON_HASH: u64 = 0x3872_ccb3_62c3_7df9;
 
 /// `learner report --quick` on the paper's suite, with `extra` arguments, in `cwd`,
 /// its stderr in `out`.log; killed if dropped unwaited (a failing test leaves
@@ -161,6 +161,20 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
         .map(|(_, v)| v["success_rate"]["mean"].as_f64().unwrap())
         .fold(f64::NEG_INFINITY, f64::max);
     let (meta, voting) = (mean("meta-policy", "return"), mean("voting", "return"));
+    // Every run's own numbers are there, and the table's mean is theirs.
+    let runs = report["runs"].as_array().unwrap();
+    let meta_runs: Vec<f64> = runs
+        .iter()
+        .filter(|r| r["experiment"] == "car-sd-meta")
+        .map(|r| r["final_return"].as_f64().unwrap())
+        .collect();
+    assert!(meta_runs.len() >= 2, "{runs:?}");
+    let recomputed = meta_runs.iter().sum::<f64>() / meta_runs.len() as f64;
+    assert!((recomputed - meta).abs() < 1e-9, "{recomputed} vs {meta}");
+    assert!(
+        runs.iter()
+            .all(|r| r["seed"].is_u64() && r["env_steps"].is_u64())
+    );
     // In return the meta-policy beats voting and every basis policy alone.
     assert!(
         meta > voting && meta > best_basis,

@@ -11,12 +11,14 @@
 //! - [`stats`]: the statistics every table uses (with their definitions);
 //! - [`inference`]: the named tests verdicts are decided by, and rliable's
 //!   aggregates;
+//! - [`evidence`]: every run's own numbers, in report.json's `runs`;
 //! - [`render`]: the report being written, and its files;
 //! - `sections/`: one file per section family.
 //!
 //! Runs already finished with the same config are reused, so a stopped report
 //! continues where it was.
 
+pub mod evidence;
 pub mod inference;
 pub mod plan;
 pub mod render;
@@ -175,7 +177,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
     report.md.push_str(&skipped_experiments(&skipped));
     report.md.push_str(DEFINITIONS);
     sections::write_all(&mut report, &suite, &results)?;
-    report.write(header, &skipped)?;
+    report.write(header, &skipped, &evidence::records(&results))?;
     info!(report = %out.join("report.md").display(), seconds = header.seconds, "report written");
     Ok(())
 }

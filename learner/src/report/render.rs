@@ -122,7 +122,12 @@ impl Report {
     }
 
     /// Appends the claims table, then writes `report.md` and `report.json`.
-    pub fn write(mut self, header: ReportHeader, skipped: &[super::plan::Skipped]) -> Result<()> {
+    pub fn write(
+        mut self,
+        header: ReportHeader,
+        skipped: &[super::plan::Skipped],
+        runs: &[super::evidence::RunRecord],
+    ) -> Result<()> {
         self.md
             .push_str("## Claims\n\n| claim | verdict | measured |\n|---|---|---|\n");
         for v in &self.verdicts {
@@ -142,6 +147,7 @@ impl Report {
             "update_seconds": header.update_seconds,
             "tables": self.tables,
             "claims": self.verdicts,
+            "runs": runs,
         });
         if !skipped.is_empty() {
             json["skipped"] = json!(skipped);

@@ -11,7 +11,7 @@ use super::tensorboard::EventFile;
 use crate::error::{Error, Result};
 
 /// One iteration's row.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct ProgressRow {
     pub iteration: usize,
     /// Mean undiscounted return of the batch's episodes.

@@ -177,17 +177,12 @@ fn the_valid_checkpoint_loads_against_its_rows() {
     file.save(&valid()).unwrap();
     let rows: Vec<ProgressRow> = (0..6).map(row).collect();
     let loaded = file.load(SHAPE, &rows).unwrap();
-    assert!(loaded.checksum.is_some(), "save signs the checkpoint");
-    assert_eq!(
-        Checkpoint {
-            checksum: None,
-            ..loaded
-        },
-        valid()
-    );
-    // One changed digit in a weight is refused by the checksum.
     let path = dir.path().join("checkpoints/latest.json");
     let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains("\"checksum\":"), "save signs the checkpoint");
+    // Checked on the way in, then dropped: the state is the one saved.
+    assert_eq!(loaded, valid());
+    // One changed digit in a weight is refused by the checksum.
     std::fs::write(&path, text.replacen("0.25", "0.26", 1)).unwrap();
     let e = file.load(SHAPE, &rows).unwrap_err().to_string();
     assert!(e.contains("checksum"), "{e}");

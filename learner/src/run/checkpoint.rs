@@ -169,7 +169,8 @@ impl CheckpointFile {
         Ok(c)
     }
 
-    /// The checkpoint as written, its checksum checked (not yet its fit to a run).
+    /// The checkpoint as written, its checksum checked (not yet its fit to a run)
+    /// and then dropped: a checkpoint in memory carries none.
     pub fn read_signed(&self) -> Result<Checkpoint> {
         let bytes = metapolicy_common::files::read_bounded(&self.path, "checkpoint")?;
         let c: Checkpoint = serde_json::from_slice(&bytes)
@@ -185,7 +186,10 @@ impl CheckpointFile {
                         .into(),
             });
         }
-        Ok(c)
+        Ok(Checkpoint {
+            checksum: None,
+            ..c
+        })
     }
 
     /// Writes `checkpoint` signed (its own `checksum` is ignored).

@@ -147,22 +147,8 @@ fn run_from(
     // Held until the run returns: nothing below writes while another learner does.
     let _lock = guard::RunLock::take(dir)?;
     // An earlier run's summary would mark this one finished (to a report, a merge)
-    // before it is, and its policy.json is not this run's: both go before the new
-    // config comes (a finished run writes them again).
-    for finished_mark in [
-        SummaryFile::in_dir(dir).path().to_path_buf(),
-        dir.join("policy.json"),
-    ] {
-        match std::fs::remove_file(&finished_mark) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                return Err(Error::io(
-                    format!("removing {}", finished_mark.display()),
-                    e,
-                ));
-            }
-            _ => {}
-        }
-    }
+    // before it is: it goes before the new config comes.
+    remove_if_present(SummaryFile::in_dir(dir).path())?;
     write_atomically(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
     // viskit's params.json: it groups and filters runs by these hyper-parameters.
     let mut params =
@@ -200,6 +186,10 @@ fn run_from(
             });
         }
         progress.truncate(c.iteration)?;
+        if c.iteration < cfg.train.iterations {
+            // Only a finished run has a policy.json (an older release's stop left one).
+            remove_if_present(&dir.join("policy.json"))?;
+        }
         // Said at warning level: the command did not start afresh, as it may have
         // been meant to.
         tracing::warn!(
@@ -210,6 +200,8 @@ fn run_from(
         );
         c
     } else {
+        // An earlier run's policy is not this run's.
+        remove_if_present(&dir.join("policy.json"))?;
         progress.create()?;
         let (params, env_steps) =
             initial_parameters(cfg, &simulation, &basis_names, dir, distilled)?;
@@ -460,6 +452,16 @@ fn run_from(
         None => info!(run = %label, dir = %dir.display(), "run stopped"),
     }
     Ok(summary)
+}
+
+/// Removes the file at `path` if there is one.
+fn remove_if_present(path: &std::path::Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            Err(Error::io(format!("removing {}", path.display()), e))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// A fresh run's first parameters and env steps: seeded, then (`train.init`) leaning

@@ -17,7 +17,7 @@ use std::path::Path;
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0x3872_ccb3_62c3_7df9;
+const REPORT_JSON_HASH: u64 = 0x9c79_31f0_4b1d_6f15;
 
 /// `learner report --quick` on the paper's suite, with `extra` arguments, in `cwd`,
 /// its stderr in `out`.log; killed if dropped unwaited (a failing test leaves

@@ -16,10 +16,6 @@ pub const FINAL_WINDOW: usize = 10;
 pub struct RunRecord {
     pub experiment: String,
     pub seed: u64,
-    /// The basis set it composed, by its domain and training seed (none for a run
-    /// without one made here).
-    pub basis_domain: Option<String>,
-    pub basis_seed: Option<u64>,
     pub iterations: usize,
     pub env_steps: u64,
     /// The first iteration's batch return, and the mean of the last
@@ -40,8 +36,6 @@ impl RunRecord {
         RunRecord {
             experiment: experiment.to_string(),
             seed: run.seed,
-            basis_domain: run.basis.as_ref().map(|b| b.domain.clone()),
-            basis_seed: run.basis.as_ref().map(|b| b.seed),
             iterations: run.summary.iterations,
             env_steps: run.summary.env_steps,
             first_batch_return: rows.first().map_or(f64::NAN, |r| r.average_return),

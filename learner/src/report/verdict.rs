@@ -1,7 +1,8 @@
 //! Three-valued verdicts on the paper's claims, decided by the seeds' evidence: a
-//! claim **holds** only when the 95% interval over seeds lies on its side (or a
-//! stated share of the seeds agrees), **does not hold** when the interval lies on
-//! the other side, and is **inconclusive** otherwise. A claim the runs cannot
+//! claim **holds** only when the 95% interval over seeds lies on its side (or, for
+//! a claim each seed meets or not, a one-sided sign test rejects at α = 0.05),
+//! **does not hold** when the interval lies on the other side (or the sign test the
+//! other way rejects), and is **inconclusive** otherwise. A claim the runs cannot
 //! measure at all (too few iterations, no ratio to take) says so, with the reason.
 //!
 //! Every finding also keeps, seed by seed, whether that seed's numbers agree with
@@ -9,6 +10,8 @@
 
 use serde::Serialize;
 
+use super::inference::signs::sign_test;
+use super::inference::{Decision, Side};
 use super::stats::Estimate;
 
 /// What the evidence says of a claim.
@@ -21,10 +24,6 @@ pub enum Outcome {
     /// The runs cannot measure it; the reason says why.
     NotMeasured(String),
 }
-
-/// The share of seeds a per-seed rule needs to decide, as a fraction: >= 4 of 5
-/// agree for "holds", <= 1 of 5 for "does not hold".
-pub const SEED_RULE: (usize, usize) = (4, 5);
 
 /// A claim's outcome and each seed's (or run's) agreement with it.
 #[derive(Clone, Debug, PartialEq)]
@@ -99,22 +98,22 @@ impl Finding {
         }
     }
 
-    /// A claim each seed either meets or not (`agree`): holds when at least
-    /// `SEED_RULE` of the seeds meet it, does not hold when at most 1 - `SEED_RULE`
-    /// do; fewer seeds than the rule's 5 decide nothing (inconclusive).
+    /// A claim each seed either meets or not (`agree`), judged by the one-sided sign
+    /// test ([`sign_test`]) at α = 0.05: holds when so many seeds meet it that half
+    /// of them meeting it by chance is rejected (5 of 5, 9 of 10), does not hold
+    /// when so few do (0 of 5, 1 of 10); fewer than 5 seeds decide nothing. (The old
+    /// ">= 4 of 5" rule has a 19% chance of "holds" when each seed is a coin toss.)
     pub fn per_seed(agree: Vec<bool>) -> Finding {
         let n = agree.len();
         let k = agree.iter().filter(|a| **a).count();
         let outcome = if n == 0 {
             Outcome::NotMeasured("no seed ran".into())
-        } else if n < SEED_RULE.1 {
-            Outcome::Inconclusive
-        } else if k * SEED_RULE.1 >= n * SEED_RULE.0 {
-            Outcome::Holds
-        } else if k * SEED_RULE.1 <= n * (SEED_RULE.1 - SEED_RULE.0) {
-            Outcome::DoesNotHold
         } else {
-            Outcome::Inconclusive
+            match sign_test(k, n, Side::Greater).decision() {
+                Decision::Holds => Outcome::Holds,
+                Decision::DoesNotHold => Outcome::DoesNotHold,
+                Decision::Inconclusive => Outcome::Inconclusive,
+            }
         };
         Finding {
             outcome,
@@ -290,11 +289,16 @@ mod tests {
 
     #[test]
     fn per_seed_rules_and_conjunctions() {
+        // 4 of 5 is p = 6/32 = 0.19 one-sided: not enough.
         assert_eq!(
             Finding::per_seed(vec![true, true, true, true, false]).outcome,
-            Outcome::Holds
+            Outcome::Inconclusive
         );
-        // Two seeds of two are too few for the rule.
+        // 9 of 10 is p = 11/1024.
+        let mut nine = vec![true; 10];
+        nine[3] = false;
+        assert_eq!(Finding::per_seed(nine).outcome, Outcome::Holds);
+        // Two seeds of two are too few for the test (p = 1/4).
         assert_eq!(
             Finding::per_seed(vec![true, true]).outcome,
             Outcome::Inconclusive
@@ -305,6 +309,10 @@ mod tests {
         );
         assert_eq!(
             Finding::per_seed(vec![true, false, false, false, false]).outcome,
+            Outcome::Inconclusive
+        );
+        assert_eq!(
+            Finding::per_seed(vec![false; 5]).outcome,
             Outcome::DoesNotHold
         );
         let holds = Finding::per_seed(vec![true, true, true, true, true]);
@@ -325,14 +333,14 @@ mod tests {
             Finding::all(&[holds.clone(), Finding::not_measured("quick")]).outcome,
             Outcome::NotMeasured(_)
         ));
-        // Sweep points, each with another seed failing: every point holds by the
-        // rule; the count is over all 10 runs.
-        let a = Finding::per_seed(vec![false, true, true, true, true]);
+        // Sweep points, each with every seed meeting it but one point's: the first
+        // holds, the second (4 of 5) does not decide; the count is over all 10 runs.
+        let a = Finding::per_seed(vec![true; 5]);
         let b = Finding::per_seed(vec![true, false, true, true, true]);
         let e = Finding::every(&[a.clone(), b.clone()]);
         assert_eq!(
             (e.outcome.clone(), e.seeds_agreeing(), e.unit),
-            (Outcome::Holds, Some((8, 10)), "runs")
+            (Outcome::Inconclusive, Some((9, 10)), "runs")
         );
         assert!(matches!(Finding::all(&[]).outcome, Outcome::NotMeasured(_)));
         // Censored values demote only the outcome they lean towards.

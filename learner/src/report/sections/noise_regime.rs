@@ -12,7 +12,7 @@ use super::Results;
 use crate::report::render::Report;
 use crate::report::stats::{Estimate, Rate, RunResult};
 use crate::report::suite::{NoiseRegimePoint, NoiseRegimeSection};
-use crate::report::verdict::{Finding, Outcome, SEED_RULE};
+use crate::report::verdict::{Finding, Outcome};
 
 pub fn write(report: &mut Report, spec: &NoiseRegimeSection, results: &Results) {
     let points: Vec<(&NoiseRegimePoint, &[RunResult])> = spec
@@ -32,13 +32,10 @@ pub fn write(report: &mut Report, spec: &NoiseRegimeSection, results: &Results) 
         report.md,
         "## Car-SD with sensing noise: where the paper's regime begins\n\n\
 {} alone, {iterations} iterations, at growing noise; a seed *learns the task* when its final policy succeeds in >= {:.0}% of the evaluation episodes. \
-The paper's regime, a new policy that has not converged after 200 iterations, is where the seeds do not learn it in ours (at most {} of {} of the seeds, at least {} of them: the per-seed rule of the definitions).\n\n\
+The paper's regime, a new policy that has not converged after 200 iterations, is where the seeds do not learn it in ours: a one-sided sign test over the seeds rejects that half of them learn it, at α = 0.05 (the per-seed rule of the definitions: none of 5 seeds, at most 1 of 10).\n\n\
 | sensing noise | final success, seed by seed | seeds that learn the task | success rate | final return | converged at iteration |\n|---|---|---|---|---|---|",
         spec.what,
         100.0 * bound,
-        SEED_RULE.1 - SEED_RULE.0,
-        SEED_RULE.1,
-        SEED_RULE.1
     );
     // Per kind of noise (in the suite's order): where its regime begins, and whether
     // some level could not decide.
@@ -114,13 +111,10 @@ The paper's regime, a new policy that has not converged after 200 iterations, is
         .iter()
         .map(|(kind, begins, undecided)| match (begins, undecided) {
             (Some(level), _) => format!(
-                "{kind}: the paper's regime is reached at **{level}** (at most {} in {} seeds of the new policy learn the task in {iterations} iterations)",
-                SEED_RULE.1 - SEED_RULE.0,
-                SEED_RULE.1
+                "{kind}: the paper's regime is reached at **{level}** (the sign test finds that the new policy's seeds do not learn the task in {iterations} iterations)"
             ),
             (None, true) => format!(
-                "{kind}: undecided (at some level too few seeds ran, or too many disagree; the rule needs at least {})",
-                SEED_RULE.1
+                "{kind}: undecided (at some level too few seeds ran, or they split too evenly; the sign test needs at least 5)"
             ),
             (None, false) => format!(
                 "{kind}: no level tried reaches the paper's regime (at each, most seeds learn the task in {iterations} iterations)"
@@ -178,16 +172,18 @@ mod tests {
     }
 
     #[test]
-    fn the_regime_begins_at_the_first_noise_where_at_most_one_seed_of_five_learns() {
+    fn the_regime_begins_at_the_first_noise_where_the_sign_test_says_seeds_fail() {
         let md = write_for(vec![
             ("low", runs(&[1.0, 0.95, 0.99, 0.92, 0.97])),
             // 3 of 5 learn: undecided, not yet the regime.
             ("middle", runs(&[0.95, 0.2, 0.91, 0.3, 0.99])),
+            // 1 of 5 (p = 6/32 the other way): still undecided.
             ("high", runs(&[0.1, 0.95, 0.2, 0.0, 0.3])),
+            // None of 5 (p = 1/32).
             ("higher", runs(&[0.0, 0.0, 0.0, 0.0, 0.0])),
         ]);
         assert!(
-            md.contains("Gaussian: the paper's regime is reached at **high**"),
+            md.contains("Gaussian: the paper's regime is reached at **higher**"),
             "{md}"
         );
         assert!(

@@ -17,42 +17,32 @@ fn t_quantile(q: f64, dof: f64) -> f64 {
     StudentsT::new(0.0, 1.0, dof).map_or(f64::NAN, |d| d.inverse_cdf(q))
 }
 
-/// Pairs a paired t test needs to find a mean difference `effect` with the
-/// differences' standard deviation `sd`: the smallest n >= 2 with
-/// n >= ((t_{1-α/2, n-1} + t_{power, n-1}) sd / effect)^2.
-pub fn paired_seeds(effect: f64, sd: f64, alpha: f64) -> Option<usize> {
-    let ratio = sd / effect.abs();
-    if !ratio.is_finite() {
-        return if sd == 0.0 && effect != 0.0 {
-            Some(2)
-        } else {
-            None
-        };
-    }
+/// The smallest n >= 2 with n >= ((t_{1-α/2, dof(n)} + t_{power, dof(n)}) x
+/// `ratio`)^2, `ratio` being the standard deviation over the effect.
+fn t_seeds(ratio: f64, dof: impl Fn(usize) -> f64, alpha: f64) -> Option<usize> {
     (2..=MAX_SEEDS).find(|&n| {
-        let dof = (n - 1) as f64;
-        let need = ((t_quantile(1.0 - alpha / 2.0, dof) + t_quantile(POWER, dof)) * ratio).powi(2);
-        n as f64 >= need
+        let quantiles = t_quantile(1.0 - alpha / 2.0, dof(n)) + t_quantile(POWER, dof(n));
+        n as f64 >= (quantiles * ratio).powi(2)
     })
+}
+
+/// Pairs a paired t test needs to find a mean difference `effect` with the
+/// differences' standard deviation `sd`.
+pub fn paired_seeds(effect: f64, sd: f64, alpha: f64) -> Option<usize> {
+    match sd / effect.abs() {
+        r if r.is_finite() => t_seeds(r, |n| (n - 1) as f64, alpha),
+        _ => (sd == 0.0 && effect != 0.0).then_some(2),
+    }
 }
 
 /// Seeds per method a Welch test needs for a difference `effect` between methods
 /// whose seeds' standard deviations are `sd_a` and `sd_b`.
 pub fn welch_seeds(effect: f64, sd_a: f64, sd_b: f64, alpha: f64) -> Option<usize> {
     let var = sd_a * sd_a + sd_b * sd_b;
-    let ratio = var.sqrt() / effect.abs();
-    if !ratio.is_finite() {
-        return if var == 0.0 && effect != 0.0 {
-            Some(2)
-        } else {
-            None
-        };
+    match var.sqrt() / effect.abs() {
+        r if r.is_finite() => t_seeds(r, |n| (2 * n - 2) as f64, alpha),
+        _ => (var == 0.0 && effect != 0.0).then_some(2),
     }
-    (2..=MAX_SEEDS).find(|&n| {
-        let dof = (2 * n - 2) as f64;
-        let need = ((t_quantile(1.0 - alpha / 2.0, dof) + t_quantile(POWER, dof)) * ratio).powi(2);
-        n as f64 >= need
-    })
 }
 
 /// Seeds a two-sided sign test needs when each seed agrees with probability

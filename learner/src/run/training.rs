@@ -93,7 +93,7 @@ pub fn train(
             }
             info!(
                 iteration = state.iteration,
-                "stopping on a signal; checkpoint written"
+                "stopping on a signal; the checkpoint holds the state"
             );
             break;
         }
@@ -118,7 +118,7 @@ pub fn train(
             }
             info!(
                 iteration = state.iteration,
-                "stopping on a signal mid-iteration; checkpoint written"
+                "stopping on a signal mid-iteration; the checkpoint holds the state before it"
             );
             break;
         };
@@ -149,7 +149,7 @@ pub fn train(
             }
             info!(
                 iteration = state.iteration,
-                "stopping on a signal mid-update; checkpoint written"
+                "stopping on a signal mid-update; the checkpoint holds the state before it"
             );
             break;
         };

@@ -8,9 +8,6 @@ use serde::{Deserialize, Serialize};
 use super::sections::Results;
 use super::stats::RunResult;
 
-/// Iterations whose batch returns make a run's final training level.
-pub const FINAL_WINDOW: usize = 10;
-
 /// One run, as the report read it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunRecord {
@@ -18,8 +15,8 @@ pub struct RunRecord {
     pub seed: u64,
     pub iterations: usize,
     pub env_steps: u64,
-    /// The first iteration's batch return, and the mean of the last
-    /// [`FINAL_WINDOW`] iterations' (NaN, written null, without rows).
+    /// The first iteration's batch return (NaN, written null, without rows), and
+    /// the run's final level (`RunResult::final_level`: the last 10 iterations').
     pub first_batch_return: f64,
     pub final_batch_return: f64,
     /// The final policy's evaluation: mean return, success rate and episodes (NaN
@@ -32,18 +29,13 @@ pub struct RunRecord {
 impl RunRecord {
     pub fn of(experiment: &str, run: &RunResult) -> RunRecord {
         let rows = &run.progress;
-        let last = &rows[rows.len().saturating_sub(FINAL_WINDOW)..];
         RunRecord {
             experiment: experiment.to_string(),
             seed: run.seed,
             iterations: run.summary.iterations,
             env_steps: run.summary.env_steps,
             first_batch_return: rows.first().map_or(f64::NAN, |r| r.average_return),
-            final_batch_return: if last.is_empty() {
-                f64::NAN
-            } else {
-                last.iter().map(|r| r.average_return).sum::<f64>() / last.len() as f64
-            },
+            final_batch_return: run.final_level(),
             final_return: run.final_return(),
             final_success: run.final_success(),
             evaluation_episodes: run.summary.evaluation.as_ref().map_or(0, |e| e.episodes),

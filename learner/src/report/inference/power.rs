@@ -5,7 +5,7 @@
 
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
-use super::signs::upper_tail;
+use super::signs::{ln_factorial, upper_tail};
 
 /// The power every estimate aims at.
 pub const POWER: f64 = 0.8;
@@ -64,10 +64,9 @@ pub fn sign_seeds(share: f64, alpha: f64) -> Option<usize> {
 
 /// P(X >= k) for X ~ Binomial(n, p).
 fn binomial_upper(k: usize, n: usize, p: f64) -> f64 {
-    let ln_f = |m: usize| (2..=m).map(|i| (i as f64).ln()).sum::<f64>();
     (k..=n)
         .map(|i| {
-            (ln_f(n) - ln_f(i) - ln_f(n - i)).exp()
+            (ln_factorial(n) - ln_factorial(i) - ln_factorial(n - i)).exp()
                 * p.powi(i as i32)
                 * (1.0 - p).powi((n - i) as i32)
         })

@@ -22,7 +22,8 @@ pub fn upper_tail(k: usize, n: usize) -> f64 {
         .min(1.0)
 }
 
-fn ln_factorial(n: usize) -> f64 {
+/// ln(n!), summed.
+pub(super) fn ln_factorial(n: usize) -> f64 {
     (2..=n).map(|i| (i as f64).ln()).sum()
 }
 

@@ -83,8 +83,13 @@ enum Command {
     /// paper's numbers next to ours and a verdict for each claim.
     Report {
         /// The suite (e.g. configs/paper/all.toml).
-        #[arg(long)]
-        config: PathBuf,
+        #[arg(long, required_unless_present = "verify")]
+        config: Option<PathBuf>,
+        /// Recompute every verdict of DIR/report.json from the file alone (each
+        /// part's test, the values it cites from the runs, Holm, the seeds needed)
+        /// and exit non-zero naming each claim that differs; run nothing.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "quick", "check", "shard", "merge"])]
+        verify: Option<PathBuf>,
         /// Fewer seeds and iterations (what CI runs).
         #[arg(long)]
         quick: bool,
@@ -178,6 +183,31 @@ fn main() -> ExitCode {
 
 /// Resolves the command line (configs loaded, checked, every path absolute) and runs
 /// the command.
+/// `learner report --verify DIR`: what it checked, or an error naming every claim
+/// that differs.
+fn verify_report(dir: &std::path::Path) -> Result<(), Error> {
+    let found = report::verify::verify(dir)?;
+    if found.differences.is_empty() {
+        println!(
+            "{}: {} claims, {} parts and {} table cells recomputed; every verdict, test and cited value agrees",
+            dir.join("report.json").display(),
+            found.claims,
+            found.parts,
+            found.cells
+        );
+        return Ok(());
+    }
+    Err(Error::invalid(
+        dir.join("report.json").display().to_string(),
+        format!(
+            "{} difference(s) in {} claims:\n  {}",
+            found.differences.len(),
+            found.claims,
+            found.differences.join("\n  ")
+        ),
+    ))
+}
+
 fn dispatch(cli: Cli) -> Result<(), Error> {
     match (cli.command, cli.config) {
         (
@@ -225,9 +255,16 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
                 check,
                 shard,
                 merge,
+                verify,
             }),
             _,
         ) => {
+            if let Some(dir) = verify {
+                return verify_report(&absolute(&dir)?);
+            }
+            let config = config.ok_or_else(|| {
+                Error::invalid("learner report", "--config is required (or --verify DIR)")
+            })?;
             let stop = Stop::on_signals();
             let jobs = jobs.unwrap_or_else(metapolicy_common::evaluation::available_threads);
             let options = ReportOptions {

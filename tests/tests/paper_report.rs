@@ -10,14 +10,16 @@
 //! Hybrid 1,500, the noise meta-policies 150: quick mode runs 30% of each), and
 //! when Car-SD was calibrated, Hybrid Control's observations scaled and the
 //! calibration and noise-regime tables added (issue 14), and when quick mode went
-//! from 30% to 15% of each budget (CI time: 218 s -> 145 s for this test's report).
+//! from 30% to 15% of each budget (CI time: 218 s -> 145 s for this test's report),
+//! and when every claim became named tests over per-seed values kept in report.json,
+//! with levels fixed in the suite and success rates over seeds (issue 30).
 
 use std::path::Path;
 
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0x9c79_31f0_4b1d_6f15;
+const REPORT_JSON_HASH: u64 = 0xcfc3_553e_c1ba_af18;
 
 /// `learner report --quick` on the paper's suite, with `extra` arguments, in `cwd`,
 /// its stderr in `out`.log; killed if dropped unwaited (a failing test leaves
@@ -60,6 +62,29 @@ impl Drop for QuickReport {
             let _ = self.child.wait();
         }
     }
+}
+
+/// `learner report --verify DIR`.
+fn verify(dir: &Path) -> std::process::Output {
+    std::process::Command::new(binary("learner"))
+        .args(["report", "--verify"])
+        .arg(dir)
+        .output()
+        .unwrap()
+}
+
+/// `learner report --verify DIR` finds every verdict as recorded.
+fn verifies(dir: &Path) {
+    let output = verify(dir);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(
+        String::from_utf8_lossy(&output.stdout)
+            .contains("every verdict, test and cited value agrees")
+    );
 }
 
 /// The quick report as two machines would make it: shards 1/2 and 2/2 at once (one
@@ -244,8 +269,8 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
         );
     }
     assert!(md.contains("not measured in quick mode"), "{md}");
-    // Two seeds cannot make the Car-SD ratio's interval clear of the bound, and are
-    // too few for UCB1's per-seed rule (4 of 5), though both seeds meet it.
+    // Two seeds cannot decide the Car-SD ratio (paired t), and are too few for the
+    // sign test of UCB1's per-seed claim (p = 1/4), though both seeds meet it.
     assert_eq!(
         claim("Car-SD: the meta-policy's return is >=")["verdict"],
         "inconclusive"
@@ -257,7 +282,28 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
         (Some(2), Some(2)),
         "{ucb}"
     );
-    // Success rates carry Wilson intervals, inside 0-100%.
+    // Every verdict recomputes from report.json alone, and one changed number in
+    // it fails the check, naming the claim that read it.
+    verifies(&out);
+    let seed_0 = runs
+        .iter()
+        .position(|r| r["experiment"] == "car-sd-meta" && r["seed"] == 0)
+        .unwrap();
+    let mut changed = report.clone();
+    let v = changed["runs"][seed_0]["final_return"].as_f64().unwrap();
+    changed["runs"][seed_0]["final_return"] = serde_json::json!(v + 1.0);
+    let tampered = dir.path().join("tampered");
+    std::fs::create_dir_all(&tampered).unwrap();
+    std::fs::write(tampered.join("report.json"), changed.to_string()).unwrap();
+    let output = verify(&tampered);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("Car-SD: the meta-policy's return is >= 2.6x the next best composition's")
+            && stderr.contains("seed 0's value"),
+        "{stderr}"
+    );
+    // Success rates carry intervals over seeds, inside 0-100%.
     for (name, row) in tables.as_object().unwrap() {
         if let Some(rate) = row.get("success_rate").filter(|r| r.get("lower").is_some()) {
             let (lo, hi) = (

@@ -55,7 +55,7 @@ fn suite(dir: &Path) -> PathBuf {
     }
     suite.push_str(
         "[car_sd]\nmeta = \"meta\"\nnew = \"new\"\nsetting = \"a short test\"\n\
-         [car_sd.claims]\nmin_ratio = 2.6\nexploration_saving = 0.8\n\
+         [car_sd.claims]\nmin_ratio = 2.6\nexploration_saving = 0.8\nexploration_level = 70.32\n\
          [car_sd.paper]\nbest_basis = 9.55\nvoting = 31.92\ntransition_estimator = 10.32\n\
          new = 89.16\nnew_iterations = 500\nmeta = 87.90\nmeta_iterations = 100\n",
     );

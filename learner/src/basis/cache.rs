@@ -57,9 +57,18 @@ fn load_entry(cfg: &ExperimentConfig, dir: &Path, index: &Path) -> Result<Vec<Po
         .collect()
 }
 
-/// The basis policies of `cfg`: from the cache when an earlier run made them with the
-/// same domain and basis config, else made now and stored there.
-pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path, stop: &Stop) -> Result<BasisPolicies> {
+/// The name of `cfg`'s basis set: the hash of its domain and basis config (the
+/// basis training seed included), which is also its cache entry's directory.
+pub fn basis_set(cfg: &ExperimentConfig) -> Result<String> {
+    let text = key_text(cfg)?;
+    Ok(format!(
+        "{:016x}",
+        metapolicy_common::files::fnv1a(text.as_bytes())
+    ))
+}
+
+/// The text the basis set's name hashes (kept as the entry's `key.toml`).
+fn key_text(cfg: &ExperimentConfig) -> Result<String> {
     // The run seed is not part of the key: basis training depends on the basis seed
     // alone, so every meta-policy seed shares one set of basis policies.
     #[derive(Serialize)]
@@ -77,10 +86,13 @@ pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path, stop: &Stop) -> Resul
         basis: &basis,
     })
     .map_err(|e| Error::parse("encoding the basis cache key", e))?;
-    let dir = cache.join(format!(
-        "{:016x}",
-        metapolicy_common::files::fnv1a(text.as_bytes())
-    ));
+    Ok(text)
+}
+
+/// The basis policies of `cfg`: from the cache when an earlier run made them with the
+/// same domain and basis config, else made now and stored there.
+pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path, stop: &Stop) -> Result<BasisPolicies> {
+    let dir = cache.join(basis_set(cfg)?);
     let index = dir.join("policies.txt");
     std::fs::create_dir_all(&dir)
         .map_err(|e| Error::io(format!("creating basis cache {}", dir.display()), e))?;
@@ -111,7 +123,7 @@ pub fn load_or_train(cfg: &ExperimentConfig, cache: &Path, stop: &Stop) -> Resul
     }
     info!(dir = %dir.display(), "training basis policies (not cached yet)");
     let files = super::train::train_and_save(cfg, &dir, stop)?;
-    std::fs::write(dir.join("key.toml"), text)
+    std::fs::write(dir.join("key.toml"), key_text(cfg)?)
         .map_err(|e| Error::io(format!("writing {}", dir.join("key.toml").display()), e))?;
     let names: Vec<String> = files
         .iter()

@@ -4,10 +4,11 @@ use std::fmt::Write;
 
 use super::{Frame, PALETTE, document, escape, fmt};
 
-/// One method's curve across seeds: the mean per iteration and the seeds' range.
+/// One method's curve across seeds: the mean per iteration and a band around it
+/// (the 95% interval of the mean for learning curves).
 pub struct SeedCurve {
     pub label: String,
-    /// x (iteration), mean, lowest seed, highest seed.
+    /// x (iteration), centre (the mean), band low, band high.
     pub points: Vec<[f64; 4]>,
 }
 
@@ -22,8 +23,8 @@ const MARKED_UP_TO: usize = 30;
 /// Most distinct x values that get a tick each when they are all whole numbers.
 const COUNT_TICKS_UP_TO: usize = 12;
 
-/// Several methods' curves on shared axes: mean over seeds (line) and the range over
-/// seeds (band), with fixed baselines as dashed horizontal lines; the legend is
+/// Several methods' curves on shared axes: mean over seeds (line) and the 95% CI of
+/// the mean (band), with fixed baselines as dashed horizontal lines; the legend is
 /// below the plot, clear of the data. A curve of few points gets a marker on each,
 /// so a single point still shows.
 pub fn comparison_curves(
@@ -140,9 +141,16 @@ fn figure(
     for (i, c) in curves.iter().enumerate() {
         let colour = PALETTE[i % PALETTE.len()];
         let y = ly + 18.0 * i as f64 + 8.0;
+        // A curve without a band (a profile, one seed) says nothing of one.
+        let banded = c.points.iter().any(|p| p[2] != p[1] || p[3] != p[1]);
+        let what = if banded {
+            " (mean, 95% CI of the mean over seeds)"
+        } else {
+            ""
+        };
         let _ = write!(
             svg,
-            r##"<rect x="{}" y="{}" width="26" height="10" fill="{colour}" fill-opacity="0.15"/><line x1="{}" y1="{y}" x2="{}" y2="{y}" stroke="{colour}" stroke-width="2"/><text x="{}" y="{}">{} (mean, seeds' range)</text>"##,
+            r##"<rect x="{}" y="{}" width="26" height="10" fill="{colour}" fill-opacity="0.15"/><line x1="{}" y1="{y}" x2="{}" y2="{y}" stroke="{colour}" stroke-width="2"/><text x="{}" y="{}">{}{what}</text>"##,
             lx + 6.0,
             y - 5.0,
             lx + 6.0,

@@ -3,8 +3,12 @@
 //! seeds behind it rather than trusted as an aggregate (issue 30). The verdicts'
 //! tests ([`super::inference`]) read the same values.
 
+use std::collections::BTreeMap;
+
+use metapolicy_common::files::nan_if_null;
 use serde::{Deserialize, Serialize};
 
+use super::inference::censored::Time;
 use super::sections::Results;
 use super::stats::RunResult;
 
@@ -13,17 +17,56 @@ use super::stats::RunResult;
 pub struct RunRecord {
     pub experiment: String,
     pub seed: u64,
+    /// The basis set a meta-policy run composed (the hash of its domain and basis
+    /// config, its training seed included); absent for a new policy.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub basis_set: Option<String>,
     pub iterations: usize,
     pub env_steps: u64,
     /// The first iteration's batch return (NaN, written null, without rows), and
     /// the run's final level (`RunResult::final_level`: the last 10 iterations').
+    #[serde(deserialize_with = "nan_if_null")]
     pub first_batch_return: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub final_batch_return: f64,
     /// The final policy's evaluation: mean return, success rate and episodes (NaN
     /// and 0 for a run without one).
+    #[serde(deserialize_with = "nan_if_null")]
     pub final_return: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub final_success: f64,
     pub evaluation_episodes: usize,
+    /// The fixed baselines on the same evaluation episodes, by name: `voting`,
+    /// `transition_estimator`, `ucb_choice`, `basis:NAME` (each basis policy alone).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub baselines: BTreeMap<String, BaselineRecord>,
+    /// The same run fine-tuned (`[train.fine_tune]`), evaluated on its episodes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fine_tuned: Option<BaselineRecord>,
+    /// The levels the report's claims name for this run, and when it reached each
+    /// (see [`time_to_level`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub levels: Vec<LevelRecord>,
+}
+
+/// When a run reached a level a claim names: iterations and env steps, each
+/// `reached` or `not_by` the run's budget (censored).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LevelRecord {
+    pub name: String,
+    pub level: f64,
+    pub iterations: Time,
+    pub env_steps: Time,
+}
+
+/// One fixed baseline's evaluation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BaselineRecord {
+    #[serde(rename = "return")]
+    #[serde(deserialize_with = "nan_if_null")]
+    pub average_return: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub success: f64,
 }
 
 impl RunRecord {
@@ -32,6 +75,7 @@ impl RunRecord {
         RunRecord {
             experiment: experiment.to_string(),
             seed: run.seed,
+            basis_set: run.basis_set.clone(),
             iterations: run.summary.iterations,
             env_steps: run.summary.env_steps,
             first_batch_return: rows.first().map_or(f64::NAN, |r| r.average_return),
@@ -39,8 +83,82 @@ impl RunRecord {
             final_return: run.final_return(),
             final_success: run.final_success(),
             evaluation_episodes: run.summary.evaluation.as_ref().map_or(0, |e| e.episodes),
+            baselines: baselines(run),
+            fine_tuned: run
+                .summary
+                .fine_tune
+                .as_ref()
+                .and_then(|f| f.run.evaluation.as_ref())
+                .map(|e| BaselineRecord {
+                    average_return: e.average_return,
+                    success: e.success_rate,
+                }),
+            levels: Vec::new(),
         }
     }
+
+    /// The time a [`super::question::Cite`] names: `levels.NAME.iterations` or
+    /// `levels.NAME.env_steps`.
+    pub fn time(&self, name: &str) -> Option<Time> {
+        let rest = name.strip_prefix("levels.")?;
+        let (level, what) = rest.rsplit_once('.')?;
+        let l = self.levels.iter().find(|l| l.name == level)?;
+        match what {
+            "iterations" => Some(l.iterations),
+            "env_steps" => Some(l.env_steps),
+            _ => None,
+        }
+    }
+
+    /// The value a [`super::question::Cite`] names: a field of the record
+    /// (`final_return`, `final_success`, `first_batch_return`, `final_batch_return`,
+    /// `fine_tuned.return`, `fine_tuned.success`) or a baseline's (`baselines.voting.return`, `baselines.basis:NAME.success`).
+    pub fn field(&self, name: &str) -> Option<f64> {
+        match name {
+            "final_return" => Some(self.final_return),
+            "final_success" => Some(self.final_success),
+            "first_batch_return" => Some(self.first_batch_return),
+            "final_batch_return" => Some(self.final_batch_return),
+            "fine_tuned.return" => self.fine_tuned.as_ref().map(|f| f.average_return),
+            "fine_tuned.success" => self.fine_tuned.as_ref().map(|f| f.success),
+            _ => {
+                let rest = name.strip_prefix("baselines.")?;
+                let (baseline, what) = rest.rsplit_once('.')?;
+                let b = self.baselines.get(baseline)?;
+                match what {
+                    "return" => Some(b.average_return),
+                    "success" => Some(b.success),
+                    _ => None,
+                }
+            }
+        }
+    }
+}
+
+/// A run's fixed baselines, by the names [`RunRecord::field`] reads.
+fn baselines(run: &RunResult) -> BTreeMap<String, BaselineRecord> {
+    let Some(b) = run.summary.baselines.as_ref() else {
+        return BTreeMap::new();
+    };
+    let record = |e: &metapolicy_common::evaluation::EvaluationSummary| BaselineRecord {
+        average_return: e.average_return,
+        success: e.success_rate,
+    };
+    let mut out = BTreeMap::new();
+    for a in &b.basis_alone {
+        out.insert(format!("basis:{}", a.name), record(&a.evaluation));
+    }
+    if let Some(v) = &b.voting {
+        out.insert("voting".into(), record(v));
+    }
+    out.insert(
+        "transition_estimator".into(),
+        record(&b.transition_estimator),
+    );
+    if let Some(u) = &b.ucb_choice {
+        out.insert("ucb_choice".into(), record(u));
+    }
+    out
 }
 
 /// Every run of `results`, experiment by experiment, seed by seed.
@@ -64,11 +182,7 @@ pub fn time_to_level(
     rows: &[crate::run::progress::ProgressRow],
     level: f64,
     window: usize,
-) -> (
-    super::inference::censored::Time,
-    super::inference::censored::Time,
-) {
-    use super::inference::censored::Time;
+) -> (Time, Time) {
     let window = window.max(1);
     let mut sum = 0.0;
     for (i, row) in rows.iter().enumerate() {
@@ -92,7 +206,6 @@ pub fn time_to_level(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::inference::censored::Time;
     use crate::run::progress::ProgressRow;
 
     fn rows(returns: &[f64]) -> Vec<ProgressRow> {

@@ -11,22 +11,32 @@
 //! - [`stats`]: the statistics every table uses (with their definitions);
 //! - [`inference`]: the named tests verdicts are decided by, and rliable's
 //!   aggregates;
+//! - [`cells`]: table cells that cite the run fields they are computed from;
 //! - [`evidence`]: every run's own numbers, in report.json's `runs`;
+//! - [`question`]: a claim's part as a test and the per-seed values it reads;
+//! - [`verdict`]: a claim's finding, built from parts by the sections;
+//! - [`judge`]: a claim judged from its parts (Holm across them), one rule for
+//!   the report and `--verify`;
+//! - [`verify`]: `--verify DIR`, every verdict recomputed from report.json;
 //! - [`render`]: the report being written, and its files;
 //! - `sections/`: one file per section family.
 //!
 //! Runs already finished with the same config are reused, so a stopped report
 //! continues where it was.
 
+pub mod cells;
 pub mod evidence;
 pub mod inference;
+pub mod judge;
 pub mod plan;
+pub mod question;
 pub mod render;
 mod sections;
 pub mod shard;
 pub mod stats;
 pub mod suite;
 pub mod verdict;
+pub mod verify;
 
 use std::path::Path;
 use std::time::Instant;
@@ -154,6 +164,12 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
             summary,
             progress: ProgressFile::in_dir(r.dir()).read()?,
             basis: RecordFile::<BasisSummary>::at(basis_summary).read().ok(),
+            basis_set: match r.run.config.train.policy {
+                metapolicy_common::config::PolicyKind::Meta => {
+                    Some(crate::basis::cache::basis_set(&r.run.config)?)
+                }
+                metapolicy_common::config::PolicyKind::New => None,
+            },
         });
     }
     // Experiments `--quick` skipped.

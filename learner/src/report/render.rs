@@ -8,8 +8,11 @@ use metapolicy_common::files::write_atomically;
 use serde::Serialize;
 use serde_json::{Value, json};
 
+use super::evidence::{LEVEL_WINDOW, LevelRecord, time_to_level};
+use super::inference::TestName;
+use super::question::{Cite, Times};
 use super::stats::RunResult;
-use super::verdict::{Finding, Outcome};
+use super::verdict::{Finding, Outcome, Part};
 use crate::error::{Error, Result};
 use crate::plots::SeedCurve;
 
@@ -27,6 +30,19 @@ pub struct Verdict {
     pub seeds: Option<usize>,
     pub counted_over: &'static str,
     pub measured: String,
+    /// The parts the claim was judged on: each a question, its values and the
+    /// test's answer (see `verdict::Part`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub parts: Vec<Part>,
+    /// The part that decided it, by index into `parts`.
+    pub deciding_part: Option<usize>,
+    /// Holm-adjusted p-values of the parts' tests and of their opposite tests.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub adjusted: Vec<f64>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub adjusted_opposite: Vec<f64>,
+    /// Inconclusive: the seeds that would decide its deciding part.
+    pub seeds_needed: Option<usize>,
 }
 
 impl Verdict {
@@ -46,6 +62,65 @@ impl Verdict {
             Outcome::NotMeasured(reason) => format!("not measured: {reason}"),
         }
     }
+
+    /// The claims table's test cell: the deciding part's test and p-value, the
+    /// number of parts Holm adjusted over, and for an inconclusive claim the seeds
+    /// that would decide it.
+    fn test_cell(&self) -> String {
+        let Some(part) = self.deciding_part.and_then(|i| self.parts.get(i)) else {
+            return "—".into();
+        };
+        let r = &part.result;
+        let p = |x: f64| {
+            if x.is_nan() {
+                "p —".to_string()
+            } else if x < 0.0001 {
+                "p < 0.0001".to_string()
+            } else {
+                format!("p = {x:.4}")
+            }
+        };
+        let i = self.deciding_part.unwrap_or(0);
+        let shown = match self.outcome {
+            Outcome::DoesNotHold => self
+                .adjusted_opposite
+                .get(i)
+                .copied()
+                .unwrap_or(r.p_opposite),
+            _ => self.adjusted.get(i).copied().unwrap_or(r.p_value),
+        };
+        let mut cell = format!("{}, {}", test_name(r.test), p(shown));
+        if self.parts.len() > 1 {
+            cell.push_str(&format!(
+                " (Holm over {} parts; decided by: {})",
+                self.parts.len(),
+                part.label
+            ));
+        }
+        if self.outcome == Outcome::Inconclusive {
+            cell.push_str(&match self.seeds_needed {
+                Some(n) => format!("; needs ~{n} seeds"),
+                None => "; no seed count decides it at this effect".to_string(),
+            });
+        }
+        cell
+    }
+}
+
+/// A test as the claims table names it.
+pub fn test_name(t: TestName) -> &'static str {
+    match t {
+        TestName::OneSampleT => "one-sample t",
+        TestName::SlopeT => "slope t",
+        TestName::PairedT => "paired t",
+        TestName::Welch => "Welch t",
+        TestName::PairedEquivalence => "paired equivalence (TOST)",
+        TestName::PairedNonInferiority => "paired non-inferiority",
+        TestName::WelchNonInferiority => "Welch non-inferiority",
+        TestName::Sign => "sign test",
+        TestName::CensoredSign => "censored sign test",
+        TestName::Gehan => "Gehan rank test",
+    }
 }
 
 /// The report being written.
@@ -56,6 +131,9 @@ pub struct Report {
     /// A quick report: claims its short runs cannot reach are "not measured in
     /// quick mode".
     pub quick: bool,
+    /// Levels the claims named, per (experiment, seed): written into the runs'
+    /// records.
+    levels: Vec<(String, u64, LevelRecord)>,
     out: PathBuf,
 }
 
@@ -66,6 +144,7 @@ impl Report {
             verdicts: Vec::new(),
             tables: serde_json::Map::new(),
             quick,
+            levels: Vec::new(),
             out: out.to_path_buf(),
         }
     }
@@ -81,6 +160,11 @@ impl Report {
             seeds: agreeing.map(|(_, n)| n),
             counted_over,
             measured,
+            parts: finding.parts,
+            deciding_part: finding.deciding_part,
+            adjusted: finding.adjusted,
+            adjusted_opposite: finding.adjusted_opposite,
+            seeds_needed: finding.seeds_needed,
         });
     }
 
@@ -102,6 +186,48 @@ impl Report {
         } else {
             format!("the runs stop at iteration {ran}; the claim needs {needed}")
         })
+    }
+
+    /// When each run of `experiment` reached `level` (named `name` in its record:
+    /// the mean batch return over [`LEVEL_WINDOW`] iterations at or above it), in
+    /// iterations and in env steps, each citing the record.
+    pub fn times_to<'r>(
+        &mut self,
+        experiment: &str,
+        runs: impl IntoIterator<Item = &'r RunResult>,
+        name: &str,
+        level: f64,
+    ) -> (Times, Times) {
+        let mut out = (Times::default(), Times::default());
+        for r in runs {
+            let (iterations, env_steps) = time_to_level(&r.progress, level, LEVEL_WINDOW);
+            out.0.seeds.push(r.seed);
+            out.0.times.push(iterations);
+            out.1.seeds.push(r.seed);
+            out.1.times.push(env_steps);
+            let record = LevelRecord {
+                name: name.to_string(),
+                level,
+                iterations,
+                env_steps,
+            };
+            if !self
+                .levels
+                .iter()
+                .any(|(e, s, l)| e == experiment && *s == r.seed && l.name == name)
+            {
+                self.levels.push((experiment.to_string(), r.seed, record));
+            }
+        }
+        let cite = |what: &str| {
+            Some(Cite {
+                experiment: experiment.to_string(),
+                field: format!("levels.{name}.{what}"),
+            })
+        };
+        out.0.from = cite("iterations");
+        out.1.from = cite("env_steps");
+        out
     }
 
     pub fn table(&mut self, name: impl Into<String>, value: Value) {
@@ -128,13 +254,23 @@ impl Report {
         skipped: &[super::plan::Skipped],
         runs: &[super::evidence::RunRecord],
     ) -> Result<()> {
+        let mut runs = runs.to_vec();
+        for r in &mut runs {
+            r.levels = self
+                .levels
+                .iter()
+                .filter(|(e, s, _)| *e == r.experiment && *s == r.seed)
+                .map(|(_, _, l)| l.clone())
+                .collect();
+        }
         self.md
-            .push_str("## Claims\n\n| claim | verdict | measured |\n|---|---|---|\n");
+            .push_str("## Claims\n\n| claim | verdict | test | measured |\n|---|---|---|---|\n");
         for v in &self.verdicts {
             self.md.push_str(&format!(
-                "| {} | {} | {} |\n",
+                "| {} | {} | {} | {} |\n",
                 v.claim,
                 v.cell(),
+                v.test_cell(),
                 v.measured
             ));
         }
@@ -198,22 +334,20 @@ impl ReportHeader {
 /// The definitions every table uses.
 pub const DEFINITIONS: &str = "## Definitions (used for every method)\n\n\
 - **Return**: undiscounted return of an episode; a method's return is the mean over the seeded evaluation episodes of its final policy, the same episodes for the meta-policy and the fixed baselines of a seed (200 unless the experiment's `train.evaluation_episodes` says otherwise).\n\
-- **Iterations / env steps to reach R**: the first TRPO iteration whose training batch's average return is >= R, and the environment steps used up to and including it (the exploration it took).\n\
-- **Converged**: reached 90% of the way from the first iteration's batch return to the final level (mean batch return of the last 10 iterations).\n\
-- **±**: 95% confidence interval of the mean over seeds (Student's t); the bands in plots are the seeds' range. A run that never reaches a level counts at its budget (censored: the true count is higher), and the row says how many did.\n\
-- **Success rates**: pooled over all seeds' evaluation episodes, with a Wilson 95% interval in brackets (it never leaves 0-100%; its unit is the episode, so seed-to-seed spread shows in the claims' seed counts instead).\n\
-- **Verdicts**: *holds* when the seeds' 95% interval lies on the claim's side (for a comparison: of the seed-by-seed difference), or, for a claim each seed meets or not, when a one-sided sign test at α = 0.05 rejects that each seed meets it by a coin toss (5 of 5 seeds, 9 of 10); *does not hold* when the interval lies on the other side (or the sign test the other way rejects: 0 of 5, 1 of 10); *inconclusive* otherwise; *not measured* when the runs cannot measure it, with the reason. A claim over several experiments holds when each part holds and does not hold when any part does not; its count is then over all the parts' runs. A verdict that censored values lean towards (a censored count is truly higher) is only inconclusive.\n\n";
-
-/// Mean and range over seeds of the batch return per iteration.
+- **Reaching a level**: a level is fixed in the suite before the runs; a run reaches it at the first iteration at which the mean batch return of the last 10 iterations is at or above it (not a single lucky batch), with the env steps used up to and including that iteration. A run that never does is censored at its budget (its time is known only to be larger), and tables give Kaplan-Meier medians (\"> budget\" when more than half never reach it) with the runs that reached it.\n\
+- **±**: 95% confidence interval of the mean over seeds (Student's t); the bands of the learning curves are the same interval, iteration by iteration.\n\
+- **Success rates**: the mean of the seeds' own success rates (each over its evaluation episodes), with a 95% bootstrap interval over seeds in brackets (20,000 resamples of the seeds, as rliable's stratified bootstrap): its unit is the seed, not the episode.\n\
+- **Verdicts** are decided by named tests at α = 0.05, one-sided in the claim's direction, each on one value per seed (report.json's `claims` keep every test's values, statistic, interval and p-value, and `learner report --verify DIR` recomputes them): the *paired t* test where runs are pairs (same seed, basis set and evaluation episodes: a meta-policy and its baselines), *Welch's t* test where they are not (two experiments), a *one-sample t* test against a fixed bound, the *sign* test for a claim each seed meets or not (5 of 5 seeds, 9 of 10), a *non-inferiority* test within the suite's margin for \"no worse\" and \"closes the gap\", for times to a level the *censored sign* test on pairs (a pair counts only when both of its bounds agree; an undecided pair counts against the claim) or *Gehan's* rank test on runs that are not pairs, and a *slope t* test for growth over a sweep. A claim **holds** when its test rejects, **does not hold** when the test the other way rejects, and is **inconclusive** otherwise, with the seeds that would decide it at the effect observed (two-sided, power 0.8). A claim of several parts is judged with Holm-Bonferroni over its parts, and the claims table names the part that decided it. *Not measured* when the runs cannot measure it, or its reference is degenerate (a method at 0% success on every seed, or one that never rose above its first batch), with the reason.\n\n";
+/// Mean over seeds of the batch return per iteration, with the 95% t interval of
+/// that mean as its band (the mean alone where one seed ran).
 pub fn seed_curve(label: &str, runs: &[RunResult]) -> SeedCurve {
     let len = runs.iter().map(|r| r.progress.len()).min().unwrap_or(0);
     let points = (0..len)
         .map(|k| {
             let v: Vec<f64> = runs.iter().map(|r| r.progress[k].average_return).collect();
-            let mean = v.iter().sum::<f64>() / v.len() as f64;
-            let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
-            let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            [k as f64 + 1.0, mean, lo, hi]
+            let e = super::stats::Estimate::of(&v);
+            let half = if e.ci95.is_finite() { e.ci95 } else { 0.0 };
+            [k as f64 + 1.0, e.mean, e.mean - half, e.mean + half]
         })
         .collect();
     SeedCurve {

@@ -2,18 +2,15 @@
 //!
 //! - *return*: a run's final policy's mean undiscounted return over the evaluation
 //!   episodes (`summary.json`);
-//! - *iterations (env steps) to reach R*: the first iteration whose training batch's
-//!   average return is >= R, counted from 1, and the env steps up to and including it;
 //! - *final level*: the mean batch return of the last 10 iterations;
-//! - *converged at*: iterations to reach 90% of the way from the first iteration's
-//!   batch return to the final level;
 //! - across seeds: the mean and a 95% confidence interval (Student's t, its exact
-//!   quantile), and least squares fits of iterations-to-reach against the number of
-//!   policies; a run that never reaches a level counts at its budget (censored);
-//! - success rates: pooled over the seeds' evaluation episodes, with a Wilson 95%
-//!   interval ([`Rate`]).
+//!   quantile);
+//! - success rates: the mean of the seeds' rates, with a bootstrap 95% interval
+//!   over seeds ([`Rate`]).
 
 use serde::Serialize;
+
+use super::inference::aggregates::{self, RESAMPLES, bootstrap_interval};
 
 use crate::basis::train::BasisSummary;
 use crate::run::progress::ProgressRow;
@@ -27,6 +24,9 @@ pub struct RunResult {
     pub progress: Vec<ProgressRow>,
     /// How the run's basis policies measured (`basis_summary.json`), when made here.
     pub basis: Option<BasisSummary>,
+    /// The basis set a meta-policy run composed (`basis::cache::basis_set`: the
+    /// hash of its domain and basis config); `None` for a new policy.
+    pub basis_set: Option<String>,
 }
 
 impl RunResult {
@@ -68,34 +68,6 @@ impl RunResult {
         )
     }
 
-    /// (iterations, env steps) to reach a batch return of `level`.
-    pub fn to_reach(&self, level: f64) -> Option<(f64, f64)> {
-        self.progress
-            .iter()
-            .find(|p| p.average_return >= level)
-            .map(|p| (p.iteration as f64 + 1.0, p.env_steps as f64))
-    }
-
-    /// Iterations to reach `level`, or the run's budget (its iterations) when it
-    /// never did: (value, censored). A censored value is a lower bound.
-    pub fn iterations_to_reach_censored(&self, level: f64) -> (f64, bool) {
-        match self.to_reach(level) {
-            Some((i, _)) => (i, false),
-            None => (self.progress.len() as f64, true),
-        }
-    }
-
-    /// Env steps to reach `level`, or all the run's steps when it never did.
-    pub fn steps_to_reach_censored(&self, level: f64) -> (f64, bool) {
-        match self.to_reach(level) {
-            Some((_, s)) => (s, false),
-            None => (
-                self.progress.last().map_or(0.0, |p| p.env_steps as f64),
-                true,
-            ),
-        }
-    }
-
     /// The mean batch return of the last 10 iterations.
     pub fn final_level(&self) -> f64 {
         let tail = &self.progress[self.progress.len().saturating_sub(10)..];
@@ -112,13 +84,6 @@ impl RunResult {
             .map(|p| p.average_return)
             .collect();
         rows.iter().sum::<f64>() / rows.len().max(1) as f64
-    }
-
-    /// Iterations to come 90% of the way from the first batch return to the final level.
-    pub fn converged_at(&self) -> Option<f64> {
-        let first = self.progress.first()?.average_return;
-        let level = first + 0.9 * (self.final_level() - first);
-        self.to_reach(level).map(|(i, _)| i)
     }
 }
 
@@ -177,19 +142,18 @@ pub fn student_t_95(dof: usize) -> f64 {
     StudentsT::new(0.0, 1.0, dof.max(1) as f64).map_or(f64::NAN, |t| t.inverse_cdf(0.975))
 }
 
-/// The normal distribution's 0.975 quantile (Wilson intervals).
-const Z_95: f64 = 1.959_963_984_540_054;
-
-/// A success rate over all the seeds' evaluation episodes, with its Wilson 95%
-/// interval: never past 0-100%, and honest at 0 or 1 (where a t interval over
-/// seeds collapses to nothing). Episodes, not seeds, are its unit, so it does not
-/// show seed-to-seed spread: claims about seeds say how many seeds agree.
+/// A success rate over seeds: the mean of the seeds' own rates, with the 95%
+/// percentile interval of that mean over seeds resampled (the stratified bootstrap
+/// rliable uses, seeded, [`RESAMPLES`] draws). Its unit is the seed, not the
+/// episode: one seed at 19% among seeds at 95% widens it as it should. It never
+/// leaves 0-100%.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct Rate {
     pub mean: f64,
     pub lower: f64,
     pub upper: f64,
-    pub successes: u64,
+    /// Seeds with an evaluation, and their episodes in all.
+    pub seeds: usize,
     pub episodes: u64,
 }
 
@@ -197,28 +161,29 @@ impl Rate {
     /// From each seed's (success rate, evaluation episodes); non-finite rates are
     /// missing seeds.
     pub fn of(seeds: &[(f64, usize)]) -> Rate {
-        let (mut k, mut n) = (0u64, 0u64);
-        for &(rate, episodes) in seeds.iter().filter(|(r, _)| r.is_finite()) {
-            k += (rate * episodes as f64).round() as u64;
-            n += episodes as u64;
-        }
-        let (lower, upper) = wilson(k, n);
+        let kept: Vec<(f64, usize)> = seeds
+            .iter()
+            .copied()
+            .filter(|(r, _)| r.is_finite())
+            .collect();
+        let rates = vec![kept.iter().map(|s| s.0).collect::<Vec<f64>>()];
+        let (lower, upper) = bootstrap_interval(&rates, aggregates::mean, RESAMPLES, 0);
         Rate {
-            mean: if n == 0 {
+            mean: if kept.is_empty() {
                 f64::NAN
             } else {
-                k as f64 / n as f64
+                aggregates::mean(&rates)
             },
             lower,
             upper,
-            successes: k,
-            episodes: n,
+            seeds: kept.len(),
+            episodes: kept.iter().map(|s| s.1 as u64).sum(),
         }
     }
 
     /// `90.0 % [86.4, 92.7]`, or a dash for no episodes.
     pub fn show(&self) -> String {
-        if self.episodes == 0 {
+        if self.seeds == 0 {
             "—".into()
         } else {
             format!(
@@ -231,6 +196,10 @@ impl Rate {
     }
 }
 
+/// The normal distribution's 0.975 quantile (Wilson intervals).
+const Z_95: f64 = 1.959_963_984_540_054;
+
+/// (`learner eval`: one policy's episodes, where the episode is the unit.)
 /// The Wilson score interval of k successes in n trials at 95%.
 pub fn wilson(k: u64, n: u64) -> (f64, f64) {
     if n == 0 {
@@ -252,50 +221,6 @@ pub fn wilson(k: u64, n: u64) -> (f64, f64) {
         (centre + half).min(1.0)
     };
     (lower, upper)
-}
-
-/// Least squares y = a + b x: (slope b, R^2); `None` for fewer than 3 points or no
-/// spread in x or y.
-pub fn linear_fit(points: &[(f64, f64)]) -> Option<(f64, f64)> {
-    let n = points.len() as f64;
-    if points.len() < 3 {
-        return None;
-    }
-    let (mx, my) = (
-        points.iter().map(|p| p.0).sum::<f64>() / n,
-        points.iter().map(|p| p.1).sum::<f64>() / n,
-    );
-    let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
-    let sxy: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-    let syy: f64 = points.iter().map(|p| (p.1 - my).powi(2)).sum();
-    if sxx == 0.0 || syy == 0.0 {
-        return None;
-    }
-    let slope = sxy / sxx;
-    Some((slope, sxy * sxy / (sxx * syy)))
-}
-
-/// The least-squares slope of y on x with its 95% interval (t with n - 2 degrees
-/// of freedom): `None` for fewer than 3 points or no spread in x.
-pub fn slope_interval(points: &[(f64, f64)]) -> Option<(f64, f64)> {
-    let n = points.len();
-    if n < 3 {
-        return None;
-    }
-    let nf = n as f64;
-    let mx = points.iter().map(|p| p.0).sum::<f64>() / nf;
-    let my = points.iter().map(|p| p.1).sum::<f64>() / nf;
-    let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
-    if sxx == 0.0 {
-        return None;
-    }
-    let slope = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>() / sxx;
-    let sse: f64 = points
-        .iter()
-        .map(|p| (p.1 - my - slope * (p.0 - mx)).powi(2))
-        .sum();
-    let se = (sse / (nf - 2.0) / sxx).sqrt();
-    Some((slope, student_t_95(n - 2) * se))
 }
 
 #[cfg(test)]
@@ -345,6 +270,7 @@ pub(crate) mod tests {
                 })
                 .collect(),
             basis: None,
+            basis_set: None,
         }
     }
 
@@ -406,62 +332,35 @@ pub(crate) mod tests {
             (lo - 0.59585).abs() < 1e-4 && (hi - 0.98212).abs() < 1e-4,
             "{lo} {hi}"
         );
-        // Two seeds at 100% and 80% of 200 episodes each: 360 of 400.
+        // Over seeds: the mean of 1.0 and 0.8, between them; a missing seed skipped.
         let r = Rate::of(&[(1.0, 200), (0.8, 200), (f64::NAN, 200)]);
-        assert_eq!((r.successes, r.episodes), (360, 400));
-        assert!(r.lower > 0.86 && r.upper < 0.93 && r.upper <= 1.0, "{r:?}");
+        assert_eq!((r.seeds, r.episodes), (2, 400));
+        assert!(
+            (r.mean - 0.9).abs() < 1e-12 && r.lower >= 0.8 && r.upper <= 1.0,
+            "{r:?}"
+        );
+        // One seed at 19% among four at 95% widens it well past the episodes' view.
+        let r = Rate::of(&[
+            (0.95, 200),
+            (0.95, 200),
+            (0.19, 200),
+            (0.95, 200),
+            (0.95, 200),
+        ]);
+        assert!(r.lower < 0.7 && r.upper <= 0.95 + 1e-12, "{r:?}");
         assert_eq!(Rate::of(&[]).show(), "—");
     }
 
     #[test]
-    fn linear_fit_by_hand() {
-        // y = 1 + 2x exactly: slope 2, R^2 1.
-        let (slope, r2) = linear_fit(&[(0.0, 1.0), (1.0, 3.0), (2.0, 5.0)]).unwrap();
-        assert!((slope - 2.0).abs() < 1e-12 && (r2 - 1.0).abs() < 1e-12);
-        // (0,0), (1,2), (2,1): mx 1, my 1, sxx 2, sxy 1, syy 2: slope 0.5, R^2 0.25.
-        let (slope, r2) = linear_fit(&[(0.0, 0.0), (1.0, 2.0), (2.0, 1.0)]).unwrap();
-        assert!((slope - 0.5).abs() < 1e-12 && (r2 - 0.25).abs() < 1e-12);
-        assert_eq!(linear_fit(&[(0.0, 1.0), (1.0, 2.0)]), None);
-        // Exact line: zero width. (0,0), (1,2), (2,1), (3,3): slope 0.8, residuals
-        // -0.2, 1.0, -0.8, 0.4: SSE 1.8, se sqrt(0.9 / 5) = 0.42426, t(2) 4.303.
-        let (b, ci) = slope_interval(&[(0.0, 1.0), (1.0, 3.0), (2.0, 5.0)]).unwrap();
-        assert!((b - 2.0).abs() < 1e-12 && ci.abs() < 1e-9, "{b} {ci}");
-        let (b, ci) = slope_interval(&[(0.0, 0.0), (1.0, 2.0), (2.0, 1.0), (3.0, 3.0)]).unwrap();
-        assert!(
-            (b - 0.8).abs() < 1e-12 && (ci - 4.303 * 0.424_264).abs() < 1e-3,
-            "{b} {ci}"
-        );
-        assert_eq!(linear_fit(&[(0.0, 1.0), (1.0, 1.0), (2.0, 1.0)]), None);
-    }
-
-    #[test]
-    fn iterations_to_reach_by_hand() {
-        let r = run_with_returns(&[-5.0, 0.0, 10.0, 8.0, 12.0]);
-        // First batch >= 9 is iteration index 2: the 3rd iteration, 3000 steps.
-        assert_eq!(r.to_reach(9.0), Some((3.0, 3000.0)));
-        assert_eq!(r.to_reach(-5.0), Some((1.0, 1000.0)));
-        assert_eq!(r.to_reach(13.0), None);
-        // Never reached: censored at the budget (5 iterations, 5000 steps).
-        assert_eq!(r.iterations_to_reach_censored(13.0), (5.0, true));
-        assert_eq!(r.steps_to_reach_censored(13.0), (5000.0, true));
-        assert_eq!(r.iterations_to_reach_censored(9.0), (3.0, false));
-    }
-
-    #[test]
-    fn final_level_and_converged_at_by_hand() {
-        // Final level (5 rows < 10: all of them) = (−5 + 0 + 10 + 8 + 12) / 5 = 5;
-        // 90% of the way from −5 to 5 is 4: first reached by the 3rd iteration.
+    fn final_level_by_hand() {
+        // Final level (5 rows < 10: all of them) = (−5 + 0 + 10 + 8 + 12) / 5 = 5.
         let r = run_with_returns(&[-5.0, 0.0, 10.0, 8.0, 12.0]);
         assert_eq!(r.final_level(), 5.0);
-        assert_eq!(r.converged_at(), Some(3.0));
-        // 20 iterations rising 0..19: final level = mean(10..=19) = 14.5; the target
-        // 0 + 0.9 * 14.5 = 13.05 is first reached at value 14, the 15th iteration.
+        // 20 iterations rising 0..19: final level = mean(10..=19) = 14.5.
         let rising: Vec<f64> = (0..20).map(f64::from).collect();
         let r = run_with_returns(&rising);
         assert_eq!(r.final_level(), 14.5);
-        assert_eq!(r.converged_at(), Some(15.0));
         // Iterations 3..=5 (1-based) of 0..19 are 2, 3, 4.
         assert_eq!(r.batch_return_over(3, 5), 3.0);
-        assert_eq!(run_with_returns(&[]).converged_at(), None);
     }
 }

@@ -124,9 +124,12 @@ pub struct CarSdPaper {
 pub struct CarSdClaims {
     /// The meta-policy's return over the next best composition's must be at least this.
     pub min_ratio: f64,
-    /// The meta-policy must reach the new policy's final level with at least this
-    /// share less exploration (env steps).
+    /// The meta-policy must reach `exploration_level` with at least this share
+    /// less exploration (env steps) than the new policy.
     pub exploration_saving: f64,
+    /// The batch-return level (mean over a window of 10 iterations) the exploration
+    /// claim is about, fixed before the runs.
+    pub exploration_level: f64,
 }
 
 /// `[[comparison]]`: a meta-policy experiment (with `[compare] baselines = true`)
@@ -219,6 +222,9 @@ pub struct NoiseSection {
     pub paper_new_iterations: usize,
     /// "Converges in ~N iterations" holds when converged at or before this.
     pub converged_by: usize,
+    /// Converged: the mean batch return over 10 consecutive iterations at or above
+    /// this level, fixed before the runs.
+    pub level: f64,
     pub levels: Vec<NoiseLevel>,
 }
 

@@ -86,6 +86,41 @@ fn too_few(test: TestName, side: Side, n: usize, estimate: f64) -> TestResult {
     }
 }
 
+/// The one-sample t test of the mean of `values` (one per seed) against `bound`.
+pub fn one_sample_t(values: &[f64], bound: f64, side: Side) -> TestResult {
+    paired(TestName::OneSampleT, values, bound, side)
+}
+
+/// The least-squares slope of `y` on `x` against 0 (t with n - 2 degrees of
+/// freedom): a trend over a sweep's runs.
+pub fn slope_t(x: &[f64], y: &[f64], side: Side) -> TestResult {
+    let test = TestName::SlopeT;
+    let n = x.len().min(y.len());
+    if n < 3 {
+        return too_few(test, side, n, f64::NAN);
+    }
+    let nf = n as f64;
+    let mx = x[..n].iter().sum::<f64>() / nf;
+    let my = y[..n].iter().sum::<f64>() / nf;
+    let sxx: f64 = x[..n].iter().map(|v| (v - mx).powi(2)).sum();
+    if sxx == 0.0 {
+        return too_few(test, side, n, f64::NAN);
+    }
+    let slope = x
+        .iter()
+        .zip(y)
+        .map(|(a, b)| (a - mx) * (b - my))
+        .sum::<f64>()
+        / sxx;
+    let sse: f64 = x
+        .iter()
+        .zip(y)
+        .map(|(a, b)| (b - my - slope * (a - mx)).powi(2))
+        .sum();
+    let se = (sse / (nf - 2.0) / sxx).sqrt();
+    t_test(test, side, n, (slope, se, nf - 2.0), 0.0)
+}
+
 /// The paired t test of the differences `d` (one per seed) against `null`.
 pub fn paired_t(d: &[f64], null: f64, side: Side) -> TestResult {
     paired(TestName::PairedT, d, null, side)
@@ -166,6 +201,22 @@ pub fn paired_equivalent(d: &[f64], margin: f64) -> TestResult {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_slope_by_hand() {
+        // (0, 1), (1, 1), (2, 5), (3, 5): sxx 5, sxy 8, slope 1.6; residuals 0.4,
+        // -1.2, 1.2, -0.4: sse 3.2 over 2 dof, se = sqrt(1.6 / 5), t = 2.828.
+        let r = slope_t(&[0.0, 1.0, 2.0, 3.0], &[1.0, 1.0, 5.0, 5.0], Side::Greater);
+        assert!((r.estimate - 1.6).abs() < 1e-12);
+        assert!((r.statistic - 1.6 / (1.6f64 / 5.0).sqrt()).abs() < 1e-9);
+        // t(2): P(T > t) = (1 - t / sqrt(t^2 + 2)) / 2 = (1 - sqrt(0.8)) / 2.
+        let want = (1.0 - 0.8f64.sqrt()) / 2.0;
+        assert!((r.p_value - want).abs() < 1e-9, "{}", r.p_value);
+        assert_eq!(
+            slope_t(&[1.0, 1.0, 1.0], &[1.0, 2.0, 3.0], Side::Greater).n,
+            3
+        );
+    }
     use crate::report::inference::Decision;
 
     fn close(a: f64, b: f64, tol: f64) {

@@ -71,6 +71,10 @@ impl Side {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TestName {
+    /// A mean over seeds against a fixed bound.
+    OneSampleT,
+    /// A least-squares slope over a sweep's runs against 0.
+    SlopeT,
     PairedT,
     Welch,
     /// Two one-sided paired t tests against `-margin` and `+margin`.

@@ -8,6 +8,9 @@ use std::fmt::Write as _;
 use serde::Deserialize;
 
 use super::Results;
+use crate::report::inference::Side as InferenceSide;
+use crate::report::inference::censored::kaplan_meier_median;
+use crate::report::question::{Sample, Times};
 use crate::report::render::Report;
 use crate::report::stats::{Estimate, Rate, RunResult};
 use crate::report::verdict::Finding;
@@ -17,6 +20,9 @@ use crate::report::verdict::Finding;
 #[serde(deny_unknown_fields)]
 pub struct BanditSection {
     pub pairs: Vec<BanditPair>,
+    /// "No slower" allows the bandit run this many env steps more than its plain
+    /// pair (the non-inferiority margin, stated before the runs).
+    pub margin_env_steps: f64,
 }
 
 /// One setting: the plain meta-policy and the bandit-initialised one.
@@ -107,7 +113,7 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
     let _ = writeln!(
         report.md,
         "## Future work: a bandit-initialised meta-policy\n\n\
-         The paper's first open question: will composing ever begin worse than the best basis policy? With `train.init = \"bandit\"`, UCB1 best-in-set plays whole episodes for `train.bandit.steps` env steps (in the env steps below), then the meta-policy starts with its output layer leaning on the bandit's choice (probability `train.bandit.probability` at every state, the rest spread over the other basis policies). *Best basis alone*: the best of the basis policies on the run's evaluation episodes (± over seeds). *First iteration*: the first training batch's mean return. *Level*: 90% of the way from the plain meta-policy's first-iteration return to its final level (mean batch return of the last 10 iterations), means over seeds; iterations and env steps to reach it (censored at the budget as above). Verdicts: *begins no worse* holds when the seeds' interval of (bandit-initialised first-iteration return - (best basis alone - its 95% half-width over its episodes)) lies at or above 0; *converges no slower* when the interval of (bandit - plain) env steps to the level, seed by seed, lies at or below 0.\n"
+         The paper's first open question: will composing ever begin worse than the best basis policy? With `train.init = \"bandit\"`, UCB1 best-in-set plays whole episodes for `train.bandit.steps` env steps (in the env steps below), then the meta-policy starts with its output layer leaning on the bandit's choice (probability `train.bandit.probability` at every state, the rest spread over the other basis policies). *Best basis alone*: the best of the basis policies on the run's evaluation episodes (± over seeds). *First iteration*: the first training batch's mean return. *Level*: 90% of the way from the plain meta-policy's first-iteration return to its final level (mean batch return of the last 10 iterations), means over seeds; iterations and env steps until the mean batch return of 10 consecutive iterations reaches it, as Kaplan-Meier medians with the runs that reached it. Verdicts: *begins no worse*: the one-sample t test that (bandit-initialised first-iteration return - (best basis alone - its 95% half-width over its episodes)) is above 0; *converges no slower*: the censored sign test that the bandit run reaches the level within `margin_env_steps` of its plain pair, a pair counting only when both of its bounds agree (an undecided pair counts against).\n"
     );
     let _ = writeln!(
         report.md,
@@ -141,28 +147,19 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
         )
         .mean;
         let level = plain_first + 0.9 * (plain_final - plain_first);
-        // Per seed, (value, censored): iterations or env steps to the level.
-        let to_level = |of: Side, count: fn(&RunResult, f64) -> (f64, bool)| {
-            runs.iter()
-                .map(|r| count(of(r), level))
-                .collect::<Vec<(f64, bool)>>()
-        };
-        let iterations = RunResult::iterations_to_reach_censored;
-        let env_steps = RunResult::steps_to_reach_censored;
-        let (it_b, it_p) = (
-            to_level(bandit_run, iterations),
-            to_level(plain_run, iterations),
-        );
-        let (st_b, st_p) = (
-            to_level(bandit_run, env_steps),
-            to_level(plain_run, env_steps),
-        );
-        let shown = |v: &[(f64, bool)]| {
-            let values: Vec<f64> = v.iter().map(|x| x.0).collect();
-            let reached = v.iter().filter(|x| !x.1).count();
-            let e = Estimate::of(&values);
-            let lower = if reached < v.len() { ">= " } else { "" };
-            format!("{lower}{} ({reached}/{})", e.show(), v.len())
+        // Per seed: iterations and env steps to the level (a 10-iteration window's
+        // mean batch return), censored at the budget.
+        let name = format!("bandit level ({})", pair.label);
+        let (it_b, st_b) = report.times_to(&pair.bandit, runs.iter().map(|r| r.1), &name, level);
+        let (it_p, st_p) = report.times_to(&pair.plain, runs.iter().map(|r| r.0), &name, level);
+        let shown = |t: &Times| {
+            let median =
+                kaplan_meier_median(&t.times).map_or("> budget".to_string(), |m| format!("{m:.0}"));
+            format!(
+                "{median} ({}/{})",
+                t.times.len() - t.censored(),
+                t.times.len()
+            )
         };
         let success = |of: Side| {
             let rates: Vec<(f64, usize)> = runs.iter().map(|r| of(r).final_success_of()).collect();
@@ -187,8 +184,7 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
             budget(runs[0].1),
             budget(runs[0].0),
         );
-        let estimates =
-            |v: &[(f64, bool)]| Estimate::of(&v.iter().map(|x| x.0).collect::<Vec<_>>());
+        let medians = |t: &Times| kaplan_meier_median(&t.times);
         report.table(
             format!("bandit: {}", pair.label),
             serde_json::json!({
@@ -198,10 +194,10 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
                 "first_iteration_bandit": Estimate::of(&first_bandit),
                 "first_iteration_plain": Estimate::of(&first_plain),
                 "level": level,
-                "iterations_to_level_bandit": estimates(&it_b),
-                "iterations_to_level_plain": estimates(&it_p),
-                "env_steps_to_level_bandit": estimates(&st_b),
-                "env_steps_to_level_plain": estimates(&st_p),
+                "iterations_to_level_bandit": medians(&it_b),
+                "iterations_to_level_plain": medians(&it_p),
+                "env_steps_to_level_bandit": medians(&st_b),
+                "env_steps_to_level_plain": medians(&st_p),
             }),
         );
         // Begins no worse: first - (best - its half-width), seed by seed.
@@ -210,13 +206,17 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
             .zip(&best)
             .map(|(f, b)| b.map_or(f64::NAN, |(r, ci)| f - (r - ci)))
             .collect();
-        let measured: Vec<f64> = margin.iter().copied().filter(|m| m.is_finite()).collect();
-        let begins = if measured.is_empty() {
+        let bandit_runs: Vec<RunResult> = runs.iter().map(|r| r.1.clone()).collect();
+        let begins = if margin.iter().all(|m| !m.is_finite()) {
             Finding::not_measured(
                 "no seed has both a first iteration and each basis policy alone evaluated",
             )
         } else {
-            Finding::at_least(&measured, 0.0)
+            Finding::at_least(
+                "first iteration - (best basis alone - its half-width)",
+                &Sample::derived(&bandit_runs, margin),
+                0.0,
+            )
         };
         report.verdict(
             format!(
@@ -230,15 +230,20 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
                 Estimate::of(&best_return).show()
             ),
         );
-        // Converges no slower: (bandit - plain) env steps to the level.
-        let d: Vec<f64> = st_b.iter().zip(&st_p).map(|(b, p)| b.0 - p.0).collect();
-        // A bandit run censored at its budget truly took longer (the claim looks
-        // better than it is); a plain one censored, the other way.
-        let toward_holds = st_b.iter().filter(|b| b.1).count();
-        let toward_not = st_p.iter().filter(|p| p.1).count();
+        // Converges no slower: the bandit run reaches the level no later than its
+        // plain pair + the suite's margin, pair by pair from the bounds.
         let no_slower = match report.needs_the_budget() {
             Some(f) => f,
-            None => Finding::at_most(&d, 0.0).censored(toward_holds, toward_not),
+            None => Finding::sooner_paired(
+                format!(
+                    "bandit's env steps <= plain's + {:.0}",
+                    spec.margin_env_steps
+                ),
+                &st_b,
+                &st_p,
+                spec.margin_env_steps,
+                InferenceSide::Greater,
+            ),
         };
         report.verdict(
             format!(
@@ -247,8 +252,9 @@ pub fn write(report: &mut Report, spec: &BanditSection, results: &Results) {
             ),
             no_slower,
             format!(
-                "bandit - plain: {} env steps",
-                Estimate::of(&d).show()
+                "Kaplan-Meier median env steps to the level, bandit / plain: {} / {}",
+                shown(&st_b),
+                shown(&st_p)
             ),
         );
     }

@@ -5,10 +5,14 @@
 
 use serde_json::json;
 
-use super::Results;
+use super::{Results, aggregates};
 use crate::compare::Baselines;
 use crate::error::Result;
 use crate::plots::{Level, comparison_curves};
+use crate::report::cells;
+use crate::report::inference::Side;
+use crate::report::inference::censored::kaplan_meier_median;
+use crate::report::question::{Sample, Times};
 use crate::report::render::{Report, seed_curve};
 use crate::report::stats::{Estimate, Rate, RunResult};
 use crate::report::suite::CarSdSection;
@@ -32,11 +36,6 @@ fn baseline(
             })
         })
         .unzip()
-}
-
-/// The rates alone, one per seed.
-fn rates(seeds: &[SeedRate]) -> Vec<f64> {
-    seeds.iter().map(|s| s.0).collect()
 }
 
 /// Each basis policy alone: (name, returns, rates), seed by seed.
@@ -94,33 +93,51 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
     let returns = |runs: &[RunResult]| {
         Estimate::of(&runs.iter().map(RunResult::final_return).collect::<Vec<_>>())
     };
-    let successes = |runs: &[RunResult]| -> Vec<SeedRate> {
-        runs.iter().map(RunResult::final_success_of).collect()
-    };
-    let meta_returns: Vec<f64> = meta.iter().map(RunResult::final_return).collect();
-    let meta_successes = successes(meta);
     let meta_return = returns(meta);
     let basis = basis_alone(meta);
     let best = best_by_return(&basis);
     let voting = baseline(meta, |b| b.voting.as_ref());
     let estimator = baseline(meta, |b| Some(&b.transition_estimator));
-    let ucb = baseline(meta, |b| b.ucb_choice.as_ref());
     let meta_iterations = meta.first().map_or(0, |r| r.progress.len());
     let new_iterations = new.and_then(|n| n.first()).map_or(0, |r| r.progress.len());
 
     report.md.push_str("## Car-SD: meta-policy vs the baselines (paper Fig. 4)\n\n| method | paper's return | our return | our success rate |\n|---|---|---|---|\n");
-    let mut row = |name: &str, paper: String, r: Estimate, s: Rate| {
+    // Each row cites the run fields it is computed from (report.json's runs).
+    let episodes = |runs: &[RunResult]| -> Vec<usize> {
+        runs.iter().map(|r| r.final_success_of().1).collect()
+    };
+    let mut row = |name: &str,
+                   paper: String,
+                   (experiment, runs): (&str, &[RunResult]),
+                   field: &str| {
+        let (return_field, success_field) = match field {
+            "" => ("final_return".to_string(), "final_success".to_string()),
+            key => (
+                format!("baselines.{key}.return"),
+                format!("baselines.{key}.success"),
+            ),
+        };
+        let r = Sample::of(experiment, runs, &return_field);
+        let s = Sample::of(experiment, runs, &success_field);
+        let rate_of = Rate::of(
+            &s.values
+                .iter()
+                .copied()
+                .zip(episodes(runs))
+                .collect::<Vec<_>>(),
+        );
         report.md.push_str(&format!(
             "| {name} | {paper} | {} | {} |\n",
-            r.show(),
-            s.show()
+            Estimate::of(&r.values).show(),
+            rate_of.show()
         ));
         report.table(
             name,
-            json!({ "paper": paper, "return": r, "success_rate": s }),
+            json!({ "paper": paper, "return": cells::estimate(&r), "success_rate": cells::rate(&s, &episodes(runs)) }),
         );
     };
-    for (name, r, s) in &basis {
+    let meta_of = (spec.meta.as_str(), meta);
+    for (name, _, _) in &basis {
         let paper_value = if Some(name) == best.map(|b| &b.0) {
             format!("{:.2} (best)", paper.best_basis)
         } else {
@@ -129,41 +146,36 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
         row(
             &format!("basis policy {name} alone"),
             paper_value,
-            Estimate::of(r),
-            Rate::of(s),
+            meta_of,
+            &format!("basis:{name}"),
         );
     }
-    row(
-        "voting",
-        format!("{:.2}", paper.voting),
-        Estimate::of(&voting.0),
-        Rate::of(&voting.1),
-    );
+    row("voting", format!("{:.2}", paper.voting), meta_of, "voting");
     row(
         "transition estimator",
         format!("{:.2}", paper.transition_estimator),
-        Estimate::of(&estimator.0),
-        Rate::of(&estimator.1),
+        meta_of,
+        "transition_estimator",
     );
     row(
         "UCB1 best-in-set (its choice)",
         String::new(),
-        Estimate::of(&ucb.0),
-        Rate::of(&ucb.1),
+        meta_of,
+        "ucb_choice",
     );
-    if let Some(n) = new {
+    if let (Some(n), Some(new_name)) = (new, spec.new.as_deref()) {
         row(
             &format!("new policy, {new_iterations} iterations"),
             format!("{:.2} ({} iterations)", paper.new, paper.new_iterations),
-            returns(n),
-            Rate::of(&successes(n)),
+            (new_name, n),
+            "",
         );
     }
     row(
         &format!("meta-policy (MLP), {meta_iterations} iterations"),
         format!("{:.2} ({} iterations)", paper.meta, paper.meta_iterations),
-        meta_return,
-        Rate::of(&meta_successes),
+        meta_of,
+        "",
     );
 
     // The learning curves, with the fixed baselines as levels.
@@ -200,24 +212,78 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
         .md
         .push_str(&format!("\n![Car-SD learning curves]({png})\n\n"));
 
+    // rliable's aggregates of the table's methods, and their performance profiles.
+    let scores = |name: &str, r: &Sample, s: &Sample| aggregates::Scores {
+        name: name.into(),
+        returns: r.values.clone(),
+        successes: s.values.clone(),
+    };
+    let f = |name: &str| Sample::of(&spec.meta, meta, name);
+    let mut methods = vec![scores(
+        "meta-policy",
+        &f("final_return"),
+        &f("final_success"),
+    )];
+    for (label, key) in [
+        ("voting", "voting"),
+        ("transition estimator", "transition_estimator"),
+        ("UCB1 choice", "ucb_choice"),
+    ] {
+        methods.push(scores(
+            label,
+            &f(&format!("baselines.{key}.return")),
+            &f(&format!("baselines.{key}.success")),
+        ));
+    }
+    if let Some((name, _, _)) = best {
+        methods.push(scores(
+            &format!("best basis alone ({name})"),
+            &f(&format!("baselines.basis:{name}.return")),
+            &f(&format!("baselines.basis:{name}.success")),
+        ));
+    }
+    if let (Some(n), Some(new_name)) = (new, spec.new.as_deref()) {
+        let g = |field: &str| Sample::of(new_name, n, field);
+        methods.push(scores(
+            "new policy",
+            &g("final_return"),
+            &g("final_success"),
+        ));
+    }
+    aggregates::write(
+        report,
+        "Car-SD aggregates",
+        &methods,
+        Some((
+            "car_sd_profiles.svg",
+            "Car-SD: performance profiles of the final return",
+        )),
+    )?;
+
     // Claim 1: the meta-policy's return is a multiple of the next best composition's,
-    // seed by seed (meta_i - r x next_i > 0).
-    let best_returns = best.map(|b| b.1.clone()).unwrap_or_default();
+    // seed by seed (meta_i - r x next_i > 0, paired: the same evaluation episodes).
+    let field = |name: &str| Sample::of(&spec.meta, meta, name);
+    let best_returns = best.map_or_else(Sample::default, |b| {
+        field(&format!("baselines.basis:{}.return", b.0))
+    });
     let compositions = [
-        ("voting", &voting.0),
-        ("transition estimator", &estimator.0),
-        ("best basis alone", &best_returns),
-        ("UCB1 choice", &ucb.0),
+        ("voting", field("baselines.voting.return")),
+        (
+            "transition estimator",
+            field("baselines.transition_estimator.return"),
+        ),
+        ("best basis alone", best_returns.clone()),
+        ("UCB1 choice", field("baselines.ucb_choice.return")),
     ];
     let (next_name, next_values) = compositions
         .iter()
-        .filter(|c| Estimate::of(c.1).mean.is_finite())
-        .max_by(|a, b| Estimate::of(a.1).mean.total_cmp(&Estimate::of(b.1).mean))
-        .map_or(("none", Vec::new()), |c| (c.0, c.1.clone()));
-    let next = Estimate::of(&next_values).mean;
+        .filter(|c| c.1.mean().is_finite())
+        .max_by(|a, b| a.1.mean().total_cmp(&b.1.mean()))
+        .map_or(("none", Sample::default()), |c| (c.0, c.1.clone()));
+    let next = next_values.mean();
     let ratio = meta_return.mean / next;
     let min_ratio = spec.claims.min_ratio;
-    let scaled: Vec<f64> = next_values.iter().map(|v| min_ratio * v).collect();
+    let meta_sample = field("final_return");
     report.verdict(
         format!(
             "Car-SD: the meta-policy's return is >= {min_ratio}x the next best composition's (paper: {:.2} / {:.2} = {:.2}x)",
@@ -226,7 +292,11 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
             paper.meta / paper.voting
         ),
         if next > 0.0 {
-            Finding::greater(&meta_returns, &scaled)
+            Finding::greater(
+                format!("meta-policy > {min_ratio} x {next_name}"),
+                &meta_sample,
+                &next_values.scaled(min_ratio),
+            )
         } else {
             Finding::not_measured(format!(
                 "the next best composition ({next_name}) returns {next:.2} <= 0, so there is no ratio"
@@ -236,100 +306,91 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
             format!(
                 "{} / {} ({next_name}) = {ratio:.2}x",
                 meta_return.show(),
-                Estimate::of(&next_values).show()
+                Estimate::of(&next_values.values).show()
             )
         } else {
             format!("the meta-policy returns {}", meta_return.show())
         },
     );
     // Claim 2: meta > voting > best basis (the paper's Fig. 4), in return and in
-    // success rate, each step seed by seed.
+    // success rate, each step seed by seed, Holm over the two steps.
     // The best basis policy alone by success rate (it need not be the best by return).
     let best_rates = basis
         .iter()
-        .map(|b| rates(&b.2))
-        .max_by(|a, b| Estimate::of(a).mean.total_cmp(&Estimate::of(b).mean))
+        .map(|b| field(&format!("baselines.basis:{}.success", b.0)))
+        .max_by(|a, b| a.mean().total_cmp(&b.mean()))
         .unwrap_or_default();
     let orderings = [
         (
             "return",
-            [meta_returns.clone(), voting.0.clone(), best_returns.clone()],
+            [
+                meta_sample.clone(),
+                field("baselines.voting.return"),
+                best_returns.clone(),
+            ],
             1.0,
             "",
         ),
         (
             "success rate",
-            [rates(&meta_successes), rates(&voting.1), best_rates],
+            [
+                field("final_success"),
+                field("baselines.voting.success"),
+                best_rates,
+            ],
             100.0,
             "%",
         ),
     ];
     for (what, [m, v, b], scale, unit) in orderings {
-        let mean = |x: &[f64]| scale * Estimate::of(x).mean;
         report.verdict(
             format!("Car-SD: meta-policy > voting > best basis policy alone, in {what}"),
-            Finding::all(&[Finding::greater(&m, &v), Finding::greater(&v, &b)]),
+            Finding::all(vec![
+                Finding::greater(format!("meta-policy > voting ({what})"), &m, &v),
+                Finding::greater(format!("voting > best basis alone ({what})"), &v, &b),
+            ]),
             format!(
                 "{:.2}{unit} > {:.2}{unit} > {:.2}{unit} (means)",
-                mean(&m),
-                mean(&v),
-                mean(&b)
+                scale * m.mean(),
+                scale * v.mean(),
+                scale * b.mean()
             ),
         );
     }
-    // Claim 3: the new policy's final reward with much less exploration: each meta
-    // seed's steps to reach it against the new policy's mean; a seed that never
-    // reaches it counts at its budget (censored).
+    // Claim 3: a level with much less exploration: env steps to the suite's level
+    // (a 10-iteration window's mean batch return), the two experiments' runs not
+    // pairs: Gehan's test of meta's times before (1 - saving) x the new policy's,
+    // censored runs scored by their bounds.
     if let Some(n) = new {
-        let target = Estimate::of(&n.iter().map(RunResult::final_level).collect::<Vec<_>>()).mean;
-        let steps = |runs: &[RunResult]| -> (Vec<f64>, usize) {
-            let v: Vec<(f64, bool)> = runs
-                .iter()
-                .map(|r| r.steps_to_reach_censored(target))
-                .collect();
-            (
-                v.iter().map(|x| x.0).collect(),
-                v.iter().filter(|x| x.1).count(),
-            )
-        };
-        let ((m, m_censored), (nw, nw_censored)) = (steps(meta), steps(n));
-        let nw_mean = Estimate::of(&nw).mean;
-        let savings: Vec<f64> = m.iter().map(|s| 1.0 - s / nw_mean).collect();
+        let new_name = spec.new.as_deref().unwrap_or("new");
+        let level = spec.claims.exploration_level;
+        let (_, m) = report.times_to(&spec.meta, meta, "exploration", level);
+        let (_, nw) = report.times_to(new_name, n, "exploration", level);
         let bound = spec.claims.exploration_saving;
-        // mean(meta) <= (1 - bound) mean(new), the two experiments' runs unpaired: a
-        // censored meta seed (its true count higher) leans towards "holds", a censored
-        // new one towards "does not hold".
-        let allowed: Vec<f64> = nw.iter().map(|s| (1.0 - bound) * s).collect();
+        let median = |t: &Times| {
+            kaplan_meier_median(&t.times).map_or("> budget".to_string(), |m| format!("{m:.0}"))
+        };
         report.verdict(
             format!(
-                "Car-SD: the meta-policy reaches the new policy's final reward with >= {:.0}% less exploration (env steps)",
+                "Car-SD: the meta-policy reaches the level {level:.2} with >= {:.0}% less exploration (env steps) than the new policy",
                 100.0 * bound
             ),
-            Finding::greater_unpaired(&allowed, &m).censored(m_censored, nw_censored),
+            Finding::sooner(
+                format!("meta-policy's steps before {:.2} x the new policy's", 1.0 - bound),
+                &m,
+                &nw.scaled(1.0 - bound),
+                Side::Greater,
+            ),
             format!(
-                "new policy's final level {target:.2}: meta-policy {} steps ({}/{} seeds reach it), new policy {} steps ({}/{}): {:.0}% less",
-                Estimate::of(&m).show(),
-                meta.len() - m_censored,
-                meta.len(),
-                Estimate::of(&nw).show(),
-                n.len() - nw_censored,
-                n.len(),
-                100.0 * Estimate::of(&savings).mean
+                "Kaplan-Meier median env steps to {level:.2}: meta-policy {} ({}/{} seeds reach it), new policy {} ({}/{})",
+                median(&m),
+                m.times.len() - m.censored(),
+                m.times.len(),
+                median(&nw),
+                nw.times.len() - nw.censored(),
+                nw.times.len(),
             ),
         );
-        let conv = |runs: &[RunResult]| {
-            Estimate::of(
-                &runs
-                    .iter()
-                    .map(|r| r.converged_at().unwrap_or(f64::NAN))
-                    .collect::<Vec<_>>(),
-            )
-        };
-        report.md.push_str(&format!(
-            "Converged (definition above) after {} iterations for the meta-policy and {} for the new policy.\n\n",
-            conv(meta).show(),
-            conv(n).show()
-        ));
     }
     // Runs of the meta-policy that did not learn the composition, and what they learned.
     let failing: Vec<String> = meta
@@ -350,10 +411,9 @@ pub fn write(report: &mut Report, spec: &CarSdSection, results: &Results) -> Res
             failing.join(", ")
         ));
     }
-    let seeds: Vec<String> = meta.iter().map(|r| r.seed.to_string()).collect();
     report.md.push_str(&format!(
-        "Seeds {}. {} A failing policy that hits a wall early loses less than one that wanders for 500 steps, which is why returns and success rates can rank the failing baselines differently.\n\n",
-        seeds.join(", "),
+        "Meta-policy: {}. {} A failing policy that hits a wall early loses less than one that wanders for 500 steps, which is why returns and success rates can rank the failing baselines differently.\n\n",
+        super::runs_seeds_sets(meta),
         spec.setting
     ));
     Ok(())

@@ -11,6 +11,7 @@ use super::Results;
 use crate::compare::Baselines;
 use crate::error::Result;
 use crate::plots::{Level, comparison_curves};
+use crate::report::question::{Cite, Sample};
 use crate::report::render::{Report, seed_curve};
 use crate::report::stats::{Estimate, Rate, RunResult};
 use crate::report::suite::{ComparisonSection, MeasureColumn};
@@ -21,11 +22,17 @@ use metapolicy_common::evaluation::EvaluationSummary;
 struct Method {
     name: String,
     seeds: Vec<Option<EvaluationSummary>>,
+    /// Its return in report.json's runs: (experiment, field).
+    cite: (String, String),
+    seed_ids: Vec<u64>,
 }
 
 impl Method {
+    /// A baseline of the meta runs (experiment `experiment`), `key` as
+    /// `RunRecord::baselines` names it.
     fn of_baseline(
         name: impl Into<String>,
+        (experiment, key): (&str, &str),
         meta: &[RunResult],
         pick: impl Fn(&Baselines) -> Option<&EvaluationSummary>,
     ) -> Method {
@@ -35,13 +42,29 @@ impl Method {
                 .iter()
                 .map(|r| r.summary.baselines.as_ref().and_then(&pick).cloned())
                 .collect(),
+            cite: (experiment.into(), format!("baselines.{key}.return")),
+            seed_ids: meta.iter().map(|r| r.seed).collect(),
         }
     }
 
-    fn of_runs(name: impl Into<String>, runs: &[RunResult]) -> Method {
+    fn of_runs(name: impl Into<String>, experiment: &str, runs: &[RunResult]) -> Method {
         Method {
             name: name.into(),
             seeds: runs.iter().map(|r| r.summary.evaluation.clone()).collect(),
+            cite: (experiment.into(), "final_return".into()),
+            seed_ids: runs.iter().map(|r| r.seed).collect(),
+        }
+    }
+
+    /// Its returns as a sample citing the runs' records.
+    fn return_sample(&self) -> Sample {
+        Sample {
+            seeds: self.seed_ids.clone(),
+            values: self.returns(),
+            from: Some(Cite {
+                experiment: self.cite.0.clone(),
+                field: self.cite.1.clone(),
+            }),
         }
     }
 
@@ -115,23 +138,40 @@ pub fn write(report: &mut Report, spec: &ComparisonSection, results: &Results) -
         .iter()
         .enumerate()
         .map(|(i, name)| {
-            Method::of_baseline(format!("{name} alone"), meta, |b| {
-                b.basis_alone.get(i).map(|a| &a.evaluation)
-            })
+            Method::of_baseline(
+                format!("{name} alone"),
+                (&spec.meta, &format!("basis:{name}")),
+                meta,
+                |b| b.basis_alone.get(i).map(|a| &a.evaluation),
+            )
         })
         .collect();
-    let voting = Method::of_baseline("voting", meta, |b| b.voting.as_ref());
-    let estimator = Method::of_baseline("transition estimator", meta, |b| {
-        Some(&b.transition_estimator)
+    let voting = Method::of_baseline("voting", (&spec.meta, "voting"), meta, |b| {
+        b.voting.as_ref()
     });
-    let ucb = Method::of_baseline("UCB1 best-in-set (its choice)", meta, |b| {
-        b.ucb_choice.as_ref()
-    });
+    let estimator = Method::of_baseline(
+        "transition estimator",
+        (&spec.meta, "transition_estimator"),
+        meta,
+        |b| Some(&b.transition_estimator),
+    );
+    let ucb = Method::of_baseline(
+        "UCB1 best-in-set (its choice)",
+        (&spec.meta, "ucb_choice"),
+        meta,
+        |b| b.ucb_choice.as_ref(),
+    );
     let iterations = |runs: &[RunResult]| runs.first().map_or(0, |r| r.progress.len());
-    let new_method =
-        new.map(|n| Method::of_runs(format!("new policy, {} iterations", iterations(n)), n));
+    let new_method = new.map(|n| {
+        Method::of_runs(
+            format!("new policy, {} iterations", iterations(n)),
+            spec.new.as_deref().unwrap_or_default(),
+            n,
+        )
+    });
     let meta_method = Method::of_runs(
         format!("meta-policy, {} iterations", iterations(meta)),
+        &spec.meta,
         meta,
     );
 
@@ -255,13 +295,18 @@ pub fn write(report: &mut Report, spec: &ComparisonSection, results: &Results) -
 
     // The verdicts: did composing pay off, seed by seed on the same episodes?
     let meta_returns = meta_method.returns();
+    let meta_sample = meta_method.return_sample();
     if let Some(best) = best {
         report.verdict(
             format!(
                 "{}: the meta-policy's return > the best basis policy alone ({})",
                 spec.name, best.name
             ),
-            Finding::greater(&meta_returns, &best.returns()),
+            Finding::greater(
+                format!("meta-policy > {}", best.name),
+                &meta_sample,
+                &best.return_sample(),
+            ),
             format!(
                 "{} vs {}",
                 Estimate::of(&meta_returns).show(),
@@ -272,7 +317,11 @@ pub fn write(report: &mut Report, spec: &ComparisonSection, results: &Results) -
     for other in [&voting, &ucb].into_iter().filter(|m| m.ran()) {
         report.verdict(
             format!("{}: the meta-policy's return > {}", spec.name, other.name),
-            Finding::greater(&meta_returns, &other.returns()),
+            Finding::greater(
+                format!("meta-policy > {}", other.name),
+                &meta_sample,
+                &other.return_sample(),
+            ),
             format!(
                 "{} vs {}",
                 Estimate::of(&meta_returns).show(),
@@ -287,7 +336,7 @@ pub fn write(report: &mut Report, spec: &ComparisonSection, results: &Results) -
                 "{}: the meta-policy's return > the new policy's, trained as long",
                 spec.name
             ),
-            Finding::greater_unpaired(&meta_returns, &n.returns()),
+            Finding::greater_unpaired("meta-policy > new policy", &meta_sample, &n.return_sample()),
             format!(
                 "{} vs {}",
                 Estimate::of(&meta_returns).show(),

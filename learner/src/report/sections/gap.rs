@@ -10,6 +10,9 @@ use std::fmt::Write as _;
 use serde::Deserialize;
 
 use super::Results;
+use crate::report::evidence::{LEVEL_WINDOW, time_to_level};
+use crate::report::inference::censored::{Time, kaplan_meier_median};
+use crate::report::question::Sample;
 use crate::report::render::Report;
 use crate::report::stats::{Estimate, Rate, RunResult};
 use crate::report::verdict::Finding;
@@ -24,6 +27,9 @@ pub struct GapSection {
     pub fine_tune: String,
     /// The long new-policy runs.
     pub new: String,
+    /// "Closes the gap" allows the fine-tuned hierarchy this much less return than
+    /// the long new policy (the non-inferiority margin, stated before the runs).
+    pub margin: f64,
 }
 
 /// (evaluation return, (success rate, evaluation episodes), env steps) of a summary.
@@ -129,25 +135,22 @@ pub fn write(report: &mut Report, spec: &GapSection, results: &Results) {
         );
     }
     // The exploration the new policy needed to do as well as the meta-policy: env
-    // steps until its batches first reached the meta-policy's final batch level.
-    let reached: Vec<(f64, bool)> = tuned
+    // steps until the mean of 10 consecutive batches reached the meta-policy's
+    // final batch level (its last 10 iterations'), seed by seed.
+    let reached: Vec<Time> = tuned
         .iter()
         .filter(|t| in_rows(t.seed))
         .filter_map(|t| {
             let n = new.iter().find(|n| n.seed == t.seed)?;
-            Some(n.steps_to_reach_censored(t.final_level()))
+            Some(time_to_level(&n.progress, t.final_level(), LEVEL_WINDOW).1)
         })
         .collect();
-    let reached_count = reached.iter().filter(|r| !r.1).count();
+    let reached_count = reached.iter().filter(|r| !r.is_censored()).count();
     let _ = writeln!(
         report.md,
-        "\nThe new policy's batches first reached the meta-policy's final batch level (mean of its last 10 iterations, seed by seed) after {}{} env steps ({reached_count}/{} seeds reached it; the others count at their budget); the meta-policy used {:.0}.",
-        if reached_count < reached.len() {
-            ">= "
-        } else {
-            ""
-        },
-        Estimate::of(&reached.iter().map(|r| r.0).collect::<Vec<_>>()).show(),
+        "\nThe new policy's 10-iteration mean batch return reached the meta-policy's final batch level (mean of its last 10 iterations, seed by seed) after {} env steps (Kaplan-Meier median; {reached_count}/{} seeds reached it); the meta-policy used {:.0}.",
+        kaplan_meier_median(&reached)
+            .map_or("more than its budget".to_string(), |m| format!("{m:.0}")),
         reached.len(),
         Estimate::of(&meta.2).mean,
     );
@@ -159,37 +162,68 @@ pub fn write(report: &mut Report, spec: &GapSection, results: &Results) {
         Estimate::of(&gap(&long.0, &fine.0)).show(),
         Estimate::of(&gap(&fine.0, &meta.0)).show(),
     );
+    // The long new policy is the optimum's stand-in: one that never succeeds, or
+    // never rose, measures no gap.
+    let reference: Vec<RunResult> = new.iter().filter(|n| in_rows(n.seed)).cloned().collect();
+    let failed = crate::report::verdict::degenerate_reference("the long new policy", &reference);
+    let quick_mode = report.needs_the_budget();
+    let judged = |f: &dyn Fn() -> Finding, needs_reference: bool| -> Finding {
+        if let Some(quick) = quick_mode.clone() {
+            return quick;
+        }
+        match (&failed, needs_reference) {
+            (Some(reason), true) => Finding::not_measured(reason.clone()),
+            _ => f(),
+        }
+    };
+    let meta_sample = Sample::of(&spec.fine_tune, tuned, "final_return");
+    let fine_sample = Sample::of(&spec.fine_tune, tuned, "fine_tuned.return");
+    let long_sample = Sample::of(&spec.new, new, "final_return");
+    let gives_up = judged(
+        &|| Finding::greater("long new policy > meta-policy", &long_sample, &meta_sample),
+        true,
+    );
     report.verdict(
         format!(
             "{}: composing gives up reward (the long new policy returns more than the meta-policy)",
             spec.title
         ),
-        report
-            .needs_the_budget()
-            .unwrap_or_else(|| Finding::greater(&long.0, &meta.0)),
+        gives_up,
         format!("new - meta {}", Estimate::of(&gap(&long.0, &meta.0)).show()),
+    );
+    let tuned_more = judged(
+        &|| Finding::greater("fine-tuned > meta-policy", &fine_sample, &meta_sample),
+        false,
     );
     report.verdict(
         format!(
             "{}: fine-tuning the hierarchy returns more than the meta-policy",
             spec.title
         ),
-        report
-            .needs_the_budget()
-            .unwrap_or_else(|| Finding::greater(&fine.0, &meta.0)),
+        tuned_more,
         format!(
             "fine-tuned - meta {}",
             Estimate::of(&gap(&fine.0, &meta.0)).show()
         ),
     );
+    let margin = spec.margin;
+    let closes = judged(
+        &|| {
+            Finding::no_worse(
+                format!("fine-tuned >= long new policy - {margin}"),
+                &fine_sample,
+                &long_sample,
+                margin,
+            )
+        },
+        true,
+    );
     report.verdict(
         format!(
-            "{}: fine-tuning closes the gap (the fine-tuned hierarchy returns no less than the long new policy)",
+            "{}: fine-tuning closes the gap (the fine-tuned hierarchy returns no less than the long new policy, margin {margin})",
             spec.title
         ),
-        report
-            .needs_the_budget()
-            .unwrap_or_else(|| Finding::at_least(&gap(&fine.0, &long.0), 0.0)),
+        closes,
         format!(
             "fine-tuned - new {}",
             Estimate::of(&gap(&fine.0, &long.0)).show()

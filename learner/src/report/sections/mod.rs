@@ -1,6 +1,7 @@
 //! The report's sections, one file per family, each driven by its entry in the suite
 //! file; an experiment that no section names gets a plain learning curve here.
 
+mod aggregates;
 mod bandit;
 mod calibration;
 mod car_sd;
@@ -59,6 +60,21 @@ impl BasisCells {
     pub fn policy(&self, k: usize) -> &str {
         self.policies.get(k).map_or("— / —", String::as_str)
     }
+}
+
+/// "10 runs, seeds 0, 1, ..., 1 basis set (4f1c...)": what a table's figures are
+/// over. Runs of one basis set measure TRPO's variance, not the basis policies'.
+pub(crate) fn runs_seeds_sets(runs: &[RunResult]) -> String {
+    let seeds: Vec<String> = runs.iter().map(|r| r.seed.to_string()).collect();
+    let mut sets: Vec<&str> = runs.iter().filter_map(|r| r.basis_set.as_deref()).collect();
+    sets.sort_unstable();
+    sets.dedup();
+    let sets = match sets.len() {
+        0 => "no basis set".to_string(),
+        1 => format!("1 basis set ({})", sets[0]),
+        n => format!("{n} basis sets ({})", sets.join(", ")),
+    };
+    format!("{} runs, seeds {}, {sets}", runs.len(), seeds.join(", "))
 }
 
 /// Every finished run, by experiment, in the suite's order (experiments `--quick`

@@ -9,10 +9,18 @@ use serde_json::json;
 use super::{BasisCells, Results};
 use crate::error::Result;
 use crate::plots::comparison_curves;
+use crate::report::inference::Side;
+use crate::report::inference::censored::{Time, kaplan_meier_median};
+use crate::report::question::{Sample, Times};
 use crate::report::render::{Report, seed_curve};
 use crate::report::stats::{Estimate, Rate, RunResult};
 use crate::report::suite::{NoiseLevel, NoiseSection};
 use crate::report::verdict::Finding;
+
+/// A Kaplan-Meier median of iterations, or "> budget".
+fn show_median(m: Option<f64>) -> String {
+    m.map_or("> budget".into(), |m| format!("{m:.0}"))
+}
 
 pub fn write(report: &mut Report, spec: &NoiseSection, results: &Results) -> Result<()> {
     // Levels: those that have all four methods, smallest first.
@@ -34,25 +42,28 @@ With probability 0.5 a step's observation gets Gaussian noise whose standard dev
 The basis policies are GRUs that TRPO trained on the noisy D1 and D2 maps (`basis.kind = \"trpo\"`). Batch 4,000 steps, step size 0.001, as in the paper. \
 The paper gives no numbers here, only that the meta-policy converges in ~{at} iterations while the new policy has not converged after {new_iterations}, that a memory-less (MLP) meta-policy converges faster than a GRU one, and that history-dependent policies gain as the noise grows. \
 Where our numbers differ, so does our setting: the paper does not say how its GRU basis policies were trained (ours: 100 TRPO iterations, step size 0.01, 30% exploring starts), how well two recurrent policies compose depends on their training seed (the basis table below), and a basis policy that is not acting follows the executed action. The new policies' Car-SD task is the SPEC's (9 actions, reward of SPEC 3.2), on which a TRPO MLP with 4,000-step batches can learn without the basis policies.\n\n\
-| noise | method | iterations | return (final policy) | success | converged at iteration | batch return, iterations {}-{} | batch return, last 10 iterations |\n|---|---|---|---|---|---|---|---|",
+| noise | method | iterations | return (final policy) | success | converged at iteration (Kaplan-Meier median) | batch return, iterations {}-{} | batch return, last 10 iterations |\n|---|---|---|---|---|---|---|---|",
         window.0, window.1
     );
     /// One method at one level: estimates over seeds and the seeds' values.
     struct Row {
         final_return: Estimate,
         success: Rate,
-        converged: Estimate,
+        /// The Kaplan-Meier median of iterations to the level (`None`: more than
+        /// half never reached it).
+        converged: Option<f64>,
         by_paper_convergence: Estimate,
         last_10: Estimate,
         /// Per seed.
         returns: Vec<f64>,
         successes: Vec<f64>,
-        /// Converged at, or the budget when a seed never did (censored).
-        converged_at: Vec<(f64, bool)>,
-        window: Vec<f64>,
-        last_10s: Vec<f64>,
+        /// Iterations to the suite's level, censored at the budget.
+        converged_at: Times,
+        window: Sample,
+        last_10s: Sample,
         /// Iterations its runs made.
         iterations: usize,
+        runs: Vec<RunResult>,
     }
     let mut rows: Vec<Vec<Row>> = Vec::new();
     let mut plots = Vec::new();
@@ -65,13 +76,7 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
             let iterations = runs.iter().map(|r| r.progress.len()).min().unwrap_or(0);
             // Per seed first; the row's estimates are made from these.
             let returns: Vec<f64> = runs.iter().map(RunResult::final_return).collect();
-            let converged_at: Vec<(f64, bool)> = runs
-                .iter()
-                .map(|r| {
-                    r.converged_at()
-                        .map_or((r.progress.len() as f64, true), |c| (c, false))
-                })
-                .collect();
+            let (converged_at, _) = report.times_to(experiment, runs, "noise level", spec.level);
             // Only runs that reached the window's end have a value there.
             let in_window: Vec<f64> = runs
                 .iter()
@@ -83,11 +88,8 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
                     }
                 })
                 .collect();
-            let last_10s: Vec<f64> = runs.iter().map(RunResult::final_level).collect();
-            let converged: Vec<f64> = converged_at
-                .iter()
-                .map(|&(c, censored)| if censored { f64::NAN } else { c })
-                .collect();
+            let last_10s = Sample::of(experiment, runs, "final_batch_return");
+            let converged = kaplan_meier_median(&converged_at.times);
             let row = Row {
                 final_return: Estimate::of(&returns),
                 success: Rate::of(
@@ -96,22 +98,23 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
                         .map(RunResult::final_success_of)
                         .collect::<Vec<_>>(),
                 ),
-                converged: Estimate::of(&converged),
+                converged,
                 by_paper_convergence: Estimate::of(&in_window),
-                last_10: Estimate::of(&last_10s),
+                last_10: Estimate::of(&last_10s.values),
                 returns,
                 successes: runs.iter().map(RunResult::final_success).collect(),
                 converged_at,
-                window: in_window,
+                window: Sample::derived(runs, in_window),
                 last_10s,
                 iterations,
+                runs: runs.to_vec(),
             };
             let _ = writeln!(
                 report.md,
                 "| {pct}% | {label} | {iterations} | {} | {} | {} | {} | {} |",
                 row.final_return.show(),
                 row.success.show(),
-                row.converged.show(),
+                show_median(row.converged),
                 row.by_paper_convergence.show(),
                 row.last_10.show()
             );
@@ -181,29 +184,40 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
 
     // 1. The meta-policy converges in about `at` iterations, to a policy that succeeds:
     //    seed by seed, at every level, for both meta-policies.
-    let converges = |r: &Row| -> Finding {
+    let converges = |r: &Row, label: String| -> Finding {
         Finding::per_seed(
+            label,
+            &r.runs,
             r.converged_at
+                .times
                 .iter()
                 .zip(&r.successes)
-                .map(|(c, s)| !c.1 && c.0 <= spec.converged_by as f64 && *s >= 0.9)
+                .map(|(c, s)| {
+                    matches!(c, Time::Reached(t) if *t <= spec.converged_by as f64) && *s >= 0.9
+                })
                 .collect(),
         )
     };
     report.verdict(
-        format!("Sensing noise: the meta-policy (GRU and MLP) converges in ~{at} iterations (converged at <= {}, final success >= 90%) at every magnitude", spec.converged_by),
+        format!("Sensing noise: the meta-policy (GRU and MLP) converges in ~{at} iterations (its 10-iteration mean batch return reaches {:.1} by iteration {}, final success >= 90%) at every magnitude", spec.level, spec.converged_by),
         report.needs_the_budget().unwrap_or_else(|| Finding::every(
-            &rows
+            levels
                 .iter()
-                .flat_map(|r| [converges(&r[meta_gru]), converges(&r[meta_mlp])])
+                .zip(&rows)
+                .flat_map(|(l, r)| {
+                    [
+                        converges(&r[meta_gru], format!("GRU meta-policy, {}%", l.percent)),
+                        converges(&r[meta_mlp], format!("MLP meta-policy, {}%", l.percent)),
+                    ]
+                })
                 .collect::<Vec<_>>(),
         )),
         show_levels(&|r| {
             format!(
                 "GRU at {} ({}), MLP at {} ({})",
-                r[meta_gru].converged.show(),
+                show_median(r[meta_gru].converged),
                 r[meta_gru].success.show(),
-                r[meta_mlp].converged.show(),
+                show_median(r[meta_mlp].converged),
                 r[meta_mlp].success.show()
             )
         }),
@@ -219,14 +233,21 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
     let behind = if shortest < window.1 {
         report.too_short(window.1, shortest)
     } else {
+        // Different experiments: not pairs (Welch).
+        let names = ["GRU meta", "MLP meta", "GRU new", "MLP new"];
         Finding::every(
-            &rows
+            levels
                 .iter()
-                .flat_map(|r| {
+                .zip(&rows)
+                .flat_map(|(l, r)| {
                     [meta_gru, meta_mlp].into_iter().flat_map(move |m| {
-                        [new_gru, new_mlp]
-                            .into_iter()
-                            .map(move |n| Finding::greater(&r[m].window, &r[n].last_10s))
+                        [new_gru, new_mlp].into_iter().map(move |n| {
+                            Finding::greater_unpaired(
+                                format!("{} > {}, {}%", names[m], names[n], l.percent),
+                                &r[m].window,
+                                &r[n].last_10s,
+                            )
+                        })
                     })
                 })
                 .collect::<Vec<_>>(),
@@ -245,30 +266,30 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
             )
         }),
     );
-    // 3. The paper's surprise: the memory-less meta-policy converges faster (fewer
-    //    iterations, seed by seed; a seed that never converged counts at its budget).
-    // A censored GRU count (truly higher) leans towards "does not hold", a censored
-    // MLP one towards "holds".
-    let censored = |m: usize| -> usize {
-        rows.iter()
-            .map(|r| r[m].converged_at.iter().filter(|c| c.1).count())
-            .sum()
-    };
-    let iterations = |r: &Row| r.converged_at.iter().map(|c| c.0).collect::<Vec<_>>();
+    // 3. The paper's surprise: the memory-less meta-policy converges faster: its
+    //    iterations to the level against the GRU one's, two experiments whose runs
+    //    are not pairs (Gehan's test, censored runs scored by their bounds).
     report.verdict(
         "Sensing noise: a memory-less (MLP) meta-policy converges faster than a GRU one at every magnitude",
         report.needs_the_budget().unwrap_or_else(|| Finding::every(
-            &rows
+            levels
                 .iter()
-                .map(|r| Finding::greater(&iterations(&r[meta_gru]), &iterations(&r[meta_mlp])))
+                .zip(&rows)
+                .map(|(l, r)| {
+                    Finding::sooner(
+                        format!("MLP before GRU, {}%", l.percent),
+                        &r[meta_mlp].converged_at,
+                        &r[meta_gru].converged_at,
+                        Side::Greater,
+                    )
+                })
                 .collect::<Vec<_>>(),
-        )
-        .censored(censored(meta_mlp), censored(meta_gru))),
+        )),
         show_levels(&|r| {
             format!(
                 "MLP at {} vs GRU at {}",
-                r[meta_mlp].converged.show(),
-                r[meta_gru].converged.show()
+                show_median(r[meta_mlp].converged),
+                show_median(r[meta_gru].converged)
             )
         }),
     );
@@ -289,11 +310,15 @@ Where our numbers differ, so does our setting: the paper does not say how its GR
             "one noise level ran".to_string()
         })
     };
+    // Seed i's difference of two experiments' independent runs; the two levels'
+    // differences are not pairs either (Welch).
     let grows = |f: &dyn Fn(&[Row]) -> Vec<f64>| {
-        let zeros = vec![0.0; f(high).len()];
-        Finding::all(&[
-            Finding::greater(&f(high), &f(low)),
-            Finding::greater(&f(high), &zeros),
+        let (h, l) = (f(high), f(low));
+        let sample = |v: Vec<f64>, r: &[Row]| Sample::derived(&r[new_gru].runs[..v.len()], v);
+        let (h, l) = (sample(h, high), sample(l, low));
+        Finding::all(vec![
+            Finding::greater_unpaired("larger at the largest magnitude", &h, &l),
+            Finding::at_least("positive at the largest magnitude", &h, 0.0),
         ])
     };
     let finding = if levels.len() > 1 {

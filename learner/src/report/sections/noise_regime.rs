@@ -33,7 +33,7 @@ pub fn write(report: &mut Report, spec: &NoiseRegimeSection, results: &Results) 
         "## Car-SD with sensing noise: where the paper's regime begins\n\n\
 {} alone, {iterations} iterations, at growing noise; a seed *learns the task* when its final policy succeeds in >= {:.0}% of the evaluation episodes. \
 The paper's regime, a new policy that has not converged after 200 iterations, is where the seeds do not learn it in ours: a one-sided sign test over the seeds rejects that half of them learn it, at α = 0.05 (the per-seed rule of the definitions: none of 5 seeds, at most 1 of 10).\n\n\
-| sensing noise | final success, seed by seed | seeds that learn the task | success rate | final return | converged at iteration |\n|---|---|---|---|---|---|",
+| sensing noise | final success, seed by seed | seeds that learn the task | success rate | final return | batch return, last 10 iterations |\n|---|---|---|---|---|---|",
         spec.what,
         100.0 * bound,
     );
@@ -44,11 +44,17 @@ The paper's regime, a new policy that has not converged after 200 iterations, is
         let noise = format!("{} {}", point.kind, point.level);
         let successes: Vec<f64> = runs.iter().map(RunResult::final_success).collect();
         // A run without an evaluation is missing, not a failure.
+        let evaluated: Vec<RunResult> = runs
+            .iter()
+            .filter(|r| r.final_success().is_finite())
+            .cloned()
+            .collect();
         let learned = Finding::per_seed(
-            successes
+            format!("{noise}: seeds that learn the task"),
+            &evaluated,
+            evaluated
                 .iter()
-                .filter(|s| s.is_finite())
-                .map(|s| *s >= bound)
+                .map(|r| r.final_success() >= bound)
                 .collect(),
         );
         if !kinds.iter().any(|k| k.0 == point.kind) {
@@ -77,10 +83,7 @@ The paper's regime, a new policy that has not converged after 200 iterations, is
             })
             .collect();
         let returns: Vec<f64> = runs.iter().map(RunResult::final_return).collect();
-        let converged: Vec<f64> = runs
-            .iter()
-            .map(|r| r.converged_at().unwrap_or(f64::NAN))
-            .collect();
+        let last_10: Vec<f64> = runs.iter().map(RunResult::final_level).collect();
         let rate = Rate::of(
             &runs
                 .iter()
@@ -94,7 +97,7 @@ The paper's regime, a new policy that has not converged after 200 iterations, is
             learned.seeds.len(),
             rate.show(),
             Estimate::of(&returns).show(),
-            Estimate::of(&converged).show()
+            Estimate::of(&last_10).show()
         );
         report.table(
             format!("noise regime {noise}"),

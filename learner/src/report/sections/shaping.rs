@@ -6,16 +6,28 @@ use std::fmt::Write as _;
 use serde_json::json;
 
 use super::Results;
+use crate::report::question::Sample;
 use crate::report::render::Report;
 use crate::report::stats::{Estimate, Rate, RunResult};
 use crate::report::suite::ShapingSection;
 use crate::report::verdict::Finding;
 
 pub fn write(report: &mut Report, spec: &ShapingSection, results: &Results) {
-    let rows: Vec<(&str, &[RunResult], &[RunResult])> = spec
+    type Row<'a> = (
+        &'a str,
+        (&'a str, &'a [RunResult]),
+        (&'a str, &'a [RunResult]),
+    );
+    let rows: Vec<Row> = spec
         .costs
         .iter()
-        .filter_map(|c| Some((c.cost.as_str(), results.get(&c.meta)?, results.get(&c.new)?)))
+        .filter_map(|c| {
+            Some((
+                c.cost.as_str(),
+                (c.meta.as_str(), results.get(&c.meta)?),
+                (c.new.as_str(), results.get(&c.new)?),
+            ))
+        })
         .collect();
     if rows.is_empty() {
         return;
@@ -26,7 +38,7 @@ pub fn write(report: &mut Report, spec: &ShapingSection, results: &Results) {
     );
     let mut findings = Vec::new();
     let mut measured = Vec::new();
-    for (kind, meta, new) in rows {
+    for (kind, (meta_name, meta), (new_name, new)) in rows {
         let e = |runs: &[RunResult], f: fn(&RunResult) -> f64| {
             Estimate::of(&runs.iter().map(f).collect::<Vec<_>>())
         };
@@ -51,16 +63,14 @@ pub fn write(report: &mut Report, spec: &ShapingSection, results: &Results) {
             ms.show(),
             ns.show()
         );
-        let values =
-            |runs: &[RunResult], f: fn(&RunResult) -> f64| runs.iter().map(f).collect::<Vec<_>>();
-        findings.push(Finding::greater(
-            &values(meta, RunResult::final_return),
-            &values(new, RunResult::final_return),
-        ));
-        findings.push(Finding::greater(
-            &values(meta, RunResult::final_success),
-            &values(new, RunResult::final_success),
-        ));
+        // Different experiments (the new policy has no basis set): not pairs.
+        for field in ["final_return", "final_success"] {
+            findings.push(Finding::greater_unpaired(
+                format!("{kind}: meta-policy > new policy ({field})"),
+                &Sample::of(meta_name, meta, field),
+                &Sample::of(new_name, new, field),
+            ));
+        }
         measured.push(format!("{kind}: {} vs {}", ms.show(), ns.show()));
         report.table(
             format!("shaping {kind}"),
@@ -70,7 +80,7 @@ pub fn write(report: &mut Report, spec: &ShapingSection, results: &Results) {
     report.md.push('\n');
     report.verdict(
         "Car-SD reward shaping: under every per-step cost the meta-policy beats the new policy trained as long (return and success)",
-        Finding::every(&findings),
+        Finding::every(findings),
         format!("success rates, meta vs new: {}", measured.join("; ")),
     );
 }
@@ -110,6 +120,7 @@ mod tests {
             },
             progress: Vec::new(),
             basis: None,
+            basis_set: None,
         }
     }
 
@@ -139,10 +150,10 @@ mod tests {
         let new = (0..5).map(|s| run(s, 10.0 - s as f64, 0.05)).collect();
         let (outcome, seeds) = verdict_on(meta, new);
         assert_eq!(outcome, Outcome::Holds);
-        // Return and success, 5 seeds each.
-        assert_eq!(seeds, "Some(10)/Some(10)");
-        // Ahead on average (mean 58 against 50) but behind on two seeds of five:
-        // the seed-by-seed interval covers 0, so it is inconclusive, not "holds".
+        // Two experiments' runs are not pairs: no seed-by-seed count.
+        assert_eq!(seeds, "None/None");
+        // Ahead on average (mean 58 against 50) but spread over 20-95: Welch's test
+        // decides nothing, so it is inconclusive, not "holds".
         let meta = [90.0, 20.0, 95.0, 30.0, 55.0];
         let new = [50.0, 50.0, 50.0, 50.0, 50.0];
         let (outcome, seeds) = verdict_on(
@@ -156,7 +167,7 @@ mod tests {
                 .collect(),
         );
         assert_eq!(outcome, Outcome::Inconclusive);
-        assert_eq!(seeds, "Some(6)/Some(10)");
+        assert_eq!(seeds, "None/None");
         // Behind on every seed: does not hold.
         let meta = (0..5).map(|s| run(s, 10.0 + s as f64, 0.05)).collect();
         let new = (0..5).map(|s| run(s, 90.0, 0.95)).collect();

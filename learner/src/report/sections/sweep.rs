@@ -8,10 +8,13 @@ use serde_json::{Value, json};
 use super::Results;
 use crate::error::Result;
 use crate::plots::{SeedCurve, sweep_curves};
+use crate::report::inference::Side as InferenceSide;
+use crate::report::inference::censored::{Time, kaplan_meier_median};
+use crate::report::question::Question;
 use crate::report::render::Report;
-use crate::report::stats::{Estimate, Rate, RunResult, linear_fit, slope_interval};
+use crate::report::stats::{Estimate, Rate, RunResult};
 use crate::report::suite::SweepSection;
-use crate::report::verdict::{Finding, Outcome};
+use crate::report::verdict::{Finding, Part};
 
 pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result<()> {
     let sweep: Vec<(f64, &[RunResult])> = s
@@ -19,12 +22,18 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
         .iter()
         .filter_map(|p| results.get(&p.experiment).map(|r| (f64::from(p.x), r)))
         .collect();
+    let names: Vec<&str> = s
+        .points
+        .iter()
+        .filter(|p| results.get(&p.experiment).is_some())
+        .map(|p| p.experiment.as_str())
+        .collect();
     if sweep.is_empty() {
         return Ok(());
     }
     let levels = sweep_levels(s, &sweep);
     report.md.push_str(&format!(
-        "## {}\n\nIterations to reach each batch-return level (mean ± 95% CI over seeds; a seed that never reaches it counts at its budget, censored: the count says how many reached it).{}\n\n",
+        "## {}\n\nIterations to reach each batch-return level (the first iteration at which the mean batch return of the last 10 reaches it; Kaplan-Meier median over seeds, \"> budget\" when half never reach it, with the runs that reached it).{}\n\n",
         s.title,
         relative_levels_note(s, &sweep)
     ));
@@ -42,10 +51,10 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
             points: Vec::new(),
         })
         .collect();
-    // Per level: every seed's (x, iterations to reach, censored).
-    let mut seed_points: Vec<Vec<(f64, f64, bool)>> = vec![Vec::new(); levels.len()];
+    // Per level: every run's (x, seed, iterations to reach it).
+    let mut seed_points: Vec<Vec<(f64, u64, Time)>> = vec![Vec::new(); levels.len()];
     let mut table = Vec::new();
-    for (x, runs) in &sweep {
+    for ((x, runs), experiment) in sweep.iter().zip(&names) {
         let r = Estimate::of(&runs.iter().map(RunResult::final_return).collect::<Vec<_>>());
         let sr = Rate::of(
             &runs
@@ -56,26 +65,30 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
         let mut row = format!("| {x} | {} | {} |", r.show(), sr.show());
         let mut reach = Vec::new();
         for (k, l) in levels.iter().enumerate() {
-            let its: Vec<(f64, bool)> = runs
+            let (its, _) = report.times_to(experiment, *runs, &format!("sweep level {l}"), *l);
+            let reached: Vec<f64> = its
+                .times
                 .iter()
-                .map(|run| run.iterations_to_reach_censored(*l))
+                .filter_map(|t| match t {
+                    Time::Reached(i) => Some(*i),
+                    Time::NotBy(_) => None,
+                })
                 .collect();
-            let values: Vec<f64> = its.iter().map(|i| i.0).collect();
-            let reached = its.iter().filter(|i| !i.1).count();
-            let e = Estimate::of(&values);
-            let bound = if reached < runs.len() { ">= " } else { "" };
+            let median = kaplan_meier_median(&its.times);
             row.push_str(&format!(
-                " {bound}{} ({reached}/{}) |",
-                e.show(),
+                " {} ({}/{}) |",
+                median.map_or("> budget".into(), |m| format!("{m:.0}")),
+                reached.len(),
                 runs.len()
             ));
-            if !values.is_empty() {
-                let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
-                let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                curves[k].points.push([*x, e.mean, lo, hi]);
+            if let Some(m) = median {
+                let lo = reached.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = reached.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                curves[k].points.push([*x, m, lo, hi]);
             }
-            seed_points[k].extend(its.iter().map(|&(i, c)| (*x, i, c)));
-            reach.push(json!({ "level": l, "iterations": e, "reached": reached }));
+            seed_points[k].extend(its.seeds.iter().zip(&its.times).map(|(s, t)| (*x, *s, *t)));
+            reach
+                .push(json!({ "level": l, "median_iterations": median, "reached": reached.len() }));
         }
         report.md.push_str(&format!("{row}\n"));
         table.push(json!({ "x": x, "return": r, "success_rate": sr, "to_reach": reach }));
@@ -117,10 +130,14 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
         s.converge_claim.clone(),
         report.needs_the_budget().unwrap_or_else(|| {
             Finding::every(
-                &sweep
+                sweep
                     .iter()
-                    .map(|(_, runs)| {
-                        Finding::per_seed(runs.iter().map(|r| r.final_success() >= 0.9).collect())
+                    .map(|(x, runs)| {
+                        Finding::per_seed(
+                            format!("{} {x}", s.what),
+                            runs,
+                            runs.iter().map(|r| r.final_success() >= 0.9).collect(),
+                        )
                     })
                     .collect::<Vec<_>>(),
             )
@@ -139,50 +156,44 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
             None => "no runs".into(),
         },
     );
-    // Linear growth: per level, the slope of iterations-to-reach on the number of
-    // policies over every seed's point (its 95% interval clear of 0) and the means'
-    // fit (R^2 >= 0.8). A censored seed makes a "holds" inconclusive.
+    // Linear growth: per level, the least-squares slope of iterations-to-reach on
+    // the number of policies over the runs that reached it (the slope's t test,
+    // Holm over the levels). A run that never reached the level is left out: the
+    // recovery claim above counts it, and its time is not known.
     let mut fits = Vec::new();
     let mut findings = Vec::new();
     for (c, points) in curves.iter().zip(&seed_points) {
-        let pts: Vec<(f64, f64)> = points.iter().map(|p| (p.0, p.1)).collect();
-        let means: Vec<(f64, f64)> = c.points.iter().map(|p| (p[0], p[1])).collect();
-        let censored = points.iter().filter(|p| p.2).count();
-        match (slope_interval(&pts), linear_fit(&means)) {
-            (Some((slope, ci)), Some((_, r2))) => {
-                let outcome = if slope + ci <= 0.0 {
-                    Outcome::DoesNotHold
-                } else if slope - ci > 0.0 && r2 >= 0.8 {
-                    Outcome::Holds
-                } else {
-                    Outcome::Inconclusive
-                };
-                findings.push(
-                    Finding {
-                        outcome,
-                        seeds: Vec::new(),
-                        unit: "seeds",
-                    }
-                    // Counts capped at the budget bend the fit either way.
-                    .censored(censored, censored),
-                );
-                fits.push(format!(
-                    "{}: slope {slope:.1} ± {ci:.1}/policy, R^2 of the means {r2:.2}, {censored} censored seed(s)",
-                    c.label
-                ));
-            }
-            _ => {
-                findings.push(Finding::not_measured(format!(
-                    "{}: too few sweep points for a fit",
-                    c.label
-                )));
-                fits.push(format!("{}: too few sweep points for a fit", c.label));
-            }
-        }
+        let reached: Vec<(f64, u64, f64)> = points
+            .iter()
+            .filter_map(|&(x, seed, t)| match t {
+                Time::Reached(i) => Some((x, seed, i)),
+                Time::NotBy(_) => None,
+            })
+            .collect();
+        let censored = points.len() - reached.len();
+        let f = Finding::of(Part::new(
+            format!("slope, {}", c.label),
+            reached.iter().map(|p| p.1).collect(),
+            Vec::new(),
+            Question::Slope {
+                x: reached.iter().map(|p| p.0).collect(),
+                y: reached.iter().map(|p| p.2).collect(),
+                side: InferenceSide::Greater,
+            },
+        ));
+        let r = f.parts.first().map(|p| p.result.clone());
+        fits.push(match r {
+            Some(r) if r.estimate.is_finite() => format!(
+                "{}: slope {:.1} [{:.1}, {:.1}]/policy over {} runs ({censored} never reached it)",
+                c.label, r.estimate, r.interval.0, r.interval.1, r.n
+            ),
+            _ => format!("{}: too few runs reached it for a fit", c.label),
+        });
+        findings.push(f);
     }
     let linear = report
         .needs_the_budget()
-        .unwrap_or_else(|| Finding::all(&findings));
+        .unwrap_or_else(|| Finding::all(findings));
     report.verdict(s.linear_claim.clone(), linear, fits.join("; "));
     Ok(())
 }

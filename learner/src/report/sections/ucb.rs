@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 
 use super::Results;
 use crate::report::render::Report;
-use crate::report::stats::Estimate;
+use crate::report::stats::{Estimate, RunResult};
 use crate::report::suite::UcbSection;
 use crate::report::verdict::Finding;
 
@@ -13,13 +13,13 @@ pub fn write(report: &mut Report, spec: &UcbSection, results: &Results) {
     let Some(runs) = results.get(&spec.experiment) else {
         return;
     };
-    let settled: Vec<(f64, usize)> = runs
+    let (settled_runs, settled): (Vec<RunResult>, Vec<(f64, usize)>) = runs
         .iter()
         .filter_map(|r| {
             let u = &r.summary.baselines.as_ref()?.ucb;
-            Some((u.steps_to_settle? as f64, u.settled_on?))
+            Some((r.clone(), (u.steps_to_settle? as f64, u.settled_on?)))
         })
-        .collect();
+        .unzip();
     if settled.is_empty() {
         return;
     }
@@ -44,6 +44,8 @@ pub fn write(report: &mut Report, spec: &UcbSection, results: &Results) {
             spec.paper_steps, spec.steps_bound
         ),
         Finding::per_seed(
+            "seeds settling on the viable policy in time",
+            &settled_runs,
             settled
                 .iter()
                 .map(|s| s.1 == 0 && s.0 <= spec.steps_bound as f64)

@@ -19,7 +19,7 @@ use std::path::Path;
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0xcfc3_553e_c1ba_af18;
+const REPORT_JSON_HASH: u64 = 0x0f28_1fb3_015c_216a;
 
 /// `learner report --quick` on the paper's suite, with `extra` arguments, in `cwd`,
 /// its stderr in `out`.log; killed if dropped unwaited (a failing test leaves

@@ -10,6 +10,10 @@ pub struct SeedCurve {
     pub label: String,
     /// x (iteration), centre (the mean), band low, band high.
     pub points: Vec<[f64; 4]>,
+    /// The final policies' evaluation return: mean and its interval (low, high),
+    /// drawn as a marker right of the last iteration, apart from the training
+    /// batches' curve.
+    pub final_evaluation: Option<[f64; 3]>,
 }
 
 /// A method that does not learn: a horizontal line at its mean.
@@ -55,6 +59,12 @@ fn figure(
     let ys = curves
         .iter()
         .flat_map(|c| c.points.iter().flat_map(|p| [p[2], p[3]]))
+        .chain(
+            curves
+                .iter()
+                .filter_map(|c| c.final_evaluation)
+                .flat_map(|e| [e[1], e[2]]),
+        )
         .chain(levels.iter().map(|l| l.value))
         .filter(|v| v.is_finite());
     let (lo, hi) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
@@ -76,7 +86,13 @@ fn figure(
                 .iter()
                 .filter_map(|c| c.points.last().map(|p| p[0]))
                 .fold(1.0, f64::max);
-            (0.0, x_max)
+            // Room right of the last iteration for the final evaluations.
+            let room = if curves.iter().any(|c| c.final_evaluation.is_some()) {
+                1.06
+            } else {
+                1.0
+            };
+            (0.0, x_max * room)
         }
     };
     let f = Frame {
@@ -118,6 +134,23 @@ fn figure(
                 let _ = write!(svg, "{}", marker(f.px(p[0]), f.py(p[1]), colour));
             }
         }
+        if let Some([mean, lo, hi]) = c.final_evaluation.filter(|e| e[0].is_finite()) {
+            // Side by side, one step apart per curve, right of the last iteration.
+            let x = f.px(f.x.1) - 8.0 - 7.0 * (curves.len() - 1 - i) as f64;
+            let (lo, hi) = (
+                if lo.is_finite() { lo } else { mean },
+                if hi.is_finite() { hi } else { mean },
+            );
+            let (y, y_lo, y_hi) = (f.py(mean), f.py(lo), f.py(hi));
+            let _ = write!(
+                svg,
+                r##"<line x1="{x:.2}" y1="{y_lo:.2}" x2="{x:.2}" y2="{y_hi:.2}" stroke="{colour}" stroke-width="1.5"/><path d="M {x:.2} {:.2} L {:.2} {y:.2} L {x:.2} {:.2} L {:.2} {y:.2} Z" fill="{colour}" stroke="white" stroke-width="1"/>"##,
+                y - 5.0,
+                x + 4.0,
+                y + 5.0,
+                x - 4.0
+            );
+        }
     }
     for (i, l) in levels.iter().enumerate() {
         let colour = PALETTE[(curves.len() + i) % PALETTE.len()];
@@ -134,7 +167,7 @@ fn figure(
     let (lx, ly) = (f.left, f.top + f.height + 58.0);
     let _ = write!(
         svg,
-        r##"<g font-size="12"><rect x="{lx}" y="{}" width="330" height="{}" fill="white" fill-opacity="0.9" stroke="#ccc"/>"##,
+        r##"<g font-size="12"><rect x="{lx}" y="{}" width="460" height="{}" fill="white" fill-opacity="0.9" stroke="#ccc"/>"##,
         ly - 4.0,
         18.0 * entries as f64 + 8.0
     );
@@ -143,10 +176,11 @@ fn figure(
         let y = ly + 18.0 * i as f64 + 8.0;
         // A curve without a band (a profile, one seed) says nothing of one.
         let banded = c.points.iter().any(|p| p[2] != p[1] || p[3] != p[1]);
-        let what = if banded {
-            " (mean, 95% CI of the mean over seeds)"
-        } else {
-            ""
+        let what = match (banded, c.final_evaluation.is_some()) {
+            (true, true) => " (mean, 95% CI over seeds; ◆ final evaluation)",
+            (true, false) => " (mean, 95% CI of the mean over seeds)",
+            (false, true) => " (◆ final evaluation)",
+            (false, false) => "",
         };
         let _ = write!(
             svg,
@@ -208,6 +242,7 @@ mod tests {
 
     fn sweep(xs: &[f64]) -> SeedCurve {
         SeedCurve {
+            final_evaluation: None,
             label: "iterations to reach 50".into(),
             points: xs
                 .iter()

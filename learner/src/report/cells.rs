@@ -70,7 +70,9 @@ fn walk(table: &str, v: &Value, runs: &[RunRecord], found: &mut (usize, Vec<Stri
 
 /// The cell `v` recomputed from `runs`; `Some(problem)` when it differs.
 fn recompute(v: &Value, from: &Value, seeds: &Value, runs: &[RunRecord]) -> Option<String> {
-    let from: Cite = serde_json::from_value(from.clone()).ok()?;
+    let Ok(from) = serde_json::from_value::<Cite>(from.clone()) else {
+        return Some(format!("its source {from} cannot be read"));
+    };
     let Ok(seeds) = serde_json::from_value::<Vec<u64>>(seeds.clone()) else {
         return Some("its seeds cannot be read".into());
     };

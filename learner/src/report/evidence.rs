@@ -54,6 +54,7 @@ pub struct RunRecord {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LevelRecord {
     pub name: String,
+    #[serde(deserialize_with = "nan_if_null")]
     pub level: f64,
     pub iterations: Time,
     pub env_steps: Time,

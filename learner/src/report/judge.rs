@@ -42,6 +42,33 @@ impl Part {
     }
 }
 
+/// Per seed of the first part, whether it agrees with every part, matched by seed
+/// (a seed some part lacks is left out); empty when a part is not one seed's at a
+/// time.
+pub fn agreement_by_seed(parts: &[Part]) -> Vec<bool> {
+    let each: Vec<Vec<bool>> = parts.iter().map(|p| p.question.agreement()).collect();
+    if parts.is_empty()
+        || each
+            .iter()
+            .zip(parts)
+            .any(|(a, p)| a.len() != p.seeds.len())
+    {
+        return Vec::new();
+    }
+    parts[0]
+        .seeds
+        .iter()
+        .filter_map(|s| {
+            let mut all = true;
+            for (p, agree) in parts.iter().zip(&each) {
+                let j = p.seeds.iter().position(|t| t == s)?;
+                all &= agree[j];
+            }
+            Some(all)
+        })
+        .collect()
+}
+
 /// What a claim's parts decide: the outcome, the deciding part, the adjusted
 /// p-values and the seeds needed. `learner report --verify` calls it on the parts
 /// it read back.

@@ -346,10 +346,23 @@ impl Question {
                 welch_seeds(mean(a) - mean(b) + margin, sd(a), sd(b), alpha)
             }
             Question::EachSeed { agree } if !agree.is_empty() => sign_seeds(share(agree), alpha),
-            Question::SoonerPaired { .. } => {
-                let agree = self.agreement();
-                (!agree.is_empty())
-                    .then(|| sign_seeds(share(&agree), alpha))
+            // The share of decided pairs that go the claim's way (an undecided
+            // pair is no evidence either way for the estimate).
+            Question::SoonerPaired { a, b, shift, side } => {
+                let (mut first, mut second) = (0usize, 0usize);
+                for (x, y) in a.iter().zip(b) {
+                    match super::inference::censored::order(*x, *y, *shift) {
+                        super::inference::censored::Order::First => first += 1,
+                        super::inference::censored::Order::Second => second += 1,
+                        _ => {}
+                    }
+                }
+                let (claim, other) = match side {
+                    Side::Less => (second, first),
+                    _ => (first, second),
+                };
+                (claim + other > 0)
+                    .then(|| sign_seeds(claim as f64 / (claim + other) as f64, alpha))
                     .flatten()
             }
             _ => None,

@@ -11,7 +11,7 @@ use serde_json::{Value, json};
 use super::evidence::{LEVEL_WINDOW, LevelRecord, time_to_level};
 use super::inference::TestName;
 use super::question::{Cite, Times};
-use super::stats::RunResult;
+use super::stats::{Estimate, RunResult};
 use super::verdict::{Finding, Outcome, Part};
 use crate::error::{Error, Result};
 use crate::plots::SeedCurve;
@@ -81,18 +81,25 @@ impl Verdict {
             }
         };
         let i = self.deciding_part.unwrap_or(0);
-        let shown = match self.outcome {
-            Outcome::DoesNotHold => self
-                .adjusted_opposite
+        let against = self.outcome == Outcome::DoesNotHold;
+        let shown = if against {
+            self.adjusted_opposite
                 .get(i)
                 .copied()
-                .unwrap_or(r.p_opposite),
-            _ => self.adjusted.get(i).copied().unwrap_or(r.p_value),
+                .unwrap_or(r.p_opposite)
+        } else {
+            r.p_value
         };
-        let mut cell = format!("{}, {}", test_name(r.test), p(shown));
+        let mut cell = format!(
+            "{}, {}{}",
+            test_name(r.test),
+            if against { "against: " } else { "" },
+            p(shown)
+        );
         if self.parts.len() > 1 {
             cell.push_str(&format!(
-                " (Holm over {} parts; decided by: {})",
+                " ({} of {} parts; decided by: {})",
+                if against { "Holm over" } else { "the weakest" },
                 self.parts.len(),
                 part.label
             ));
@@ -337,21 +344,30 @@ pub const DEFINITIONS: &str = "## Definitions (used for every method)\n\n\
 - **Reaching a level**: a level is fixed in the suite before the runs; a run reaches it at the first iteration at which the mean batch return of the last 10 iterations is at or above it (not a single lucky batch), with the env steps used up to and including that iteration. A run that never does is censored at its budget (its time is known only to be larger), and tables give Kaplan-Meier medians (\"> budget\" when more than half never reach it) with the runs that reached it.\n\
 - **±**: 95% confidence interval of the mean over seeds (Student's t); the bands of the learning curves are the same interval, iteration by iteration.\n\
 - **Success rates**: the mean of the seeds' own success rates (each over its evaluation episodes), with a 95% bootstrap interval over seeds in brackets (20,000 resamples of the seeds, as rliable's stratified bootstrap): its unit is the seed, not the episode.\n\
-- **Verdicts** are decided by named tests at α = 0.05, one-sided in the claim's direction, each on one value per seed (report.json's `claims` keep every test's values, statistic, interval and p-value, and `learner report --verify DIR` recomputes them): the *paired t* test where runs are pairs (same seed, basis set and evaluation episodes: a meta-policy and its baselines), *Welch's t* test where they are not (two experiments), a *one-sample t* test against a fixed bound, the *sign* test for a claim each seed meets or not (5 of 5 seeds, 9 of 10), a *non-inferiority* test within the suite's margin for \"no worse\" and \"closes the gap\", for times to a level the *censored sign* test on pairs (a pair counts only when both of its bounds agree; an undecided pair counts against the claim) or *Gehan's* rank test on runs that are not pairs, and a *slope t* test for growth over a sweep. A claim **holds** when its test rejects, **does not hold** when the test the other way rejects, and is **inconclusive** otherwise, with the seeds that would decide it at the effect observed (two-sided, power 0.8). A claim of several parts is judged with Holm-Bonferroni over its parts, and the claims table names the part that decided it. *Not measured* when the runs cannot measure it, or its reference is degenerate (a method at 0% success on every seed, or one that never rose above its first batch), with the reason.\n\n";
+- **Verdicts** are decided by named tests at α = 0.05, one-sided in the claim's direction, each on one value per seed (report.json's `claims` keep every test's values, statistic, interval and p-value, and `learner report --verify DIR` recomputes them): the *paired t* test where runs are pairs (same seed, basis set and evaluation episodes: a meta-policy and its baselines), *Welch's t* test where they are not (two experiments), a *one-sample t* test against a fixed bound, the *sign* test for a claim each seed meets or not (5 of 5 seeds, 9 of 10), a *non-inferiority* test within the suite's margin for \"no worse\" and \"closes the gap\", for times to a level the *censored sign* test on pairs (a pair counts only when both of its bounds agree; an undecided pair counts against the claim) or *Gehan's* rank test on runs that are not pairs, and a *slope t* test for growth over a sweep. A claim **holds** when its test rejects, **does not hold** when the test the other way rejects, and is **inconclusive** otherwise, with the seeds that would decide it at the effect observed (two-sided, power 0.8). A claim of several parts holds when every part's test rejects at α (the intersection-union test), and does not hold when some part's opposite test rejects at its Holm-Bonferroni adjusted level; the claims table names the part that decided it. *Not measured* when the runs cannot measure it, or its reference is degenerate (a method at 0% success on every seed, or one that never rose above its first batch), with the reason.\n\n";
 /// Mean over seeds of the batch return per iteration, with the 95% t interval of
-/// that mean as its band (the mean alone where one seed ran).
+/// that mean as its band (the mean alone where one seed ran), and the final
+/// policies' evaluation return beside it.
 pub fn seed_curve(label: &str, runs: &[RunResult]) -> SeedCurve {
     let len = runs.iter().map(|r| r.progress.len()).min().unwrap_or(0);
+    let band = |e: Estimate| {
+        let half = if e.ci95.is_finite() { e.ci95 } else { 0.0 };
+        (e.mean, e.mean - half, e.mean + half)
+    };
     let points = (0..len)
         .map(|k| {
             let v: Vec<f64> = runs.iter().map(|r| r.progress[k].average_return).collect();
-            let e = super::stats::Estimate::of(&v);
-            let half = if e.ci95.is_finite() { e.ci95 } else { 0.0 };
-            [k as f64 + 1.0, e.mean, e.mean - half, e.mean + half]
+            let (mean, lo, hi) = band(Estimate::of(&v));
+            [k as f64 + 1.0, mean, lo, hi]
         })
         .collect();
+    let finals = Estimate::of(&runs.iter().map(RunResult::final_return).collect::<Vec<_>>());
     SeedCurve {
         label: label.into(),
         points,
+        final_evaluation: finals.mean.is_finite().then(|| {
+            let (mean, lo, hi) = band(finals);
+            [mean, lo, hi]
+        }),
     }
 }

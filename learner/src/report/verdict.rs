@@ -13,8 +13,8 @@
 use serde::Serialize;
 
 use super::inference::Side;
-use super::judge::judge;
 pub use super::judge::{Part, degenerate_reference};
+use super::judge::{agreement_by_seed, judge};
 use super::question::{Question, Sample, Times};
 use super::stats::RunResult;
 
@@ -212,12 +212,12 @@ impl Finding {
     /// every part's test (see [`judge`]). Not measured when any part is not (and
     /// none fails). A seed agrees when it agrees with every part.
     pub fn all(parts: Vec<Finding>) -> Finding {
-        let n = parts.first().map_or(0, |p| p.seeds.len());
         let seeds = if parts
             .iter()
-            .all(|p| p.seeds.len() == n && p.unit == "seeds")
+            .all(|p| !p.seeds.is_empty() && p.unit == "seeds")
         {
-            (0..n).map(|i| parts.iter().all(|p| p.seeds[i])).collect()
+            let all: Vec<Part> = parts.iter().flat_map(|p| p.parts.iter().cloned()).collect();
+            agreement_by_seed(&all)
         } else {
             Vec::new()
         };
@@ -425,11 +425,12 @@ mod tests {
             Finding::all(vec![holds.clone(), seeds(&[false; 5])]).outcome,
             Outcome::Inconclusive
         );
-        // 5 of 5 is p = 1/32 = 0.031: alone it holds, twice over Holm asks 0.025
-        // of the smaller: neither part holds at its adjusted level.
+        // 5 of 5 is p = 1/32 = 0.031: alone it holds, and both parts of a
+        // conjunction at 0.031 hold it too (intersection-union), though Holm's
+        // record of them says 0.0625.
         assert_eq!(holds.outcome, Outcome::Holds);
         let twice = Finding::all(vec![holds.clone(), holds.clone()]);
-        assert_eq!(twice.outcome, Outcome::Inconclusive);
+        assert_eq!(twice.outcome, Outcome::Holds);
         assert!((twice.adjusted[0] - 0.0625).abs() < 1e-12);
         assert!(matches!(
             Finding::all(vec![holds.clone(), Finding::not_measured("quick")]).outcome,

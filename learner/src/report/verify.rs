@@ -16,7 +16,7 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use super::evidence::RunRecord;
-use super::judge::{Part, judge};
+use super::judge::{Part, agreement_by_seed, judge};
 use super::question::{Cite, Question};
 use crate::error::{Error, Result};
 
@@ -159,12 +159,7 @@ fn agreeing(claim: &Value, parts: &[Part]) -> Option<usize> {
     if claim.get("counted_over").and_then(Value::as_str) == Some("runs") {
         return Some(each.iter().map(|v| count(v)).sum());
     }
-    let n = each.first()?.len();
-    Some(
-        (0..n)
-            .filter(|&i| each.iter().all(|v| v.get(i) == Some(&true)))
-            .count(),
-    )
+    Some(count(&agreement_by_seed(parts)))
 }
 
 /// Every value of `part` that cites a run field and differs from the run's record.
@@ -225,7 +220,68 @@ fn cited(part: &Part, runs: &[RunRecord]) -> Vec<String> {
             check(cite, seeds, values);
         }
     }
+    problems.extend(complete(part, runs));
     problems
+}
+
+/// Whether a part read every seed its cited samples have in `runs`: a seed left
+/// out of a sample (and the answer rewritten to match) is a difference too. Pairs
+/// read the seeds both sides have; a pair with a derived side is not checked.
+fn complete(part: &Part, runs: &[RunRecord]) -> Option<String> {
+    let present = |cite: &Cite| -> Vec<u64> {
+        let mut seeds: Vec<u64> = runs
+            .iter()
+            .filter(|r| r.experiment == cite.experiment)
+            .filter(|r| {
+                r.time(&cite.field).is_some() || r.field(&cite.field).is_some_and(f64::is_finite)
+            })
+            .map(|r| r.seed)
+            .collect();
+        seeds.sort_unstable();
+        seeds
+    };
+    let sorted = |s: &[u64]| {
+        let mut s = s.to_vec();
+        s.sort_unstable();
+        s
+    };
+    let from = |k: usize| part.from.get(k).cloned().flatten();
+    let (expected, read): (Vec<u64>, Vec<u64>) = match &part.question {
+        Question::Mean { .. } => (present(&from(0)?), sorted(&part.seeds)),
+        Question::PairedDifference { .. }
+        | Question::NoWorse { paired: true, .. }
+        | Question::Equivalent { .. }
+        | Question::SoonerPaired { .. } => {
+            let (a, b) = (present(&from(0)?), present(&from(1)?));
+            let both: Vec<u64> = a.into_iter().filter(|s| b.contains(s)).collect();
+            (both, sorted(&part.seeds))
+        }
+        Question::Difference { a, .. }
+        | Question::NoWorse {
+            a, paired: false, ..
+        } => {
+            let split = a.len().min(part.seeds.len());
+            return [(0, &part.seeds[..split]), (1, &part.seeds[split..])]
+                .into_iter()
+                .find_map(|(k, seeds)| {
+                    let cite = from(k)?;
+                    let want = present(&cite);
+                    (want != sorted(seeds)).then(|| {
+                        format!(
+                            "it reads seeds {seeds:?} of {}'s {}, the runs have {want:?}",
+                            cite.experiment, cite.field
+                        )
+                    })
+                });
+        }
+        Question::Sooner { a, .. } => {
+            let split = a.len().min(part.seeds.len());
+            let cite = from(0)?;
+            (present(&cite), sorted(&part.seeds[..split]))
+        }
+        Question::EachSeed { .. } | Question::Slope { .. } => return None,
+    };
+    (expected != read).then(|| format!("it reads seeds {read:?}, its runs have {expected:?}"))
 }
 
 #[cfg(test)]
@@ -336,6 +392,21 @@ mod tests {
         assert!(
             d.iter()
                 .any(|d| d.starts_with("meta > base: its parts decide")),
+            "{d:?}"
+        );
+        // A seed dropped from a part, its answer rewritten to match: the runs
+        // still have that seed.
+        let mut changed = json.clone();
+        let part = &mut changed["claims"][0]["parts"][1];
+        part["seeds"].as_array_mut().unwrap().pop();
+        part["question"]["values"].as_array_mut().unwrap().pop();
+        let q: Question = serde_json::from_value(part["question"].clone()).unwrap();
+        part["result"] = serde_json::to_value(q.answer()).unwrap();
+        let d = verify_json(&changed).unwrap().differences;
+        assert!(
+            d.iter()
+                .any(|d| d
+                    .starts_with("meta > base: part 1 (meta >= 0): it reads seeds [0, 1, 2, 3]")),
             "{d:?}"
         );
         // A claim's agreeing seeds changed.

@@ -46,6 +46,10 @@ pub enum Order {
 /// "a no later than b by more than `shift`"), decided only when the bounds agree.
 pub fn order(a: Time, b: Time, shift: f64) -> Order {
     match (a, b) {
+        // With a margin, "no later than b + shift" takes in equality.
+        (Time::Reached(x), Time::Reached(_)) if shift > 0.0 && x == b_plus(b, shift) => {
+            Order::First
+        }
         (Time::Reached(x), Time::Reached(y)) => match x.partial_cmp(&(y + shift)) {
             Some(std::cmp::Ordering::Less) => Order::First,
             Some(std::cmp::Ordering::Greater) => Order::Second,
@@ -55,6 +59,13 @@ pub fn order(a: Time, b: Time, shift: f64) -> Order {
         (Time::Reached(x), Time::NotBy(budget)) if x <= budget + shift => Order::First,
         (Time::NotBy(budget), Time::Reached(y)) if budget >= y + shift => Order::Second,
         _ => Order::Undecided,
+    }
+}
+
+/// b's time plus `shift` (b reached).
+fn b_plus(b: Time, shift: f64) -> f64 {
+    match b {
+        Time::Reached(y) | Time::NotBy(y) => y + shift,
     }
 }
 

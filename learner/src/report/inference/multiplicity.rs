@@ -1,7 +1,10 @@
-//! Holm-Bonferroni across a claim's parts: a claim "in every part" holds when every
-//! part's test rejects at its Holm-adjusted p-value, and does not hold when some
-//! part's opposite test does, adjusted the same way, so that one part of twelve
-//! on the wrong side by chance does not decide it. The row names the deciding part.
+//! A claim "in every part", judged over its parts: it **holds** when every part's
+//! test rejects at α (the intersection-union test: the claim is false when any
+//! part is, and each part's own test bounds that error at α, so no adjustment is
+//! owed), and **does not hold** when some part's opposite test rejects at its
+//! Holm-Bonferroni adjusted p-value (the claim fails when any part fails: a
+//! search over m parts, so that one part of twelve on the wrong side by chance
+//! does not decide it). The row names the deciding part.
 
 use serde::{Deserialize, Serialize};
 
@@ -32,14 +35,20 @@ pub struct Combined {
     /// against (does not hold), the weakest of those that do not hold
     /// (inconclusive). `None` with no parts.
     pub deciding_part: Option<usize>,
-    /// Holm-adjusted p-values of the parts' tests, and of their opposite tests.
+    /// Holm-adjusted p-values of the parts' tests (for the record: "holds" reads
+    /// the raw ones), and of their opposite tests (what "does not hold" reads).
     pub adjusted: Vec<f64>,
     pub adjusted_opposite: Vec<f64>,
 }
 
 /// A claim that must hold in every one of `parts`.
 pub fn every(parts: &[TestResult]) -> Combined {
-    let adjusted = holm_adjusted(&parts.iter().map(|r| r.p_value).collect::<Vec<_>>());
+    // A NaN (a part that could not be tested) never rejects.
+    let raw: Vec<f64> = parts
+        .iter()
+        .map(|r| if r.p_value.is_nan() { 1.0 } else { r.p_value })
+        .collect();
+    let adjusted = holm_adjusted(&raw);
     let adjusted_opposite = holm_adjusted(&parts.iter().map(|r| r.p_opposite).collect::<Vec<_>>());
     let argmax = |v: &[f64], keep: &dyn Fn(usize) -> bool| {
         (0..v.len())
@@ -53,13 +62,10 @@ pub fn every(parts: &[TestResult]) -> Combined {
         (Decision::Inconclusive, None)
     } else if let Some(i) = against {
         (Decision::DoesNotHold, Some(i))
-    } else if adjusted.iter().all(|p| *p < ALPHA) {
-        (Decision::Holds, argmax(&adjusted, &|_| true))
+    } else if raw.iter().all(|p| *p < ALPHA) {
+        (Decision::Holds, argmax(&raw, &|_| true))
     } else {
-        (
-            Decision::Inconclusive,
-            argmax(&adjusted, &|i| adjusted[i] >= ALPHA),
-        )
+        (Decision::Inconclusive, argmax(&raw, &|i| raw[i] >= ALPHA))
     };
     Combined {
         decision,
@@ -117,14 +123,18 @@ mod tests {
     }
 
     #[test]
-    fn every_part_must_hold_at_its_adjusted_level() {
-        // 0.004 x 3 = 0.012, 0.02 x 2 = 0.04, 0.03: all below 0.05, the weakest
-        // named (the last, at 0.04 adjusted, tied with 0.03 -> 0.04).
-        let c = every(&[part(0.004, 0.9), part(0.02, 0.9), part(0.03, 0.9)]);
+    fn every_part_must_hold_at_alpha_and_the_weakest_is_named() {
+        // 0.02, 0.03, 0.04: each below 0.05, so all hold (Holm's 0.06 for the
+        // smallest would wrongly deny it: a conjunction owes no adjustment).
+        let c = every(&[part(0.02, 0.9), part(0.04, 0.9), part(0.03, 0.9)]);
         assert_eq!(c.decision, Decision::Holds);
         assert_eq!(c.deciding_part, Some(1));
-        // 0.02 x 3 = 0.06 for the smallest already: none holds.
-        let c = every(&[part(0.02, 0.9), part(0.03, 0.9), part(0.04, 0.9)]);
+        // One part at 0.06: inconclusive, and that part named.
+        let c = every(&[part(0.001, 0.9), part(0.06, 0.5), part(0.03, 0.9)]);
+        assert_eq!(c.decision, Decision::Inconclusive);
+        assert_eq!(c.deciding_part, Some(1));
+        // A part that could not be tested (NaN) holds nothing.
+        let c = every(&[part(0.001, 0.9), part(f64::NAN, f64::NAN)]);
         assert_eq!(c.decision, Decision::Inconclusive);
     }
 }

@@ -5,8 +5,6 @@
 
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
-use super::signs::{ln_factorial, upper_tail};
-
 /// The power every estimate aims at.
 pub const POWER: f64 = 0.8;
 
@@ -46,31 +44,38 @@ pub fn welch_seeds(effect: f64, sd_a: f64, sd_b: f64, alpha: f64) -> Option<usiz
 }
 
 /// Seeds a two-sided sign test needs when each seed agrees with probability
-/// `share`: the smallest n at which the exact test rejects with probability
-/// >= `POWER`.
+/// `share`: the smallest n at which the exact test rejects with probability of
+/// at least `POWER`. One pass over the binomial per n (a share near one half
+/// would otherwise cost minutes).
 pub fn sign_seeds(share: f64, alpha: f64) -> Option<usize> {
     if !(share.is_finite() && share != 0.5) {
         return None;
     }
     let p = share.max(1.0 - share);
+    let mut ln_fact = vec![0.0f64; MAX_SEEDS + 1];
+    for i in 1..=MAX_SEEDS {
+        ln_fact[i] = ln_fact[i - 1] + (i as f64).ln();
+    }
+    let choose = |n: usize, i: usize| (ln_fact[n] - ln_fact[i] - ln_fact[n - i]).exp();
     (1..=MAX_SEEDS).find(|&n| {
-        // The smallest count that rejects two-sided at alpha.
-        let Some(k) = (0..=n).find(|&k| 2.0 * upper_tail(k, n) <= alpha) else {
+        // The smallest count whose upper tail under one half rejects two-sided.
+        let half = 0.5f64.powi(n as i32);
+        let (mut tail, mut k) = (0.0, None);
+        for i in (0..=n).rev() {
+            tail += choose(n, i) * half;
+            if 2.0 * tail > alpha {
+                break;
+            }
+            k = Some(i);
+        }
+        let Some(k) = k else {
             return false;
         };
-        binomial_upper(k, n, p) >= POWER
+        let power: f64 = (k..=n)
+            .map(|i| choose(n, i) * p.powi(i as i32) * (1.0 - p).powi((n - i) as i32))
+            .sum();
+        power >= POWER
     })
-}
-
-/// P(X >= k) for X ~ Binomial(n, p).
-fn binomial_upper(k: usize, n: usize, p: f64) -> f64 {
-    (k..=n)
-        .map(|i| {
-            (ln_factorial(n) - ln_factorial(i) - ln_factorial(n - i)).exp()
-                * p.powi(i as i32)
-                * (1.0 - p).powi((n - i) as i32)
-        })
-        .sum()
 }
 
 #[cfg(test)]
@@ -97,5 +102,8 @@ mod tests {
         let n = sign_seeds(0.8, 0.05).unwrap();
         assert!((20..=40).contains(&n), "{n}");
         assert_eq!(sign_seeds(0.5, 0.05), None);
+        // Near one half: ~2,200 seeds, past the largest count looked for, and
+        // found so at once.
+        assert_eq!(sign_seeds(0.53, 0.05), None);
     }
 }

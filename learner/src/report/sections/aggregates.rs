@@ -110,6 +110,7 @@ pub fn write(
     let curves: Vec<SeedCurve> = methods
         .iter()
         .map(|m| SeedCurve {
+            final_evaluation: None,
             label: m.name.clone(),
             points: taus
                 .iter()

@@ -179,9 +179,10 @@ pub fn write(report: &mut Report, spec: &GapSection, results: &Results) {
     let meta_sample = Sample::of(&spec.fine_tune, tuned, "final_return");
     let fine_sample = Sample::of(&spec.fine_tune, tuned, "fine_tuned.return");
     let long_sample = Sample::of(&spec.new, new, "final_return");
+    // On returns alone: a failed new policy still has a return to compare.
     let gives_up = judged(
         &|| Finding::greater("long new policy > meta-policy", &long_sample, &meta_sample),
-        true,
+        false,
     );
     report.verdict(
         format!(

@@ -47,6 +47,7 @@ pub fn write(report: &mut Report, s: &SweepSection, results: &Results) -> Result
     let mut curves: Vec<SeedCurve> = levels
         .iter()
         .map(|l| SeedCurve {
+            final_evaluation: None,
             label: format!("iterations to reach {l}"),
             points: Vec::new(),
         })

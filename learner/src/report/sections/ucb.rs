@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 
 use super::Results;
 use crate::report::render::Report;
-use crate::report::stats::{Estimate, RunResult};
+use crate::report::stats::Estimate;
 use crate::report::suite::UcbSection;
 use crate::report::verdict::Finding;
 
@@ -13,16 +13,20 @@ pub fn write(report: &mut Report, spec: &UcbSection, results: &Results) {
     let Some(runs) = results.get(&spec.experiment) else {
         return;
     };
-    let (settled_runs, settled): (Vec<RunResult>, Vec<(f64, usize)>) = runs
+    // A run whose UCB1 never settled counts as not settling in time (it is not
+    // left out), and so does one without baselines.
+    let settled: Vec<(f64, usize)> = runs
         .iter()
-        .filter_map(|r| {
-            let u = &r.summary.baselines.as_ref()?.ucb;
-            Some((r.clone(), (u.steps_to_settle? as f64, u.settled_on?)))
+        .map(|r| {
+            let u = r.summary.baselines.as_ref().map(|b| &b.ucb);
+            u.and_then(|u| Some((u.steps_to_settle? as f64, u.settled_on?)))
+                .unwrap_or((f64::NAN, usize::MAX))
         })
-        .unzip();
-    if settled.is_empty() {
+        .collect();
+    if runs.iter().all(|r| r.summary.baselines.is_none()) {
         return;
     }
+    // Steps over the runs that settled (NaN: never).
     let steps = Estimate::of(&settled.iter().map(|s| s.0).collect::<Vec<_>>());
     // The viable policy is the first basis policy; the distractors follow it.
     let correct = settled.iter().filter(|s| s.1 == 0).count();
@@ -45,7 +49,7 @@ pub fn write(report: &mut Report, spec: &UcbSection, results: &Results) {
         ),
         Finding::per_seed(
             "seeds settling on the viable policy in time",
-            &settled_runs,
+            runs,
             settled
                 .iter()
                 .map(|s| s.1 == 0 && s.0 <= spec.steps_bound as f64)

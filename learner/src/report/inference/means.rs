@@ -193,9 +193,23 @@ pub fn paired_equivalent(d: &[f64], margin: f64) -> TestResult {
         },
         p_value: lower.p_value.max(upper.p_value),
         p_opposite: (2.0 * lower.p_opposite.min(upper.p_opposite)).min(1.0),
+        // Two one-sided tests at alpha decide as the 90% interval inside the
+        // margins does: that interval is the one shown.
+        interval: ninety_percent(&lower, d.len()),
         // One-sided as a claim: "inside the margin" (its opposite, "outside").
         ..lower
     }
+}
+
+/// The 90% t interval of a one-sample result's estimate, from its 95% one.
+fn ninety_percent(r: &TestResult, n: usize) -> (f64, f64) {
+    if n < 2 {
+        return r.interval;
+    }
+    let dof = (n - 1) as f64;
+    let se = (r.interval.1 - r.interval.0) / 2.0 / t_975(dof);
+    let t_95 = StudentsT::new(0.0, 1.0, dof).map_or(f64::NAN, |t| t.inverse_cdf(0.95));
+    (r.estimate - t_95 * se, r.estimate + t_95 * se)
 }
 
 #[cfg(test)]
@@ -278,6 +292,9 @@ mod tests {
         // and the opposite test (mean > 0.5) has p 0.115, doubled 0.23: inconclusive.
         let wide = paired_equivalent(&d, 2.5);
         assert_eq!(wide.decision(), Decision::Holds);
+        // Its interval is the 90% one: 1 +- t_{0.95, 4} x 0.35355 = 1 +- 0.7538.
+        close(wide.interval.0, 1.0 - 2.131_847 * 0.353_553, 1e-5);
+        close(wide.interval.1, 1.0 + 2.131_847 * 0.353_553, 1e-5);
         let narrow = paired_equivalent(&d, 0.5);
         assert_eq!(narrow.decision(), Decision::Inconclusive);
         close(narrow.p_opposite, 2.0 * 0.115_1, 2e-3);

@@ -52,9 +52,11 @@ pub fn verify(dir: &Path) -> Result<Verified> {
 
 /// Recomputes a parsed report.json; `Err` when it is not laid out as one.
 pub fn verify_json(json: &Value) -> std::result::Result<Verified, String> {
-    let runs: Vec<RunRecord> =
-        serde_json::from_value(json.get("runs").cloned().unwrap_or(Value::Null))
-            .map_err(|e| format!("its runs cannot be read: {e}"))?;
+    let runs = json.get("runs").ok_or(
+        "it has no `runs`: a report written before per-run records (issue 30); write it again from its runs",
+    )?;
+    let runs: Vec<RunRecord> = serde_json::from_value(runs.clone())
+        .map_err(|e| format!("its runs cannot be read: {e}"))?;
     let claims = json
         .get("claims")
         .and_then(Value::as_array)
@@ -415,6 +417,8 @@ mod tests {
         assert_eq!(verify_json(&changed).unwrap().differences.len(), 1);
         // Not a report at all: an error, not a panic.
         assert!(verify_json(&serde_json::json!({"runs": 3})).is_err());
+        let old = verify_json(&serde_json::json!({"claims": []})).unwrap_err();
+        assert!(old.contains("no `runs`"), "{old}");
         assert!(verify_json(&serde_json::json!({"runs": []})).is_err());
     }
 }

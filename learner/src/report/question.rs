@@ -84,7 +84,7 @@ impl Sample {
     }
 
     /// The seeds both samples have a finite value for, and the two values of each.
-    fn paired(&self, other: &Sample) -> (Vec<u64>, Vec<f64>, Vec<f64>) {
+    pub fn paired(&self, other: &Sample) -> (Vec<u64>, Vec<f64>, Vec<f64>) {
         let (seeds, values) = self.finite();
         let (other_seeds, other_values) = other.finite();
         let mut out = (Vec::new(), Vec::new(), Vec::new());

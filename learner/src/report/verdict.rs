@@ -89,13 +89,12 @@ impl Finding {
     /// `a` is larger than `b`, seed by seed (paired t on a_i - b_i): for runs that
     /// are pairs (same seed, basis set and evaluation episodes).
     pub fn greater(label: impl Into<String>, a: &Sample, b: &Sample) -> Finding {
-        let (seeds, q) = Question::paired_difference(a, b, 0.0, Side::Greater);
-        Finding::of(Part::new(
-            label,
-            seeds,
-            vec![a.from.clone(), b.from.clone()],
-            q,
-        ))
+        Finding::paired_by(label, a, b, |a, b| Question::PairedDifference {
+            a,
+            b,
+            null: 0.0,
+            side: Side::Greater,
+        })
     }
 
     /// The mean of `a` is larger than the mean of `b`, for runs that are not pairs
@@ -120,34 +119,33 @@ impl Finding {
 
     /// `a` is no worse than `b` by `margin` or more (non-inferiority), paired.
     pub fn no_worse(label: impl Into<String>, a: &Sample, b: &Sample, margin: f64) -> Finding {
-        let (seeds, q) = Question::paired_difference(a, b, 0.0, Side::Greater);
-        let Question::PairedDifference { a: x, b: y, .. } = q else {
-            unreachable!("paired_difference makes a paired question")
-        };
-        Finding::of(Part::new(
-            label,
-            seeds,
-            vec![a.from.clone(), b.from.clone()],
-            Question::NoWorse {
-                a: x,
-                b: y,
-                margin,
-                paired: true,
-            },
-        ))
+        Finding::paired_by(label, a, b, |a, b| Question::NoWorse {
+            a,
+            b,
+            margin,
+            paired: true,
+        })
     }
 
     /// `a` and `b` differ by less than `margin`, seed by seed (two one-sided tests).
     pub fn equivalent(label: impl Into<String>, a: &Sample, b: &Sample, margin: f64) -> Finding {
-        let (seeds, q) = Question::paired_difference(a, b, 0.0, Side::Greater);
-        let Question::PairedDifference { a: x, b: y, .. } = q else {
-            unreachable!("paired_difference makes a paired question")
-        };
+        Finding::paired_by(label, a, b, |a, b| Question::Equivalent { a, b, margin })
+    }
+
+    /// The paired question `ask` makes of the values `a` and `b` have for the
+    /// same seeds.
+    fn paired_by(
+        label: impl Into<String>,
+        a: &Sample,
+        b: &Sample,
+        ask: impl FnOnce(Vec<f64>, Vec<f64>) -> Question,
+    ) -> Finding {
+        let (seeds, x, y) = a.paired(b);
         Finding::of(Part::new(
             label,
             seeds,
             vec![a.from.clone(), b.from.clone()],
-            Question::Equivalent { a: x, b: y, margin },
+            ask(x, y),
         ))
     }
 

@@ -177,8 +177,10 @@ pub fn write(report: &mut Report, spec: &ComparisonSection, results: &Results) -
 
     // The table: one row per method, its columns over the seeds.
     let mut md = format!(
-        "## {}\n\n{}\n\n| method | return | success rate |",
-        spec.title, spec.setting
+        "## {}\n\n{} Meta-policy: {}.\n\n| method | return | success rate |",
+        spec.title,
+        spec.setting,
+        super::runs_seeds_sets(meta)
     );
     for c in &spec.measures {
         md.push_str(&format!(" {} |", c.label));

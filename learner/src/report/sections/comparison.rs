@@ -348,3 +348,103 @@ pub fn write(report: &mut Report, spec: &ComparisonSection, results: &Results) -
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::evidence::RunRecord;
+    use crate::report::render::ReportHeader;
+    use crate::report::stats::tests::run_with_returns;
+    use metapolicy_common::composition::ucb::UcbTrace;
+
+    fn evaluation(average_return: f64, success_rate: f64) -> EvaluationSummary {
+        EvaluationSummary {
+            episodes: 20,
+            success_rate,
+            average_return,
+            std_return: 1.0,
+            average_steps: 10.0,
+            measures: Vec::new(),
+        }
+    }
+
+    /// Meta runs far above each baseline on 5 seeds: every paired claim holds, its
+    /// parts cite the runs' fields, and the written report verifies.
+    #[test]
+    fn the_claims_cite_the_baselines_they_compare_with_and_verify() {
+        let meta: Vec<RunResult> = (0..5u64)
+            .map(|s| {
+                let mut r = run_with_returns(&[0.0, 1.0]);
+                r.seed = s;
+                r.summary.evaluation = Some(evaluation(50.0 + s as f64, 0.9));
+                r.summary.baselines = Some(Baselines {
+                    basis_alone: vec![crate::compare::BasisAlone {
+                        name: "keep".into(),
+                        evaluation: evaluation(10.0 + 0.5 * s as f64, 0.1),
+                    }],
+                    voting: Some(evaluation(20.0 - 0.3 * s as f64, 0.2)),
+                    transition_estimator: evaluation(5.0, 0.0),
+                    ucb: UcbTrace {
+                        chosen: Vec::new(),
+                        returns: Vec::new(),
+                        steps: Vec::new(),
+                        steps_to_settle: None,
+                        settled_on: None,
+                    },
+                    ucb_choice: Some(evaluation(11.0 + 0.2 * s as f64, 0.1)),
+                });
+                r
+            })
+            .collect();
+        let spec = ComparisonSection {
+            title: "T".into(),
+            name: "T".into(),
+            file: "t.svg".into(),
+            setting: "a test".into(),
+            meta: "m".into(),
+            new: None,
+            measures: Vec::new(),
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let mut report = Report::new(dir.path(), false);
+        let results = Results(vec![("m".into(), meta.clone())]);
+        write(&mut report, &spec, &results).unwrap();
+        assert!(
+            report.md.contains("5 runs, seeds 0, 1, 2, 3, 4"),
+            "{}",
+            report.md
+        );
+        assert_eq!(report.verdicts.len(), 3);
+        for v in &report.verdicts {
+            assert_eq!(
+                v.outcome,
+                crate::report::verdict::Outcome::Holds,
+                "{}",
+                v.claim
+            );
+            let cites: Vec<String> = v.parts[0]
+                .from
+                .iter()
+                .map(|c| c.as_ref().unwrap().field.clone())
+                .collect();
+            assert_eq!(cites[0], "final_return");
+            assert!(cites[1].starts_with("baselines."), "{cites:?}");
+        }
+        let records: Vec<RunRecord> = meta.iter().map(|r| RunRecord::of("m", r)).collect();
+        let header = ReportHeader {
+            quick: false,
+            seeds: 5,
+            seconds: 0.0,
+            rollout_seconds: 0.0,
+            update_seconds: 0.0,
+            jobs: 1,
+            made: 0,
+            reused: 0,
+            merged_from: 0,
+        };
+        report.write(header, &[], &records).unwrap();
+        let found = crate::report::verify::verify(dir.path()).unwrap();
+        assert!(found.differences.is_empty(), "{:?}", found.differences);
+        assert_eq!(found.parts, 3);
+    }
+}

@@ -318,6 +318,22 @@ pub struct ReportHeader {
 }
 
 impl ReportHeader {
+    /// A header with no timings, for the report's own tests.
+    #[cfg(test)]
+    pub fn for_tests(quick: bool, seeds: u64) -> ReportHeader {
+        ReportHeader {
+            quick,
+            seeds,
+            seconds: 0.0,
+            rollout_seconds: 0.0,
+            update_seconds: 0.0,
+            jobs: 1,
+            made: 0,
+            reused: 0,
+            merged_from: 0,
+        }
+    }
+
     /// The header under the suite's `title`.
     pub fn markdown(&self, title: &str) -> String {
         format!(

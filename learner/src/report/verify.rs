@@ -330,17 +330,7 @@ mod tests {
         );
         report.verdict("quick", Finding::not_measured("in quick mode"), "—".into());
         let records: Vec<RunRecord> = runs.iter().map(|r| RunRecord::of("m", r)).collect();
-        let header = ReportHeader {
-            quick: true,
-            seeds: 5,
-            seconds: 0.0,
-            rollout_seconds: 0.0,
-            update_seconds: 0.0,
-            jobs: 1,
-            made: 0,
-            reused: 0,
-            merged_from: 0,
-        };
+        let header = ReportHeader::for_tests(true, 5);
         report.write(header, &[], &records).unwrap();
         let text = std::fs::read_to_string(dir.path().join("report.json")).unwrap();
         (dir, serde_json::from_str(&text).unwrap())

@@ -431,17 +431,7 @@ mod tests {
             assert!(cites[1].starts_with("baselines."), "{cites:?}");
         }
         let records: Vec<RunRecord> = meta.iter().map(|r| RunRecord::of("m", r)).collect();
-        let header = ReportHeader {
-            quick: false,
-            seeds: 5,
-            seconds: 0.0,
-            rollout_seconds: 0.0,
-            update_seconds: 0.0,
-            jobs: 1,
-            made: 0,
-            reused: 0,
-            merged_from: 0,
-        };
+        let header = ReportHeader::for_tests(false, 5);
         report.write(header, &[], &records).unwrap();
         let found = crate::report::verify::verify(dir.path()).unwrap();
         assert!(found.differences.is_empty(), "{:?}", found.differences);

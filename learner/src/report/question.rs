@@ -368,17 +368,6 @@ impl Question {
             _ => None,
         }
     }
-
-    /// A paired question's seeds from two samples: (seeds, question).
-    pub fn paired_difference(
-        a: &Sample,
-        b: &Sample,
-        null: f64,
-        side: Side,
-    ) -> (Vec<u64>, Question) {
-        let (seeds, a, b) = a.paired(b);
-        (seeds, Question::PairedDifference { a, b, null, side })
-    }
 }
 
 #[cfg(test)]
@@ -397,17 +386,18 @@ mod tests {
     fn pairs_are_made_by_seed_and_skip_a_seed_missing_from_either() {
         let a = sample(&[0, 1, 2, 3], &[1.0, f64::NAN, 3.0, 4.0]);
         let b = sample(&[3, 2, 0], &[30.0, 20.0, 0.5]);
-        let (seeds, q) = Question::paired_difference(&a, &b, 0.0, Side::Greater);
+        let (seeds, x, y) = a.paired(&b);
         assert_eq!(seeds, vec![0, 2, 3]);
         assert_eq!(
-            q,
-            Question::PairedDifference {
-                a: vec![1.0, 3.0, 4.0],
-                b: vec![0.5, 20.0, 30.0],
-                null: 0.0,
-                side: Side::Greater
-            }
+            (x.clone(), y.clone()),
+            (vec![1.0, 3.0, 4.0], vec![0.5, 20.0, 30.0])
         );
+        let q = Question::PairedDifference {
+            a: x,
+            b: y,
+            null: 0.0,
+            side: Side::Greater,
+        };
         assert_eq!(q.agreement(), vec![true, false, false]);
     }
 

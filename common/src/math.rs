@@ -42,6 +42,33 @@ pub fn atan2(y: f64, x: f64) -> f64 {
     libm::atan2(y, x)
 }
 
+#[inline]
+pub fn pow(x: f64, y: f64) -> f64 {
+    libm::pow(x, y)
+}
+
+#[inline]
+pub fn log10(x: f64) -> f64 {
+    libm::log10(x)
+}
+
+#[inline]
+pub fn hypot(x: f64, y: f64) -> f64 {
+    libm::hypot(x, y)
+}
+
+/// ln |Gamma(x)|.
+#[inline]
+pub fn ln_gamma(x: f64) -> f64 {
+    libm::lgamma(x)
+}
+
+/// The complementary error function, 1 - erf(x), accurate in the tail.
+#[inline]
+pub fn erfc(x: f64) -> f64 {
+    libm::erfc(x)
+}
+
 // exp(x) = 2^m * 2^(j/64) * exp(r), with x = (64 m + j) ln2/64 + r, |r| <= ln2/128.
 const EXP_INV_STEP: f64 = 64.0 / std::f64::consts::LN_2;
 // ln2/64 split in two; EXP_STEP_HI ends in 32 zero bits so k * EXP_STEP_HI is exact.
@@ -247,6 +274,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::disallowed_methods)] // the platform's, to compare with
     fn libm_matches_std_closely() {
         for i in 0..1000 {
             let x = -10.0 + i as f64 * 0.02;

@@ -39,7 +39,8 @@ fn turning_changes_heading_by_v_over_l_tan_turn_dt() {
     }
     let before = d.state().to_vec();
     step(&mut d, 7); // acc 0, turn +1
-    let expected = before[3] + before[2] / 0.3 * (std::f64::consts::PI / 6.0).tan() * 0.1;
+    let expected = before[3]
+        + before[2] / 0.3 * metapolicy_common::math::tan(std::f64::consts::PI / 6.0) * 0.1;
     assert!(
         (d.state()[3] - expected).abs() < 1e-15,
         "{} vs {expected}",

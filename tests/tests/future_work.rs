@@ -231,7 +231,7 @@ fn fine_tuning_learns_a_network_of_its_own_and_changes_nothing_else() {
     let agreement = distill["agreement"].as_f64().unwrap();
     assert!(agreement >= 0.4, "{distill}");
     assert!(
-        distill["entropy_after"].as_f64().unwrap() < 9f64.ln(),
+        distill["entropy_after"].as_f64().unwrap() < metapolicy_common::math::ln(9.0),
         "{distill}"
     );
     assert!(

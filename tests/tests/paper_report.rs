@@ -19,7 +19,7 @@ use std::path::Path;
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0x0f28_1fb3_015c_216a;
+const REPORT_JSON_HASH: u64 = 0x27ed_3217_83ad_bec3;
 
 /// `learner report --quick` on the paper's suite, with `extra` arguments, in `cwd`,
 /// its stderr in `out`.log; killed if dropped unwaited (a failing test leaves
@@ -222,8 +222,24 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
         pinned.as_object_mut().unwrap().remove(timing);
     }
     let hash = fnv1a(serde_json::to_string(&pinned).unwrap().as_bytes());
-    println!("report.json hash {hash:#018x}");
-    assert_eq!(hash, REPORT_JSON_HASH, "report.json changed: {hash:#018x}");
+    // Which part moved, for a failure on another machine: the runs (simulation and
+    // training) or only what the report computes from them.
+    let parts: Vec<String> = pinned
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| format!("{k} {:#018x}", fnv1a(v.to_string().as_bytes())))
+        .collect();
+    println!(
+        "report.json hash {hash:#018x}; by key: {}",
+        parts.join(", ")
+    );
+    assert_eq!(
+        hash,
+        REPORT_JSON_HASH,
+        "report.json changed: {hash:#018x}; by key: {}",
+        parts.join(", ")
+    );
 
     let claims = report["claims"].as_array().unwrap();
     assert!(claims.len() >= 4, "{claims:?}");

@@ -40,7 +40,7 @@ impl TransitionDensity {
                 let mean = points.iter().map(|p| p[d]).sum::<f64>() / n;
                 let var = points.iter().map(|p| (p[d] - mean).powi(2)).sum::<f64>() / n;
                 // Scott's rule; a floor keeps constant dimensions usable.
-                (var.sqrt() * n.powf(-1.0 / (dims as f64 + 4.0))).max(1e-3)
+                (var.sqrt() * math::pow(n, -1.0 / (dims as f64 + 4.0))).max(1e-3)
             })
             .collect();
         TransitionDensity {

@@ -63,7 +63,7 @@ pub fn best_in_set(
                 let span = (hi - lo).max(1e-12);
                 let score = |i: usize| {
                     let mean = (sums[i] / counts[i] as f64 - lo) / span;
-                    mean + (2.0 * ((t + 1) as f64).ln() / counts[i] as f64).sqrt()
+                    mean + (2.0 * crate::math::ln((t + 1) as f64) / counts[i] as f64).sqrt()
                 };
                 (0..k)
                     .max_by(|&a, &b| score(a).total_cmp(&score(b)))

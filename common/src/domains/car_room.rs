@@ -272,7 +272,7 @@ impl Domain for CarRoom {
             PI,
         ];
         // Shaping is paid on the state after a step, so inside the room.
-        let diagonal = (r.xmax - r.xmin).hypot(r.ymax - r.ymin);
+        let diagonal = crate::math::hypot(r.xmax - r.xmin, r.ymax - r.ymin);
         let shaping = self
             .spec
             .shaping

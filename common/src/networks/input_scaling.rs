@@ -190,7 +190,9 @@ mod tests {
         let (out, cache) = net.forward(&params, &batch);
         let (expected, expected_cache) = inner.forward(&params, &by_hand);
         assert_eq!(out, expected);
-        let direction: Vec<f64> = (0..params.len()).map(|i| (i as f64).sin()).collect();
+        let direction: Vec<f64> = (0..params.len())
+            .map(|i| crate::math::sin(i as f64))
+            .collect();
         assert_eq!(
             net.jvp(&params, &batch, &cache, &direction),
             inner.jvp(&params, &by_hand, &expected_cache, &direction)

@@ -17,6 +17,8 @@ mod switching_map;
 
 use std::fmt::Write;
 
+use metapolicy_common::math;
+
 pub use comparison::{Level, SeedCurve, comparison_curves, sweep_curves};
 pub use learning_curve::{CurvePoint, learning_curve};
 pub use switching_map::{MapRollout, switching_map};
@@ -119,7 +121,7 @@ fn fmt(v: f64) -> String {
 fn ticks(lo: f64, hi: f64) -> Vec<f64> {
     let span = (hi - lo).max(1e-12);
     let raw = span / 5.0;
-    let mag = 10f64.powf(raw.log10().floor());
+    let mag = math::pow(10.0, math::log10(raw).floor());
     let step = [1.0, 2.0, 5.0, 10.0]
         .iter()
         .map(|m| m * mag)
@@ -209,7 +211,7 @@ mod tests {
                 positions: (0..=steps)
                     .map(|i| {
                         let a = (i + r) as f64 * 0.37;
-                        [3.0 * a.sin(), 1.8 * a.cos()]
+                        [3.0 * math::sin(a), 1.8 * math::cos(a)]
                     })
                     .collect(),
                 choices: (0..steps).map(|i| i % 2).collect(),

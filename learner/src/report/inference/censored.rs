@@ -12,7 +12,8 @@
 //! - tables give Kaplan-Meier medians, "> budget" when half the runs never reach it.
 
 use serde::{Deserialize, Serialize};
-use statrs::distribution::{ContinuousCDF, Normal};
+
+use super::distributions::{normal_cdf, normal_sf};
 
 use super::signs::sign_test;
 use super::{Side, TestName, TestResult};
@@ -149,11 +150,10 @@ pub fn gehan(a: &[Time], b: &[Time], side: Side) -> TestResult {
     let (na, nb) = (a.len() as f64, b.len() as f64);
     let var = na * nb / (n as f64 * (n as f64 - 1.0)) * scores.iter().map(|u| u * u).sum::<f64>();
     let z = if var > 0.0 { w / var.sqrt() } else { 0.0 };
-    let normal = Normal::standard();
     let (above, below) = if a.is_empty() || b.is_empty() || var <= 0.0 {
         (f64::NAN, f64::NAN)
     } else {
-        (normal.sf(z), normal.cdf(z))
+        (normal_sf(z), normal_cdf(z))
     };
     let (p_value, p_opposite) = side.p_values(above, below);
     TestResult {

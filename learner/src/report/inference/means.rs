@@ -3,8 +3,7 @@
 //! within a margin as one or two one-sided tests. Each gives its two-sided 95% t
 //! interval of the effect.
 
-use statrs::distribution::{ContinuousCDF, StudentsT};
-
+use super::distributions::StudentT;
 use super::{Side, TestName, TestResult};
 
 /// Mean and sample variance (n - 1) of `xs`.
@@ -24,15 +23,15 @@ fn tails(t: f64, dof: f64) -> (f64, f64) {
     if t == f64::NEG_INFINITY {
         return (1.0, 0.0);
     }
-    match StudentsT::new(0.0, 1.0, dof) {
-        Ok(dist) if t.is_finite() => (dist.sf(t), dist.cdf(t)),
+    match StudentT::new(dof) {
+        Some(dist) if t.is_finite() => (dist.sf(t), dist.cdf(t)),
         _ => (f64::NAN, f64::NAN),
     }
 }
 
 /// The 0.975 quantile of Student's t.
 fn t_975(dof: f64) -> f64 {
-    StudentsT::new(0.0, 1.0, dof).map_or(f64::NAN, |d| d.inverse_cdf(0.975))
+    StudentT::new(dof).map_or(f64::NAN, |d| d.quantile(0.975))
 }
 
 /// A t test of `estimate` (standard error `se`, `dof` degrees of freedom) against
@@ -208,7 +207,7 @@ fn ninety_percent(r: &TestResult, n: usize) -> (f64, f64) {
     }
     let dof = (n - 1) as f64;
     let se = (r.interval.1 - r.interval.0) / 2.0 / t_975(dof);
-    let t_95 = StudentsT::new(0.0, 1.0, dof).map_or(f64::NAN, |t| t.inverse_cdf(0.95));
+    let t_95 = StudentT::new(dof).map_or(f64::NAN, |t| t.quantile(0.95));
     (r.estimate - t_95 * se, r.estimate + t_95 * se)
 }
 

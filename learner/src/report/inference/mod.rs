@@ -11,7 +11,8 @@
 //! - [`multiplicity`]: Holm-Bonferroni across a claim's parts;
 //! - [`aggregates`]: rliable's interquartile mean with stratified bootstrap
 //!   intervals, probability of improvement and performance profiles;
-//! - [`power`]: how many seeds would decide an inconclusive claim.
+//! - [`power`]: how many seeds would decide an inconclusive claim;
+//! - [`distributions`]: Student's t and the normal, the same bits on every host.
 //!
 //! Every test is at [`ALPHA`], one-sided where the claim has a direction (the
 //! suite states it before the runs). A test reads its side: a claim **holds** when
@@ -20,6 +21,7 @@
 
 pub mod aggregates;
 pub mod censored;
+pub mod distributions;
 pub mod means;
 pub mod multiplicity;
 pub mod power;

@@ -3,7 +3,9 @@
 //! smallest n whose t quantiles satisfy the normal-approximation formula, for a
 //! sign test from the exact binomial power.
 
-use statrs::distribution::{ContinuousCDF, StudentsT};
+use metapolicy_common::math;
+
+use super::distributions::StudentT;
 
 /// The power every estimate aims at.
 pub const POWER: f64 = 0.8;
@@ -12,7 +14,7 @@ pub const POWER: f64 = 0.8;
 pub const MAX_SEEDS: usize = 1_000;
 
 fn t_quantile(q: f64, dof: f64) -> f64 {
-    StudentsT::new(0.0, 1.0, dof).map_or(f64::NAN, |d| d.inverse_cdf(q))
+    StudentT::new(dof).map_or(f64::NAN, |d| d.quantile(q))
 }
 
 /// The smallest n >= 2 with n >= ((t_{1-α/2, dof(n)} + t_{power, dof(n)}) x
@@ -54,9 +56,9 @@ pub fn sign_seeds(share: f64, alpha: f64) -> Option<usize> {
     let p = share.max(1.0 - share);
     let mut ln_fact = vec![0.0f64; MAX_SEEDS + 1];
     for i in 1..=MAX_SEEDS {
-        ln_fact[i] = ln_fact[i - 1] + (i as f64).ln();
+        ln_fact[i] = ln_fact[i - 1] + math::ln(i as f64);
     }
-    let choose = |n: usize, i: usize| (ln_fact[n] - ln_fact[i] - ln_fact[n - i]).exp();
+    let choose = |n: usize, i: usize| math::exp(ln_fact[n] - ln_fact[i] - ln_fact[n - i]);
     (1..=MAX_SEEDS).find(|&n| {
         // The smallest count whose upper tail under one half rejects two-sided.
         let half = 0.5f64.powi(n as i32);

@@ -3,6 +3,8 @@
 //! of 5 seeds is judged by what 5 seeds can show: 5 of 5 agreeing gives p = 1/32
 //! one-sided, and a two-sided test cannot reach p < 0.05 at all (2/32).
 
+use metapolicy_common::math;
+
 use super::{Side, TestName, TestResult};
 
 /// P(X >= k) for X ~ Binomial(n, 1/2), summed exactly (n up to a few thousand).
@@ -17,14 +19,14 @@ pub fn upper_tail(k: usize, n: usize) -> f64 {
     let ln_choose = |i: usize| ln_factorial(n) - ln_factorial(i) - ln_factorial(n - i);
     let ln_half_n = n as f64 * std::f64::consts::LN_2;
     (k..=n)
-        .map(|i| (ln_choose(i) - ln_half_n).exp())
+        .map(|i| math::exp(ln_choose(i) - ln_half_n))
         .sum::<f64>()
         .min(1.0)
 }
 
 /// ln(n!), summed.
 pub(super) fn ln_factorial(n: usize) -> f64 {
-    (2..=n).map(|i| (i as f64).ln()).sum()
+    (2..=n).map(|i| math::ln(i as f64)).sum()
 }
 
 /// The sign test of `agree` of `n` seeds agreeing with a claim (`Side::Greater`:

@@ -330,3 +330,10 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
         }
     }
 }
+
+/// The committed full report (docs/paper-report) recomputes from its report.json:
+/// its verdicts, tests and cited cells are what this code gives, on any machine.
+#[test]
+fn the_committed_full_report_verifies() {
+    verifies(&workspace().join("docs/paper-report"));
+}

@@ -97,9 +97,13 @@ impl Verdict {
             p(shown)
         );
         if self.parts.len() > 1 {
+            let over = if against {
+                "Holm-adjusted over"
+            } else {
+                "the weakest of"
+            };
             cell.push_str(&format!(
-                " ({} of {} parts; decided by: {})",
-                if against { "Holm over" } else { "the weakest" },
+                " ({over} {} parts; decided by: {})",
                 self.parts.len(),
                 part.label
             ));

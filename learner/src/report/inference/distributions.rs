@@ -62,23 +62,25 @@ impl StudentT {
         if !(p > 0.0 && p < 1.0) {
             return f64::NAN;
         }
-        if p < 0.5 {
-            return -self.quantile(1.0 - p);
+        if p == 0.5 {
+            return 0.0;
         }
-        // The upper tail decreases in t: bracket 1 - p, then halve to the last bit.
-        let tail = 1.0 - p;
+        // By symmetry, the |t| whose upper tail is the smaller of p and 1 - p (each
+        // exact on its own side: 1 - p of a tiny p would round to 1), with p's sign.
+        let (tail, sign) = if p < 0.5 { (p, -1.0) } else { (1.0 - p, 1.0) };
+        // The upper tail decreases in t: bracket it, then halve to the last bit.
         let (mut lo, mut hi) = (0.0f64, 1.0f64);
         while self.sf(hi) > tail {
             lo = hi;
             hi *= 2.0;
             if hi > 1e300 {
-                return f64::INFINITY;
+                return sign * f64::INFINITY;
             }
         }
         loop {
             let mid = lo + (hi - lo) / 2.0;
             if mid <= lo || mid >= hi {
-                return hi;
+                return sign * hi;
             }
             if self.sf(mid) > tail {
                 lo = mid;
@@ -174,7 +176,7 @@ mod tests {
             );
             assert!((t(dof).cdf(q) - p).abs() < 1e-14, "pt({q}, {dof})");
             assert!((t(dof).sf(-q) - p).abs() < 1e-14);
-            assert_eq!(t(dof).quantile(1.0 - p), -got);
+            assert!(close(t(dof).quantile(1.0 - p), -got, 1e-12));
         }
         // Cauchy (1 dof): P(T > t) = 1/2 - atan(t)/pi, near 0 too (where statrs
         // rounds to 1/2).
@@ -186,6 +188,10 @@ mod tests {
         assert_eq!(t(3.0).sf(f64::INFINITY), 0.0);
         assert_eq!(t(3.0).cdf(f64::NEG_INFINITY), 0.0);
         assert!(t(3.0).quantile(1.0).is_nan() && t(3.0).quantile(0.0).is_nan());
+        assert_eq!(t(3.0).quantile(0.5), 0.0);
+        // A lower quantile too small for 1 - p to hold it (scipy: -185.039...).
+        assert!(close(t(9.0).quantile(1e-17), -185.0392101562915, 1e-11));
+        assert!(close(t(9.0).quantile(1e-10), -30.737330949971977, 1e-11));
         assert!(StudentT::new(0.0).is_none() && StudentT::new(f64::NAN).is_none());
     }
 

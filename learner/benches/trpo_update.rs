@@ -1,35 +1,15 @@
 //! One TRPO update (10 CG iterations, line search) of the meta-policy networks on a
 //! batch of 4000 steps: the categorical MLP (2 x 32 tanh) and the categorical GRU (32);
-//! and of the MLP on a Car-SD-run-like batch of 1,000 steps in two episodes.
+//! and of the MLP on a Car-SD-run-like batch of 1,000 steps in two episodes. The
+//! batch is the speed probe's (`metapolicy_learner::probe`), which a report records.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use metapolicy_common::networks::categorical_gru::CategoricalGru;
 use metapolicy_common::networks::categorical_mlp::CategoricalMlp;
 use metapolicy_common::networks::{EpisodeBatch, PolicyNetwork};
-use metapolicy_common::seed;
 use metapolicy_learner::compute_pool::ComputePool;
+use metapolicy_learner::probe::synthetic_batch as batch;
 use metapolicy_learner::trpo::{self, TrpoConfig};
-
-/// `episodes` x `length` steps of Car-SD-like observations and 2 choices.
-fn batch(episodes: usize, length: usize) -> (EpisodeBatch, Vec<f64>) {
-    let mut rng = seed::rng(1);
-    let steps = episodes * length;
-    let b = EpisodeBatch {
-        obs_dim: 4,
-        observations: (0..steps * 4)
-            .map(|_| seed::uniform(&mut rng, -2.0, 2.0))
-            .collect(),
-        discrete_actions: (0..steps)
-            .map(|_| usize::from(seed::uniform(&mut rng, 0.0, 1.0) < 0.5))
-            .collect(),
-        continuous_actions: Vec::new(),
-        episode_starts: (0..episodes).map(|e| e * length).collect(),
-    };
-    let adv = (0..steps)
-        .map(|_| seed::standard_normal(&mut rng))
-        .collect();
-    (b, adv)
-}
 
 fn bench(
     c: &mut Criterion,

@@ -30,6 +30,7 @@ pub mod linear_baseline;
 pub mod listen;
 pub mod metrics;
 pub mod plots;
+pub mod probe;
 pub mod record;
 pub mod report;
 pub mod run;

@@ -215,10 +215,26 @@ fn the_quick_report_is_written_and_the_car_sd_ordering_holds() {
         meta_s > voting_s && voting_s > best_basis_success,
         "success rates {meta_s} > {voting_s} > {best_basis_success}"
     );
+    // The machine's speed at the start and the end, and the report's wall time in
+    // its units (timings, so not pinned).
+    let probe = &report["probe"];
+    for at in ["start", "end"] {
+        for update in ["mlp_update_seconds", "gru_update_seconds"] {
+            let s = probe[at][update].as_f64().unwrap_or(0.0);
+            assert!(s > 0.0 && s < 10.0, "{probe}");
+        }
+    }
+    let units = probe["seconds_in_units"].as_f64().unwrap();
+    let unit = probe["unit_seconds"].as_f64().unwrap();
+    assert!(
+        (units * unit - report["seconds"].as_f64().unwrap()).abs() < 1e-6,
+        "{probe}"
+    );
+    assert!(md.contains("probe units"), "{md}");
     // Every number and word of report.json but the timings, pinned: serde_json's
     // maps are sorted, so the text is canonical.
     let mut pinned = report.clone();
-    for timing in ["seconds", "rollout_seconds", "update_seconds"] {
+    for timing in ["seconds", "rollout_seconds", "update_seconds", "probe"] {
         pinned.as_object_mut().unwrap().remove(timing);
     }
     let hash = fnv1a(serde_json::to_string(&pinned).unwrap().as_bytes());

@@ -68,7 +68,7 @@ fn suite(dir: &Path) -> PathBuf {
 fn report_json(out: &Path) -> serde_json::Value {
     let mut json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
-    for timing in ["seconds", "rollout_seconds", "update_seconds"] {
+    for timing in ["seconds", "rollout_seconds", "update_seconds", "probe"] {
         json.as_object_mut().unwrap().remove(timing);
     }
     json

@@ -126,6 +126,8 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
         Some(skipped) => (plan, skipped),
         None => plan::without_unavailable(plan)?,
     };
+    let threads = metapolicy_common::evaluation::available_threads();
+    let probe_start = crate::probe::measure(threads)?;
     let made = plan::execute(&plan, jobs, options.listen.as_deref(), stop)?;
     if let Some(s) = options.shard {
         record.write(&shard::ShardRecord {
@@ -174,6 +176,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
     }
     // Experiments `--quick` skipped.
     results.0.retain(|(_, runs)| !runs.is_empty());
+    let probe_end = crate::probe::measure(threads)?;
     let header = ReportHeader {
         quick: options.quick,
         seeds,
@@ -184,6 +187,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
         made,
         reused: plan.len() - made,
         merged_from: options.merge.len(),
+        probe: Some((probe_start, probe_end)),
     };
     let mut report = Report::new(out, options.quick);
     report.md.push_str(&header.markdown(&suite.title));

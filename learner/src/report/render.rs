@@ -15,6 +15,7 @@ use super::stats::{Estimate, RunResult};
 use super::verdict::{Finding, Outcome, Part};
 use crate::error::{Error, Result};
 use crate::plots::SeedCurve;
+use crate::probe::ProbeReading;
 
 /// A claim of the paper, what the seeds say of it, and what we measured.
 #[derive(Debug, Serialize)]
@@ -292,6 +293,7 @@ impl Report {
             "seconds": header.seconds,
             "rollout_seconds": header.rollout_seconds,
             "update_seconds": header.update_seconds,
+            "probe": header.probe_json(),
             "tables": self.tables,
             "claims": self.verdicts,
             "runs": runs,
@@ -319,6 +321,8 @@ pub struct ReportHeader {
     pub reused: usize,
     /// Shards whose runs this report was written from (0: none).
     pub merged_from: usize,
+    /// The machine's speed at the report's start and end (`crate::probe`).
+    pub probe: Option<(ProbeReading, ProbeReading)>,
 }
 
 impl ReportHeader {
@@ -335,13 +339,45 @@ impl ReportHeader {
             made: 0,
             reused: 0,
             merged_from: 0,
+            probe: None,
         }
+    }
+
+    /// The probe's readings and the wall time in probe units (null without them).
+    fn probe_json(&self) -> serde_json::Value {
+        match self.probe {
+            None => serde_json::Value::Null,
+            Some((start, end)) => {
+                let unit = (start.seconds() + end.seconds()) / 2.0;
+                json!({
+                    "start": start,
+                    "end": end,
+                    "unit_seconds": unit,
+                    "seconds_in_units": self.seconds / unit,
+                })
+            }
+        }
+    }
+
+    /// The probe's line of the header (empty without it).
+    fn probe_markdown(&self) -> String {
+        let Some((start, end)) = self.probe else {
+            return String::new();
+        };
+        let unit = (start.seconds() + end.seconds()) / 2.0;
+        format!(
+            "Machine speed (one TRPO update of the MLP and one of the GRU meta-policy at batch 4,000, {} threads, `learner/src/probe.rs`): {:.1} ms at the start, {:.1} ms at the end; this invocation took {:.0} probe units (wall clock over their mean), which compares with a report made on another day.\n\n",
+            start.threads,
+            start.seconds() * 1e3,
+            end.seconds() * 1e3,
+            self.seconds / unit
+        )
     }
 
     /// The header under the suite's `title`.
     pub fn markdown(&self, title: &str) -> String {
         format!(
-            "# {title}\n\n{} mode, {} seed(s) per experiment; {}this invocation made {} run(s) and reused {} finished ones in {:.0} s wall clock, {} run(s) at once. Summed over all runs (reused ones included): {:.0} s of rollouts and {:.0} s of TRPO updates; the rest is basis training and evaluation.\n\n",
+            "# {title}\n\n{} mode, {} seed(s) per experiment; {}this invocation made {} run(s) and reused {} finished ones in {:.0} s wall clock, {} run(s) at once. Summed over all runs (reused ones included): {:.0} s of rollouts and {:.0} s of TRPO updates; the rest is basis training and evaluation.\n\n{}",
             if self.quick { "Quick" } else { "Full" },
             self.seeds,
             match self.merged_from {
@@ -353,7 +389,8 @@ impl ReportHeader {
             self.seconds,
             self.jobs,
             self.rollout_seconds,
-            self.update_seconds
+            self.update_seconds,
+            self.probe_markdown()
         )
     }
 }

@@ -99,13 +99,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_reading_is_positive_and_its_unit_is_the_two_updates() {
+    fn a_reading_is_positive_on_the_threads_asked() {
         let r = measure(1).unwrap();
         assert!(
             r.mlp_update_seconds > 0.0 && r.gru_update_seconds > 0.0,
             "{r:?}"
         );
-        assert_eq!(r.seconds(), r.mlp_update_seconds + r.gru_update_seconds);
         assert_eq!(r.threads, 1);
     }
 

@@ -126,8 +126,12 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
         Some(skipped) => (plan, skipped),
         None => plan::without_unavailable(plan)?,
     };
+    // A shard writes no report, so it reads no probe.
     let threads = metapolicy_common::evaluation::available_threads();
-    let probe_start = crate::probe::measure(threads)?;
+    let probe_start = match options.shard {
+        None => Some(crate::probe::measure(threads)?),
+        Some(_) => None,
+    };
     let made = plan::execute(&plan, jobs, options.listen.as_deref(), stop)?;
     if let Some(s) = options.shard {
         record.write(&shard::ShardRecord {
@@ -177,6 +181,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
     // Experiments `--quick` skipped.
     results.0.retain(|(_, runs)| !runs.is_empty());
     let probe_end = crate::probe::measure(threads)?;
+    let probe = probe_start.map(|start| (start, probe_end));
     let header = ReportHeader {
         quick: options.quick,
         seeds,
@@ -187,7 +192,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
         made,
         reused: plan.len() - made,
         merged_from: options.merge.len(),
-        probe: Some((probe_start, probe_end)),
+        probe,
     };
     let mut report = Report::new(out, options.quick);
     report.md.push_str(&header.markdown(&suite.title));

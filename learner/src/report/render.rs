@@ -343,12 +343,17 @@ impl ReportHeader {
         }
     }
 
+    /// The probe's readings and their mean, the report's unit of work.
+    fn probe_unit(&self) -> Option<(ProbeReading, ProbeReading, f64)> {
+        self.probe
+            .map(|(start, end)| (start, end, (start.seconds() + end.seconds()) / 2.0))
+    }
+
     /// The probe's readings and the wall time in probe units (null without them).
     fn probe_json(&self) -> serde_json::Value {
-        match self.probe {
+        match self.probe_unit() {
             None => serde_json::Value::Null,
-            Some((start, end)) => {
-                let unit = (start.seconds() + end.seconds()) / 2.0;
+            Some((start, end, unit)) => {
                 json!({
                     "start": start,
                     "end": end,
@@ -361,10 +366,9 @@ impl ReportHeader {
 
     /// The probe's line of the header (empty without it).
     fn probe_markdown(&self) -> String {
-        let Some((start, end)) = self.probe else {
+        let Some((start, end, unit)) = self.probe_unit() else {
             return String::new();
         };
-        let unit = (start.seconds() + end.seconds()) / 2.0;
         format!(
             "Machine speed (one TRPO update of the MLP and one of the GRU meta-policy at batch 4,000, {} threads, `learner/src/probe.rs`): {:.1} ms at the start, {:.1} ms at the end; this invocation took {:.0} probe units (wall clock over their mean), which compares with a report made on another day.\n\n",
             start.threads,

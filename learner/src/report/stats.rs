@@ -138,8 +138,7 @@ impl Estimate {
 /// Student's t, two-sided 95% (its 0.975 quantile), for `dof` >= 1 degrees of
 /// freedom.
 pub fn student_t_95(dof: usize) -> f64 {
-    super::inference::distributions::StudentT::new(dof.max(1) as f64)
-        .map_or(f64::NAN, |t| t.quantile(0.975))
+    super::inference::distributions::t_quantile(0.975, dof.max(1) as f64)
 }
 
 /// A success rate over seeds: the mean of the seeds' own rates, with the 95%

@@ -91,6 +91,12 @@ impl StudentT {
     }
 }
 
+/// Student's t quantile `q` at `dof` degrees of freedom; NaN for a `dof` that is not
+/// positive and finite.
+pub fn t_quantile(q: f64, dof: f64) -> f64 {
+    StudentT::new(dof).map_or(f64::NAN, |d| d.quantile(q))
+}
+
 /// P(Z < z) for the standard normal.
 pub fn normal_cdf(z: f64) -> f64 {
     math::erfc(-z / std::f64::consts::SQRT_2) / 2.0

@@ -3,7 +3,7 @@
 //! within a margin as one or two one-sided tests. Each gives its two-sided 95% t
 //! interval of the effect.
 
-use super::distributions::StudentT;
+use super::distributions::{StudentT, t_quantile};
 use super::{Side, TestName, TestResult};
 
 /// Mean and sample variance (n - 1) of `xs`.
@@ -31,7 +31,7 @@ fn tails(t: f64, dof: f64) -> (f64, f64) {
 
 /// The 0.975 quantile of Student's t.
 fn t_975(dof: f64) -> f64 {
-    StudentT::new(dof).map_or(f64::NAN, |d| d.quantile(0.975))
+    t_quantile(0.975, dof)
 }
 
 /// A t test of `estimate` (standard error `se`, `dof` degrees of freedom) against
@@ -207,7 +207,7 @@ fn ninety_percent(r: &TestResult, n: usize) -> (f64, f64) {
     }
     let dof = (n - 1) as f64;
     let se = (r.interval.1 - r.interval.0) / 2.0 / t_975(dof);
-    let t_95 = StudentT::new(dof).map_or(f64::NAN, |t| t.quantile(0.95));
+    let t_95 = t_quantile(0.95, dof);
     (r.estimate - t_95 * se, r.estimate + t_95 * se)
 }
 

@@ -5,17 +5,13 @@
 
 use metapolicy_common::math;
 
-use super::distributions::StudentT;
+use super::distributions::t_quantile;
 
 /// The power every estimate aims at.
 pub const POWER: f64 = 0.8;
 
 /// Most seeds an estimate looks for; beyond it, `None` ("more than 1,000").
 pub const MAX_SEEDS: usize = 1_000;
-
-fn t_quantile(q: f64, dof: f64) -> f64 {
-    StudentT::new(dof).map_or(f64::NAN, |d| d.quantile(q))
-}
 
 /// The smallest n >= 2 with n >= ((t_{1-α/2, dof(n)} + t_{power, dof(n)}) x
 /// `ratio`)^2, `ratio` being the standard deviation over the effect.

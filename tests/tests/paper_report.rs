@@ -12,14 +12,15 @@
 //! calibration and noise-regime tables added (issue 14), and when quick mode went
 //! from 30% to 15% of each budget (CI time: 218 s -> 145 s for this test's report),
 //! and when every claim became named tests over per-seed values kept in report.json,
-//! with levels fixed in the suite and success rates over seeds (issue 30).
+//! with levels fixed in the suite and success rates over seeds (issue 30), and when
+//! a basis set's name stopped depending on the directory the configs are in.
 
 use std::path::Path;
 
 use metapolicy_tests::{binary, fnv1a, workspace};
 
 /// The quick report's report.json without its timings, hashed (see below).
-const REPORT_JSON_HASH: u64 = 0x27ed_3217_83ad_bec3;
+const REPORT_JSON_HASH: u64 = 0x17b1_8bf8_754d_bd8d;
 
 /// `learner report --quick` on the paper's suite, with `extra` arguments, in `cwd`,
 /// its stderr in `out`.log; killed if dropped unwaited (a failing test leaves

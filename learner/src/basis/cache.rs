@@ -68,7 +68,7 @@ pub fn basis_set(cfg: &ExperimentConfig) -> Result<String> {
 }
 
 /// The text the basis set's name hashes (kept as the entry's `key.toml`).
-fn key_text(cfg: &ExperimentConfig) -> Result<String> {
+pub(super) fn key_text(cfg: &ExperimentConfig) -> Result<String> {
     // The run seed is not part of the key: basis training depends on the basis seed
     // alone, so every meta-policy seed shares one set of basis policies.
     #[derive(Serialize)]

@@ -16,7 +16,7 @@ pub mod cache;
 pub mod train;
 mod trainers;
 
-use metapolicy_common::config::PolicyKind;
+use metapolicy_common::config::{ExperimentConfig, PolicyKind};
 use metapolicy_common::policies::file::{PolicyFile, PolicyParameters};
 use metapolicy_common::policies::random::RandomParameters;
 
@@ -24,6 +24,42 @@ use crate::error::Result;
 use crate::experiment::Experiment;
 use crate::run::BasisPolicies;
 use crate::stop::Stop;
+
+/// The name of the basis set `experiment` composes (none for a new-policy
+/// experiment), whatever the checkout's path: for `basis.from` the other
+/// experiment's cache entry, for `basis.files` the hash of the files' bytes, else
+/// its own cache entry (`cache::basis_set`). (The run's own config holds
+/// `basis.from` and `basis.files` as absolute paths, so its key would name the
+/// directory the configs were read from.)
+pub fn set_name(experiment: &Experiment) -> Result<Option<String>> {
+    let cfg = &experiment.config;
+    if cfg.train.policy != PolicyKind::Meta {
+        return Ok(None);
+    }
+    if let Some(source) = &experiment.basis_from {
+        return cache::basis_set(source).map(Some);
+    }
+    if cfg.basis.files.is_empty() {
+        return cache::basis_set(cfg).map(Some);
+    }
+    let mut bytes = cache::key_text(&ExperimentConfig {
+        basis: metapolicy_common::config::BasisConfig {
+            files: Vec::new(),
+            ..cfg.basis.clone()
+        },
+        ..cfg.clone()
+    })?
+    .into_bytes();
+    for f in &cfg.basis.files {
+        let file = std::fs::read(f)
+            .map_err(|e| crate::error::Error::io(format!("reading {}", f.display()), e))?;
+        bytes.extend_from_slice(&file);
+    }
+    Ok(Some(format!(
+        "{:016x}",
+        metapolicy_common::files::fnv1a(&bytes)
+    )))
+}
 
 /// The basis policies of `experiment` (none for a new-policy experiment), made and
 /// cached on a miss; a stop asked for while they are made ends that (nothing is
@@ -71,4 +107,46 @@ pub fn obtain(experiment: &Experiment, stop: &Stop) -> Result<BasisPolicies> {
         }
     }
     Ok(set)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The paper's shaping configs, copied into `dir`.
+    fn shaping_configs(dir: &std::path::Path) -> Experiment {
+        let configs = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/paper");
+        for name in ["car_sd_v1_meta.toml", "car_sd_shaping_constant_meta.toml"] {
+            std::fs::copy(configs.join(name), dir.join(name)).unwrap();
+        }
+        Experiment::load(&dir.join("car_sd_shaping_constant_meta.toml")).unwrap()
+    }
+
+    #[test]
+    fn a_basis_set_is_named_alike_wherever_the_configs_are() {
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        let (here, there) = (shaping_configs(a.path()), shaping_configs(b.path()));
+        // The runs' own configs name their directories; the set's name does not.
+        assert_ne!(here.config.basis.from, there.config.basis.from);
+        let name = set_name(&here).unwrap().unwrap();
+        assert_eq!(Some(name.clone()), set_name(&there).unwrap());
+        // And it is the set the `from` experiment trains and caches.
+        let source = Experiment::load(&a.path().join("car_sd_v1_meta.toml")).unwrap();
+        assert_eq!(Some(name), set_name(&source).unwrap());
+    }
+
+    #[test]
+    fn policy_files_name_their_set_by_their_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let source = shaping_configs(dir.path());
+        let mut cfg = source.config.clone();
+        cfg.basis.from = None;
+        let file = dir.path().join("a.json");
+        std::fs::write(&file, b"{\"first\": 1}").unwrap();
+        cfg.basis.files = vec![file.clone()];
+        let with_files = Experiment::derived("files", cfg).unwrap();
+        let before = set_name(&with_files).unwrap();
+        std::fs::write(&file, b"{\"second\": 2}").unwrap();
+        assert_ne!(before, set_name(&with_files).unwrap());
+    }
 }

@@ -170,12 +170,7 @@ pub fn run(suite_path: &Path, options: &ReportOptions, out: &Path, stop: &Stop) 
             summary,
             progress: ProgressFile::in_dir(r.dir()).read()?,
             basis: RecordFile::<BasisSummary>::at(basis_summary).read().ok(),
-            basis_set: match r.run.config.train.policy {
-                metapolicy_common::config::PolicyKind::Meta => {
-                    Some(crate::basis::cache::basis_set(&r.run.config)?)
-                }
-                metapolicy_common::config::PolicyKind::New => None,
-            },
+            basis_set: crate::basis::set_name(&r.run)?,
         });
     }
     // Experiments `--quick` skipped.

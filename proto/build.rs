@@ -12,6 +12,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = std::path::PathBuf::from(std::env::var("OUT_DIR")?);
     tonic_prost_build::configure()
         .file_descriptor_set_path(out.join("metapolicy_descriptor.bin"))
+        // Shared by every session's message, not copied into each.
+        .bytes(".metapolicy.v1.Weights.parameters")
         .compile_protos(&["metapolicy.proto"], &["."])?;
     // The environment protocol: only its client is Rust (servers are Python).
     tonic_prost_build::configure()

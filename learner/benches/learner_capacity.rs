@@ -212,15 +212,25 @@ fn bench(c: &mut Criterion) {
     let mut iteration = 0u64;
     let mut running = 0;
     for sessions in SESSIONS {
-        while running < sessions {
-            clients.spawn(session(
-                url.clone(),
-                format!("simulated-{running}"),
-                learner.trajectory.clone(),
-            ));
-            running += 1;
-        }
         let waited = Instant::now();
+        while running < sessions {
+            // A few at a time: one address may hold only so many connections that
+            // have not yet authenticated (the service's admission evicts the rest).
+            let wave = (sessions - running).min(8);
+            for _ in 0..wave {
+                clients.spawn(session(
+                    url.clone(),
+                    format!("simulated-{running}"),
+                    learner.trajectory.clone(),
+                ));
+                running += 1;
+            }
+            while (learner.connected.load(Ordering::SeqCst) as usize) < running
+                && waited.elapsed() < Duration::from_secs(60)
+            {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
         while (learner.connected.load(Ordering::SeqCst) as usize) < sessions {
             assert!(
                 waited.elapsed() < Duration::from_secs(60),

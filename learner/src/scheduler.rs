@@ -62,17 +62,32 @@ struct Iteration {
     batch_size: usize,
     next_episode: u64,
     in_flight: BTreeMap<u64, InFlight>,
+    /// No deadline in `in_flight` is earlier (a bound, exact after each scan): until
+    /// it passes nothing can be overdue, so handing out an episode does not scan
+    /// the episodes in flight (thousands, with a thousand workers).
+    earliest_deadline: Option<Instant>,
     results: BTreeMap<u64, Trajectory>,
     complete: bool,
 }
 
 impl Iteration {
     /// The lowest episode whose holder timed out or was lost, if any.
-    fn overdue(&self, now: Instant) -> Option<u64> {
+    fn overdue(&mut self, now: Instant) -> Option<u64> {
+        if self.earliest_deadline.is_none_or(|earliest| now < earliest) {
+            return None;
+        }
+        self.earliest_deadline = self.in_flight.values().map(|f| f.deadline).min();
         self.in_flight
             .iter()
             .find(|(_, f)| f.deadline <= now)
             .map(|(&e, _)| e)
+    }
+
+    /// Records that `episode` is out with `worker` until `deadline`.
+    fn hand_out(&mut self, episode: u64, worker: WorkerId, deadline: Instant) {
+        self.in_flight
+            .insert(episode, InFlight { worker, deadline });
+        self.earliest_deadline = Some(self.earliest_deadline.map_or(deadline, |e| e.min(deadline)));
     }
 
     /// Whether the contiguous prefix 0..m of results holds `batch_size` steps.
@@ -116,7 +131,11 @@ pub struct EpisodeCounts {
 /// Hands out episodes and assembles batches; shared by the learner and its workers.
 pub struct EpisodeScheduler {
     state: Mutex<State>,
+    /// Wakes the training loop's `wait_for_batch` (a thread).
     changed: Condvar,
+    /// Counts the same changes for remote sessions waiting between iterations, which
+    /// are tasks on the runtime: a thousand of them must not be a thousand threads.
+    generation: tokio::sync::watch::Sender<u64>,
     timeout: Duration,
 }
 
@@ -126,8 +145,16 @@ impl EpisodeScheduler {
         Arc::new(EpisodeScheduler {
             state: Mutex::default(),
             changed: Condvar::new(),
+            generation: tokio::sync::watch::Sender::new(0),
             timeout,
         })
+    }
+
+    /// Tells every waiter that the state changed (called with the state locked, so a
+    /// waiter that saw the old generation finds the new state when it looks).
+    fn announce(&self) {
+        self.changed.notify_all();
+        self.generation.send_modify(|g| *g = g.wrapping_add(1));
     }
 
     /// Starts collecting the batch of `iteration` with weights `version`.
@@ -146,22 +173,28 @@ impl EpisodeScheduler {
             batch_size,
             ..Default::default()
         });
-        self.changed.notify_all();
+        self.announce();
     }
 
     /// The next episode for `worker`: an overdue one first, else the next index.
-    /// Waits while there is none; `None` once the scheduler is closed or `worker` was
-    /// reported lost.
-    pub fn next_assignment(&self, worker: WorkerId) -> Option<EpisodeAssignment> {
-        let mut s = self.state.lock().expect("scheduler lock");
+    /// Waits while there is none (between iterations: within one there always is);
+    /// `None` once the scheduler is closed or `worker` was reported lost.
+    pub async fn next_assignment(&self, worker: WorkerId) -> Option<EpisodeAssignment> {
+        let mut changes = self.generation.subscribe();
         loop {
-            if s.closed || s.departed.contains(&worker) {
-                return None;
+            // Seen before looking, so a change made after the look wakes the wait.
+            changes.borrow_and_update();
+            {
+                let mut s = self.state.lock().expect("scheduler lock");
+                if s.closed || s.departed.contains(&worker) {
+                    return None;
+                }
+                if let Some(a) = self.take(&mut s, worker) {
+                    return Some(a);
+                }
             }
-            if let Some(a) = self.take(&mut s, worker) {
-                return Some(a);
-            }
-            s = self.changed.wait(s).expect("scheduler lock");
+            // The sender lives as long as `self`.
+            let _ = changes.changed().await;
         }
     }
 
@@ -220,13 +253,7 @@ impl EpisodeScheduler {
         if overdue.is_some() {
             *reassigned += 1;
         }
-        it.in_flight.insert(
-            episode,
-            InFlight {
-                worker,
-                deadline: now + self.timeout,
-            },
-        );
+        it.hand_out(episode, worker, now + self.timeout);
         Some(EpisodeAssignment {
             iteration: it.iteration,
             version: it.version,
@@ -251,7 +278,7 @@ impl EpisodeScheduler {
         it.results.insert(assignment.episode, trajectory);
         if it.prefix_complete() {
             it.complete = true;
-            self.changed.notify_all();
+            self.announce();
         }
         Submission::Accepted
     }
@@ -269,6 +296,7 @@ impl EpisodeScheduler {
                 held += 1;
             }
             if held > 0 {
+                it.earliest_deadline = Some(now);
                 tracing::info!(
                     worker,
                     episodes = held,
@@ -277,14 +305,14 @@ impl EpisodeScheduler {
                 );
             }
         }
-        self.changed.notify_all();
+        self.announce();
     }
 
     /// Reports that an episode could not be simulated (a bug or a bad experiment).
     pub fn fail(&self, message: String) {
         let mut s = self.state.lock().expect("scheduler lock");
         s.failure.get_or_insert(message);
-        self.changed.notify_all();
+        self.announce();
     }
 
     /// Waits for the current iteration's batch and returns it in episode order, or
@@ -339,7 +367,7 @@ impl EpisodeScheduler {
     pub fn close(&self) {
         let mut s = self.state.lock().expect("scheduler lock");
         s.closed = true;
-        self.changed.notify_all();
+        self.announce();
     }
 }
 
@@ -365,9 +393,9 @@ mod tests {
     fn counts_episodes_in_flight_and_those_a_lost_worker_held() {
         let scheduler = EpisodeScheduler::new(Duration::from_secs(60));
         scheduler.begin_iteration(0, 0, Arc::new(vec![]), 2);
-        let a = scheduler.next_assignment(1).unwrap();
-        let _b = scheduler.next_assignment(1).unwrap();
-        let _c = scheduler.next_assignment(2).unwrap();
+        let a = scheduler.next_assignment_for_batch(1, &|| false).unwrap();
+        let _b = scheduler.next_assignment_for_batch(1, &|| false).unwrap();
+        let _c = scheduler.next_assignment_for_batch(2, &|| false).unwrap();
         assert_eq!(
             scheduler.counts(),
             EpisodeCounts {
@@ -377,9 +405,9 @@ mod tests {
         );
         scheduler.worker_lost(1);
         // Worker 2 gets the lost worker's two episodes back before a new one.
-        let again = scheduler.next_assignment(2).unwrap();
+        let again = scheduler.next_assignment_for_batch(2, &|| false).unwrap();
         assert_eq!(again.episode, a.episode);
-        let _ = scheduler.next_assignment(2).unwrap();
+        let _ = scheduler.next_assignment_for_batch(2, &|| false).unwrap();
         assert_eq!(
             scheduler.counts(),
             EpisodeCounts {

@@ -20,6 +20,15 @@ fn traj(episode: u64, len: usize) -> Trajectory {
     }
 }
 
+/// The scheduler's next assignment for `worker`, waited for on this thread.
+fn next(s: &EpisodeScheduler, worker: u64) -> Option<EpisodeAssignment> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(s.next_assignment(worker))
+}
+
 fn tags(batch: &[Trajectory]) -> Vec<u64> {
     batch.iter().map(|t| t.rewards[0] as u64).collect()
 }
@@ -28,7 +37,7 @@ fn tags(batch: &[Trajectory]) -> Vec<u64> {
 fn the_batch_is_the_index_ordered_prefix_whatever_the_arrival_order() {
     let s = EpisodeScheduler::new(Duration::from_secs(60));
     s.begin_iteration(0, 0, Arc::new(vec![]), 25);
-    let a: Vec<_> = (0..5).map(|w| s.next_assignment(w).unwrap()).collect();
+    let a: Vec<_> = (0..5).map(|w| next(&s, w).unwrap()).collect();
     assert_eq!(
         a.iter().map(|a| a.episode).collect::<Vec<_>>(),
         vec![0, 1, 2, 3, 4]
@@ -48,7 +57,7 @@ fn the_batch_is_the_index_ordered_prefix_whatever_the_arrival_order() {
 fn stale_and_duplicate_results_are_dropped() {
     let s = EpisodeScheduler::new(Duration::from_secs(60));
     s.begin_iteration(3, 3, Arc::new(vec![]), 5);
-    let a = s.next_assignment(0).unwrap();
+    let a = next(&s, 0).unwrap();
     let old = EpisodeAssignment {
         iteration: 2,
         version: 2,
@@ -60,7 +69,7 @@ fn stale_and_duplicate_results_are_dropped() {
         ..a.clone()
     };
     assert_eq!(s.submit(&other_version, traj(9, 5)), Submission::Stale);
-    let b = s.next_assignment(1).unwrap();
+    let b = next(&s, 1).unwrap();
     assert_eq!(s.submit(&b, traj(1, 2)), Submission::Accepted);
     assert_eq!(s.submit(&b, traj(99, 2)), Submission::Duplicate);
     assert_eq!(s.submit(&a, traj(0, 5)), Submission::Accepted);
@@ -76,17 +85,17 @@ fn stale_and_duplicate_results_are_dropped() {
 fn a_lost_workers_episode_goes_to_the_next_worker_that_asks() {
     let s = EpisodeScheduler::new(Duration::from_secs(60));
     s.begin_iteration(0, 0, Arc::new(vec![]), 20);
-    let lost = s.next_assignment(7).unwrap();
-    let kept = s.next_assignment(8).unwrap();
+    let lost = next(&s, 7).unwrap();
+    let kept = next(&s, 8).unwrap();
     assert_eq!((lost.episode, kept.episode), (0, 1));
     s.worker_lost(7);
-    assert!(s.next_assignment(7).is_none(), "a lost worker gets no more");
-    let again = s.next_assignment(8).unwrap();
+    assert!(next(&s, 7).is_none(), "a lost worker gets no more");
+    let again = next(&s, 8).unwrap();
     assert_eq!(
         again.episode, 0,
         "the lost episode is handed out again first"
     );
-    assert_eq!(s.next_assignment(8).unwrap().episode, 2);
+    assert_eq!(next(&s, 8).unwrap().episode, 2);
     s.submit(&kept, traj(1, 10));
     s.submit(&again, traj(0, 10));
     // The lost worker's late answer changes nothing.
@@ -101,9 +110,9 @@ fn a_lost_workers_episode_goes_to_the_next_worker_that_asks() {
 fn an_episode_not_back_in_time_is_reassigned_and_the_first_result_wins() {
     let s = EpisodeScheduler::new(Duration::from_millis(20));
     s.begin_iteration(0, 0, Arc::new(vec![]), 10);
-    let slow = s.next_assignment(1).unwrap();
+    let slow = next(&s, 1).unwrap();
     std::thread::sleep(Duration::from_millis(40));
-    let fast = s.next_assignment(2).unwrap();
+    let fast = next(&s, 2).unwrap();
     assert_eq!(
         fast.episode, slow.episode,
         "the overdue episode is reassigned"
@@ -120,7 +129,7 @@ fn an_episode_not_back_in_time_is_reassigned_and_the_first_result_wins() {
 fn try_next_assignment_stays_in_its_iteration_and_never_waits() {
     let s = EpisodeScheduler::new(Duration::from_secs(60));
     s.begin_iteration(0, 0, Arc::new(vec![]), 10);
-    let first = s.next_assignment(1).unwrap();
+    let first = next(&s, 1).unwrap();
     let second = s.try_next_assignment(1, &first).unwrap();
     assert_eq!((first.episode, second.episode), (0, 1));
     s.submit(&first, traj(0, 10));
@@ -134,9 +143,9 @@ fn try_next_assignment_stays_in_its_iteration_and_never_waits() {
         "nothing of another iteration"
     );
     s.worker_lost(1);
-    let next = s.next_assignment(2).unwrap();
+    let other = next(&s, 2).unwrap();
     assert!(
-        s.try_next_assignment(1, &next).is_none(),
+        s.try_next_assignment(1, &other).is_none(),
         "nothing for a lost worker"
     );
 }
@@ -146,7 +155,7 @@ fn close_releases_waiting_workers() {
     let s = EpisodeScheduler::new(Duration::from_secs(60));
     let waiter = {
         let s = s.clone();
-        std::thread::spawn(move || s.next_assignment(0))
+        std::thread::spawn(move || next(&s, 0))
     };
     std::thread::sleep(Duration::from_millis(20));
     s.close();
@@ -197,4 +206,33 @@ fn a_local_worker_gets_episodes_until_the_batch_is_complete_and_never_waits() {
     );
     s.close();
     assert!(s.next_assignment_for_batch(1, &|| false).is_none());
+}
+
+#[test]
+fn a_thousand_sessions_wait_between_iterations_on_one_thread() {
+    let s = EpisodeScheduler::new(Duration::from_secs(60));
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        let waiting: Vec<_> = (0..1000)
+            .map(|w| {
+                let s = s.clone();
+                tokio::spawn(async move { s.next_assignment(w).await })
+            })
+            .collect();
+        // Every one is waiting (no iteration yet) before the iteration begins.
+        for _ in 0..10 {
+            tokio::task::yield_now().await;
+        }
+        assert!(waiting.iter().all(|h| !h.is_finished()));
+        s.begin_iteration(0, 0, Arc::new(vec![]), 1_000_000);
+        let mut episodes = Vec::new();
+        for h in waiting {
+            episodes.push(h.await.unwrap().unwrap().episode);
+        }
+        episodes.sort_unstable();
+        assert_eq!(episodes, (0..1000).collect::<Vec<u64>>());
+    });
 }

@@ -5,7 +5,9 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use metapolicy_common::domains::{ActionSpace, ValueRanges};
-use metapolicy_proto::wire::{TrajectoryShape, trajectory_from_message};
+use metapolicy_proto::wire::{
+    TrajectoryShape, trajectory_from_message, weights_from_message, weights_to_message,
+};
 use metapolicy_proto::worker_message::Body;
 use metapolicy_proto::{Trajectory, TrajectoryBatch, Weights, WorkerMessage};
 use prost::Message;
@@ -31,13 +33,16 @@ fn trajectory(episode: u64) -> Trajectory {
 }
 
 fn bench(c: &mut Criterion) {
-    let weights = Weights {
-        version: 3,
-        parameters: (0..PARAMETERS).map(|i| i as f64 * 1e-3).collect(),
-    };
+    let params: Vec<f64> = (0..PARAMETERS).map(|i| i as f64 * 1e-3).collect();
+    let weights = weights_to_message(3, &params);
     c.bench_function(
         "weight broadcast: encode + decode (1,282 parameters)",
-        |b| b.iter(|| Weights::decode(weights.encode_to_vec().as_slice()).unwrap()),
+        |b| {
+            b.iter(|| {
+                let w = Weights::decode(weights.encode_to_vec().as_slice()).unwrap();
+                weights_from_message(&w, PARAMETERS).unwrap()
+            })
+        },
     );
 
     let shape = TrajectoryShape {

@@ -1,12 +1,13 @@
 //! What both ends of the rollout protocol must agree on, beside the `.proto`: the
-//! protocol version, the largest message, the heartbeat stamp, and the trajectory
-//! conversions (with the checks a received trajectory must pass).
+//! protocol version, the largest message, the heartbeat stamp, the weights' and the
+//! trajectories' conversions (with the checks a received message must pass).
 
 use metapolicy_common::domains::{ActionSpace, ValueRanges};
 use metapolicy_common::rollout::Trajectory;
 
 /// The protocol version both sides speak; a learner refuses workers of another.
-pub const PROTOCOL_VERSION: u32 = 1;
+/// (2: weights as bytes.)
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Largest message accepted or sent (a 500-step trajectory is ~30 KiB).
 pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
@@ -23,6 +24,67 @@ pub fn heartbeat_now() -> crate::Heartbeat {
         unix_millis: std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_millis() as u64),
+    }
+}
+
+/// The message of weights `version`: `params` as little-endian f64s, encoded once
+/// and shared (cloning the message clones a reference to its bytes).
+pub fn weights_to_message(version: u64, params: &[f64]) -> crate::Weights {
+    let mut bytes = Vec::with_capacity(params.len() * 8);
+    for p in params {
+        bytes.extend_from_slice(&p.to_le_bytes());
+    }
+    crate::Weights {
+        version,
+        parameters: bytes.into(),
+    }
+}
+
+/// Why received weights were refused.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum InvalidWeights {
+    #[error("weights version {version}: {bytes} bytes is not a whole number of f64s")]
+    Ragged { version: u64, bytes: usize },
+    #[error(
+        "weights version {version} has {got} parameters, the experiment's network has {expected}"
+    )]
+    Count {
+        version: u64,
+        got: usize,
+        expected: usize,
+    },
+    #[error("weights version {version}: parameter {index} is not finite")]
+    NotFinite { version: u64, index: usize },
+}
+
+/// The parameters of a weights message, which must be `expected` finite f64s.
+pub fn weights_from_message(
+    w: &crate::Weights,
+    expected: usize,
+) -> Result<Vec<f64>, InvalidWeights> {
+    let version = w.version;
+    if !w.parameters.len().is_multiple_of(8) {
+        return Err(InvalidWeights::Ragged {
+            version,
+            bytes: w.parameters.len(),
+        });
+    }
+    let got = w.parameters.len() / 8;
+    if got != expected {
+        return Err(InvalidWeights::Count {
+            version,
+            got,
+            expected,
+        });
+    }
+    let params: Vec<f64> = w
+        .parameters
+        .chunks_exact(8)
+        .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+        .collect();
+    match params.iter().position(|p| !p.is_finite()) {
+        Some(index) => Err(InvalidWeights::NotFinite { version, index }),
+        None => Ok(params),
     }
 }
 
@@ -227,6 +289,38 @@ pub fn trajectory_from_message(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn weights_come_back_bit_for_bit_or_are_refused_by_name() {
+        let params = [0.1, -0.0, f64::MIN_POSITIVE, 1e300, -3.25];
+        let w = weights_to_message(7, &params);
+        let back = weights_from_message(&w, 5).unwrap();
+        let bits = |v: &[f64]| v.iter().map(|p| p.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&back), bits(&params));
+        assert_eq!(
+            weights_from_message(&w, 6).unwrap_err().to_string(),
+            "weights version 7 has 5 parameters, the experiment's network has 6"
+        );
+        let ragged = crate::Weights {
+            version: 7,
+            parameters: w.parameters.slice(..13),
+        };
+        assert_eq!(
+            weights_from_message(&ragged, 5),
+            Err(InvalidWeights::Ragged {
+                version: 7,
+                bytes: 13
+            })
+        );
+        let nan = weights_to_message(7, &[0.0, f64::NAN, f64::INFINITY]);
+        assert_eq!(
+            weights_from_message(&nan, 3),
+            Err(InvalidWeights::NotFinite {
+                version: 7,
+                index: 1
+            })
+        );
+    }
 
     fn shape() -> TrajectoryShape {
         TrajectoryShape {

@@ -124,6 +124,15 @@ proptest! {
                 check(t.clone(), shape)?;
             }
         }
+        // Weights are accepted only as the expected count of finite f64s.
+        if let Ok(w) = metapolicy_proto::Weights::decode(bytes.as_slice()) {
+            for expected in [0, 1, 4, w.parameters.len() / 8] {
+                if let Ok(params) = metapolicy_proto::wire::weights_from_message(&w, expected) {
+                    prop_assert_eq!(params.len(), expected);
+                    prop_assert!(params.iter().all(|p| p.is_finite()));
+                }
+            }
+        }
     }
 
     #[test]

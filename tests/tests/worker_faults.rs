@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 
 use metapolicy_proto::learner_message::Body as Out;
 use metapolicy_proto::rollout_server::{Rollout, RolloutServer};
-use metapolicy_proto::wire::MAX_MESSAGE_BYTES;
-use metapolicy_proto::{EpisodeAssignment, Experiment, LearnerMessage, Weights, WorkerMessage};
+use metapolicy_proto::wire::{MAX_MESSAGE_BYTES, weights_to_message};
+use metapolicy_proto::{EpisodeAssignment, Experiment, LearnerMessage, WorkerMessage};
 use metapolicy_tests::{Reaped, car_sd_basis, free_port, workspace};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
@@ -120,10 +120,7 @@ fn weights_of_the_wrong_length_end_the_session_with_a_reason_and_no_panic() {
         messages: vec![
             experiment(),
             // The meta-policy MLP has 1,282 parameters; these are 5.
-            body(Out::Weights(Weights {
-                version: 0,
-                parameters: vec![0.1; 5],
-            })),
+            body(Out::Weights(weights_to_message(0, &[0.1; 5]))),
             body(Out::Assignment(EpisodeAssignment {
                 version: 0,
                 iteration: 0,
@@ -143,7 +140,7 @@ fn weights_of_the_wrong_length_end_the_session_with_a_reason_and_no_panic() {
         &dir.path().join("worker.log"),
     );
     let deadline = Instant::now() + Duration::from_secs(30);
-    let expected = "the learner sent weights version 0 with 5 parameters";
+    let expected = "the learner sent bad weights: weights version 0 has 5 parameters";
     while !worker.log_text().contains(expected) {
         assert!(
             Instant::now() < deadline && worker.running(),

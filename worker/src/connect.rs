@@ -15,7 +15,9 @@ use anyhow::{Context, Result, anyhow};
 use metapolicy_common::config::HEARTBEATS_MISSED_LIMIT;
 use metapolicy_proto::learner_message::Body as In;
 use metapolicy_proto::rollout_client::RolloutClient;
-use metapolicy_proto::wire::{MAX_MESSAGE_BYTES, PROTOCOL_VERSION, heartbeat_now};
+use metapolicy_proto::wire::{
+    MAX_MESSAGE_BYTES, PROTOCOL_VERSION, heartbeat_now, weights_from_message,
+};
 use metapolicy_proto::worker_message::Body as Out;
 use metapolicy_proto::{Register, TrajectoryBatch, WorkerMessage};
 use tokio::sync::{mpsc, watch};
@@ -241,17 +243,13 @@ async fn session(
         match msg.body {
             Some(In::Weights(w)) => {
                 let expected = received.simulation.network().parameter_count();
-                if w.parameters.len() != expected || w.parameters.iter().any(|p| !p.is_finite()) {
-                    break Err(anyhow!(
-                        "the learner sent weights version {} with {} parameters (finite: {}), the experiment's network has {expected}",
-                        w.version,
-                        w.parameters.len(),
-                        w.parameters.iter().all(|p| p.is_finite())
-                    ));
-                }
+                let params = match weights_from_message(&w, expected) {
+                    Ok(params) => params,
+                    Err(why) => break Err(anyhow!("the learner sent bad weights: {why}")),
+                };
                 // Keep only the newest versions.
                 weights.retain(|&v, _| v + 1 >= w.version);
-                weights.insert(w.version, Arc::new(w.parameters));
+                weights.insert(w.version, Arc::new(params));
             }
             Some(In::Assignment(a)) => {
                 let Some(params) = weights.get(&a.version).cloned() else {

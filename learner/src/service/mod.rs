@@ -42,7 +42,7 @@ use tonic::{Request, Response, Status, Streaming};
 use tracing::{info, warn};
 
 pub use server::RunningServer;
-use session::{Outstanding, Session, SessionGuard, Slot, spawn_dispatcher};
+use session::{EncodedWeights, Outstanding, Session, SessionGuard, Slot};
 pub use shared_port::SharedPort;
 
 use crate::error::{Error, Result};
@@ -91,6 +91,8 @@ pub struct RolloutService {
     shutdown_tx: Arc<watch::Sender<Option<Goodbye>>>,
     /// Episodes a worker reported it could not simulate, and by whom.
     failures: session::Failures,
+    /// The newest weights' message, shared by the sessions.
+    weights: Arc<EncodedWeights>,
     /// Wrong-token attempts by address.
     wrong_tokens: wrong_tokens::WrongTokens,
     /// Connections with an authenticated session (the others are closed at their
@@ -120,6 +122,7 @@ impl RolloutService {
             shutdown,
             shutdown_tx: Arc::new(shutdown_tx),
             failures: Arc::default(),
+            weights: Arc::default(),
             wrong_tokens: wrong_tokens::WrongTokens::default(),
             authenticated: admission::Authenticated::default(),
             span: tracing::Span::none(),
@@ -268,17 +271,18 @@ impl Rollout for RolloutService {
         // Assignments out with this worker, by (iteration, episode).
         let outstanding: Outstanding = Arc::default();
         // A token per free slot: the dispatcher hands out one assignment per token.
-        let (free_tx, free_rx) = std::sync::mpsc::channel::<()>();
+        let (free_tx, free_rx) = mpsc::unbounded_channel::<()>();
         for _ in 0..max_in_flight {
             let _ = free_tx.send(());
         }
-        spawn_dispatcher(
+        tokio::spawn(session::dispatch(
             id,
             self.scheduler.clone(),
             outstanding.clone(),
+            self.weights.clone(),
             tx.clone(),
             free_rx,
-        )?;
+        ));
         let session = Session {
             id,
             guard,

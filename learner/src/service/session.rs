@@ -1,5 +1,5 @@
-//! One worker's session after it registered: a dispatcher thread hands it episodes
-//! (one per free slot), the session task reads its messages (trajectories, checked
+//! One worker's session after it registered: a dispatcher task hands it episodes
+//! (one per free slot, with each weight version's message encoded once for all), the session task reads its messages (trajectories, checked
 //! before they reach the scheduler; heartbeats; failures), sends heartbeats, and says
 //! goodbye when the learner stops. However it ends, its episodes go back to the
 //! scheduler and its slot is freed.
@@ -9,7 +9,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use metapolicy_proto::learner_message::Body as Out;
-use metapolicy_proto::wire::{TrajectoryShape, heartbeat_now, trajectory_from_message};
+use metapolicy_proto::wire::{
+    TrajectoryShape, heartbeat_now, trajectory_from_message, weights_to_message,
+};
 use metapolicy_proto::worker_message::Body as In;
 use metapolicy_proto::{LearnerMessage, WorkerMessage};
 use tokio::sync::{mpsc, watch};
@@ -58,78 +60,91 @@ type Outgoing = mpsc::Sender<Result<LearnerMessage, Status>>;
 
 pub(super) type Outstanding = Arc<Mutex<HashMap<(u64, u64), EpisodeAssignment>>>;
 
-/// Hands this worker one assignment per free thread, on a thread of its own (the
-/// scheduler blocks). Ends when the worker is reported lost or its stream closes.
-pub(super) fn spawn_dispatcher(
+/// Each weight version's message, encoded once for every session (a clone shares
+/// its bytes): a thousand sessions must not encode a thousand copies.
+#[derive(Default)]
+pub(super) struct EncodedWeights(Mutex<Option<metapolicy_proto::Weights>>);
+
+impl EncodedWeights {
+    fn message(&self, a: &EpisodeAssignment) -> metapolicy_proto::Weights {
+        let mut newest = self.0.lock().expect("weights lock");
+        match &*newest {
+            Some(w) if w.version == a.version => w.clone(),
+            // A session still on an older version (a straggler) encodes its own.
+            Some(w) if w.version > a.version => weights_to_message(a.version, &a.params),
+            _ => newest
+                .insert(weights_to_message(a.version, &a.params))
+                .clone(),
+        }
+    }
+}
+
+/// Free slots of a worker, one token each (sent by its session as its results come
+/// back).
+pub(super) type FreeSlots = mpsc::UnboundedReceiver<()>;
+
+/// Hands this worker one assignment per free slot, as a task on the runtime (it
+/// waits for the scheduler between iterations without a thread). Ends when the
+/// worker is reported lost or its stream closes.
+pub(super) async fn dispatch(
     id: WorkerId,
     scheduler: Arc<EpisodeScheduler>,
     outstanding: Outstanding,
+    weights: Arc<EncodedWeights>,
     tx: Outgoing,
-    free_rx: std::sync::mpsc::Receiver<()>,
-) -> Result<(), Status> {
-    std::thread::Builder::new()
-        .name(format!("dispatch-{id}"))
-        .spawn(move || {
-            let mut sent_version = None;
-            // Slots of this worker that are free and not yet filled.
-            let mut free = 0usize;
-            loop {
-                if free == 0 {
-                    match free_rx.recv() {
-                        Ok(()) => free = 1,
-                        Err(_) => break,
-                    }
-                }
-                while free_rx.try_recv().is_ok() {
-                    free += 1;
-                }
-                let Some(first) = scheduler.next_assignment(id) else {
-                    break;
-                };
-                free -= 1;
-                // Fill the other free slots in the same message, if there is work.
-                let mut batch = vec![first];
-                while free > 0 && batch.len() < MAX_EPISODES_PER_ASSIGNMENT {
-                    let Some(a) = scheduler.try_next_assignment(id, &batch[0]) else {
-                        break;
-                    };
-                    batch.push(a);
-                    free -= 1;
-                }
-                let a = &batch[0];
-                let mut messages = Vec::with_capacity(2);
-                if sent_version != Some(a.version) {
-                    messages.push(Out::Weights(metapolicy_proto::Weights {
-                        version: a.version,
-                        parameters: a.params.to_vec(),
-                    }));
-                    sent_version = Some(a.version);
-                }
-                messages.push(Out::Assignment(metapolicy_proto::EpisodeAssignment {
-                    version: a.version,
-                    iteration: a.iteration,
-                    episodes: batch.iter().map(|a| a.episode).collect(),
-                }));
-                {
-                    let mut outstanding = outstanding.lock().expect("outstanding lock");
-                    for a in batch {
-                        outstanding.insert((a.iteration, a.episode), a);
-                    }
-                }
-                for m in messages {
-                    if tx
-                        .blocking_send(Ok(LearnerMessage { body: Some(m) }))
-                        .is_err()
-                    {
-                        // The worker is gone; its episodes go to others.
-                        scheduler.worker_lost(id);
-                        return;
-                    }
-                }
+    mut free_rx: FreeSlots,
+) {
+    let mut sent_version = None;
+    // Slots of this worker that are free and not yet filled.
+    let mut free = 0usize;
+    loop {
+        if free == 0 {
+            match free_rx.recv().await {
+                Some(()) => free = 1,
+                None => return,
             }
-        })
-        .map(|_| ())
-        .map_err(|_| Status::resource_exhausted("could not start a dispatcher thread"))
+        }
+        while free_rx.try_recv().is_ok() {
+            free += 1;
+        }
+        let Some(first) = scheduler.next_assignment(id).await else {
+            return;
+        };
+        free -= 1;
+        // Fill the other free slots in the same message, if there is work.
+        let mut batch = vec![first];
+        while free > 0 && batch.len() < MAX_EPISODES_PER_ASSIGNMENT {
+            let Some(a) = scheduler.try_next_assignment(id, &batch[0]) else {
+                break;
+            };
+            batch.push(a);
+            free -= 1;
+        }
+        let a = &batch[0];
+        let mut messages = Vec::with_capacity(2);
+        if sent_version != Some(a.version) {
+            messages.push(Out::Weights(weights.message(a)));
+            sent_version = Some(a.version);
+        }
+        messages.push(Out::Assignment(metapolicy_proto::EpisodeAssignment {
+            version: a.version,
+            iteration: a.iteration,
+            episodes: batch.iter().map(|a| a.episode).collect(),
+        }));
+        {
+            let mut outstanding = outstanding.lock().expect("outstanding lock");
+            for a in batch {
+                outstanding.insert((a.iteration, a.episode), a);
+            }
+        }
+        for m in messages {
+            if tx.send(Ok(LearnerMessage { body: Some(m) })).await.is_err() {
+                // The worker is gone; its episodes go to others.
+                scheduler.worker_lost(id);
+                return;
+            }
+        }
+    }
 }
 
 /// One worker's session after registration: reads its messages, sends heartbeats,
@@ -139,7 +154,7 @@ pub(super) struct Session {
     pub(super) guard: SessionGuard,
     pub(super) inbound: Streaming<WorkerMessage>,
     pub(super) tx: Outgoing,
-    pub(super) free_tx: std::sync::mpsc::Sender<()>,
+    pub(super) free_tx: mpsc::UnboundedSender<()>,
     pub(super) outstanding: Outstanding,
     pub(super) scheduler: Arc<EpisodeScheduler>,
     pub(super) shape: TrajectoryShape,

@@ -534,7 +534,7 @@ mod bad_client {
                 protocol_version: if matches!(how, Misbehaviour::OldProtocol) {
                     0
                 } else {
-                    1
+                    metapolicy_proto::wire::PROTOCOL_VERSION
                 },
             }),
         };

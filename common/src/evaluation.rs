@@ -1,4 +1,5 @@
-//! Evaluating policies over many seeded episodes, on all cores.
+//! Evaluating policies over many seeded episodes, on the caller's threads or all
+//! cores.
 //!
 //! Episode i of an evaluation uses the seed `derive(base, [EVALUATION, i])`, and the
 //! results are gathered in episode order, so the figures do not depend on the number
@@ -71,9 +72,47 @@ pub fn evaluation_episode_seed(base: u64, i: usize) -> u64 {
     seed::derive(base, &[stream::EVALUATION, i as u64])
 }
 
-/// Runs `episodes` episodes of `run` (one per seed) on up to `threads` threads and
-/// returns the results in episode order.
-pub fn run_parallel<T, F>(episodes: usize, threads: usize, run: F) -> Result<Vec<T>>
+/// Where an evaluation's episodes run: on a pool the caller owns (a run's own
+/// threads, so its evaluation does not add threads beside them) or on threads of
+/// the evaluation's own ([`OwnThreads`]).
+pub trait Threads: Sync {
+    /// How many threads: the episodes are cut into as many chunks.
+    fn count(&self) -> usize;
+    /// Runs `chunk(c)` for c in 0..chunks spread over the threads, and returns when
+    /// all have run. (`chunk` never panics: its caller catches.)
+    fn each(&self, chunks: usize, chunk: &(dyn Fn(usize) + Sync));
+}
+
+/// Scoped threads made for each evaluation: `OwnThreads::all()` uses every core.
+#[derive(Clone, Copy, Debug)]
+pub struct OwnThreads(pub usize);
+
+impl OwnThreads {
+    pub fn all() -> OwnThreads {
+        OwnThreads(available_threads())
+    }
+}
+
+impl Threads for OwnThreads {
+    fn count(&self) -> usize {
+        self.0.max(1)
+    }
+
+    fn each(&self, chunks: usize, chunk: &(dyn Fn(usize) + Sync)) {
+        std::thread::scope(|scope| {
+            for c in 1..chunks {
+                scope.spawn(move || chunk(c));
+            }
+            if chunks > 0 {
+                chunk(0);
+            }
+        });
+    }
+}
+
+/// Runs `episodes` episodes of `run` (one per seed) on `threads` and returns the
+/// results in episode order.
+pub fn run_parallel<T, F>(episodes: usize, threads: &dyn Threads, run: F) -> Result<Vec<T>>
 where
     T: Send,
     F: Fn(usize) -> Result<T> + Sync,
@@ -84,10 +123,10 @@ where
 /// [`run_parallel`] with a state each thread makes once (`init`) and its episodes
 /// share: a domain of its own, so an external domain starts one server per thread,
 /// not one per episode. Every episode resets from its own seed, so the results are
-/// those of a fresh state per episode.
+/// those of a fresh state per episode, however the episodes are cut into chunks.
 pub fn run_parallel_with<S, T, I, F>(
     episodes: usize,
-    threads: usize,
+    threads: &dyn Threads,
     init: I,
     run: F,
 ) -> Result<Vec<T>>
@@ -96,35 +135,28 @@ where
     I: Fn() -> S + Sync,
     F: Fn(&mut S, usize) -> Result<T> + Sync,
 {
-    let threads = threads.clamp(1, episodes.max(1));
-    let chunk = episodes.div_ceil(threads);
-    let parts: Vec<Result<Vec<T>>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..threads)
-            .map(|t| {
-                let (run, init) = (&run, &init);
-                scope.spawn(move || {
-                    let mut state = init();
-                    (t * chunk..((t + 1) * chunk).min(episodes))
-                        .map(|i| run(&mut state, i))
-                        .collect()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| {
-                h.join().unwrap_or_else(|_| {
-                    Err(Error::Domain {
-                        domain: "evaluation",
-                        message: "an evaluation thread panicked".into(),
-                    })
-                })
-            })
-            .collect()
+    let chunks = threads.count().clamp(1, episodes.max(1));
+    let per_chunk = episodes.div_ceil(chunks);
+    let parts: Vec<std::sync::Mutex<Option<Result<Vec<T>>>>> =
+        (0..chunks).map(|_| std::sync::Mutex::new(None)).collect();
+    threads.each(chunks, &|c| {
+        let part = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let mut state = init();
+            (c * per_chunk..((c + 1) * per_chunk).min(episodes))
+                .map(|i| run(&mut state, i))
+                .collect::<Result<Vec<T>>>()
+        }));
+        *parts[c].lock().unwrap_or_else(|p| p.into_inner()) = part.ok();
     });
     let mut out = Vec::with_capacity(episodes);
     for part in parts {
-        out.extend(part?);
+        let part = part.into_inner().unwrap_or_else(|p| p.into_inner());
+        out.extend(part.unwrap_or_else(|| {
+            Err(Error::Domain {
+                domain: "evaluation",
+                message: "an evaluation thread panicked".into(),
+            })
+        })?);
     }
     Ok(out)
 }
@@ -135,10 +167,11 @@ pub fn evaluate(
     policy: &dyn Policy,
     episodes: usize,
     base_seed: u64,
+    threads: &dyn Threads,
 ) -> Result<EvaluationSummary> {
     let results = run_parallel_with(
         episodes,
-        available_threads(),
+        threads,
         || domain.box_clone(),
         |d, i| run_episode(d.as_mut(), policy, evaluation_episode_seed(base_seed, i)),
     )?;
@@ -155,10 +188,11 @@ pub fn evaluate_region_matched(
     policies: &[&dyn Policy],
     episodes: usize,
     base_seed: u64,
+    threads: &dyn Threads,
 ) -> Result<EvaluationSummary> {
     let results = run_parallel_with(
         episodes,
-        available_threads(),
+        threads,
         || domain.box_clone(),
         |d, i| {
             let s = evaluation_episode_seed(base_seed, i);

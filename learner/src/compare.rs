@@ -9,7 +9,7 @@ use metapolicy_common::composition::voting::Voting;
 use metapolicy_common::composition::{self, CompositionRule};
 use metapolicy_common::config::ExperimentConfig;
 use metapolicy_common::domains::Domain;
-use metapolicy_common::evaluation::{EvaluationSummary, evaluate};
+use metapolicy_common::evaluation::{EvaluationSummary, Threads, evaluate};
 use metapolicy_common::policies::Policy;
 use metapolicy_common::seed::{self, stream};
 use serde::{Deserialize, Serialize};
@@ -44,6 +44,7 @@ pub fn evaluate_baselines(
     basis: &[Box<dyn Policy>],
     names: &[String],
     episodes: usize,
+    threads: &dyn Threads,
 ) -> Result<Baselines> {
     // The same episodes as the final meta-policy evaluation.
     let base = seed::derive(cfg.seed, &[stream::EVALUATION]);
@@ -54,7 +55,7 @@ pub fn evaluate_baselines(
         .map(|(p, name)| {
             Ok(BasisAlone {
                 name: name.clone(),
-                evaluation: evaluate(domain, *p, episodes, base)?,
+                evaluation: evaluate(domain, *p, episodes, base, threads)?,
             })
         })
         .collect::<Result<Vec<_>>>()?;
@@ -65,6 +66,7 @@ pub fn evaluate_baselines(
             &Voting { actions },
             episodes,
             base,
+            threads,
         )?),
         None => None,
     };
@@ -81,6 +83,7 @@ pub fn evaluate_baselines(
         &estimator as &dyn CompositionRule,
         episodes,
         base,
+        threads,
     )?;
     let mut d = domain.box_clone();
     let ucb = best_in_set(
@@ -90,7 +93,7 @@ pub fn evaluate_baselines(
         seed::derive(cfg.seed, &[stream::EVALUATION, 0x5543_4231]),
     )?;
     let ucb_choice = match ucb.settled_on {
-        Some(i) => Some(evaluate(domain, policies[i], episodes, base)?),
+        Some(i) => Some(evaluate(domain, policies[i], episodes, base, threads)?),
         None => None,
     };
     info!(

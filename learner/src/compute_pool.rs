@@ -67,6 +67,17 @@ struct Job(*const (dyn Fn() + Sync));
 // SAFETY: the pointee is `Sync` and outlives every use (see `Job`).
 unsafe impl Send for Job {}
 
+/// A run's evaluations run on its pool, every thread of it.
+impl metapolicy_common::evaluation::Threads for ComputePool {
+    fn count(&self) -> usize {
+        self.threads()
+    }
+
+    fn each(&self, chunks: usize, chunk: &(dyn Fn(usize) + Sync)) {
+        self.map_on(self.threads(), chunks, chunk);
+    }
+}
+
 fn lock(m: &Mutex<State>) -> MutexGuard<'_, State> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
@@ -267,6 +278,39 @@ impl Drop for ComputePool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_evaluation_on_the_pool_is_the_one_on_threads_of_its_own() {
+        use metapolicy_common::evaluation::{OwnThreads, run_parallel_with};
+        // Each chunk's state counts the episodes it ran; the results must not show it.
+        let run = |ran: &mut usize, i: usize| {
+            *ran += 1;
+            Ok(i * i)
+        };
+        let alone = run_parallel_with(37, &OwnThreads(1), || 0usize, run).unwrap();
+        for threads in [1, 2, 3] {
+            let pool = ComputePool::with_width(threads, 1).unwrap();
+            assert_eq!(run_parallel_with(37, &pool, || 0usize, run).unwrap(), alone);
+        }
+        // A panicking episode is an error, on the pool as on threads of its own.
+        let pool = ComputePool::new(2).unwrap();
+        let panics = |_: &mut (), i: usize| -> metapolicy_common::Result<usize> {
+            assert!(i != 20, "episode 20 breaks");
+            Ok(i)
+        };
+        for threads in [
+            &pool as &dyn metapolicy_common::evaluation::Threads,
+            &OwnThreads(2),
+        ] {
+            let e = run_parallel_with(37, threads, || (), panics).unwrap_err();
+            assert!(
+                e.to_string().contains("an evaluation thread panicked"),
+                "{e}"
+            );
+        }
+        // The pool still works after it.
+        assert_eq!(pool.map(3, |i| i), vec![0, 1, 2]);
+    }
 
     #[test]
     fn results_come_back_in_index_order_for_any_thread_count() {

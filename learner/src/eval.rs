@@ -22,6 +22,7 @@ use crate::run::evaluation::{MAP_ROLLOUTS, evaluate_episodes};
 use crate::run::figures::switching_map_svg;
 use crate::run::progress::ProgressFile;
 use crate::stop::Stop;
+use metapolicy_common::evaluation::OwnThreads;
 
 /// What `eval` is asked, resolved (absolute paths).
 #[derive(Clone, Debug)]
@@ -114,7 +115,8 @@ pub fn run(request: &EvalRequest, stop: &Stop) -> Result<EvalResult> {
     if episodes == 0 {
         return Err(Error::invalid("--episodes", "must be at least 1"));
     }
-    let (evaluation, trajectories) = evaluate_episodes(&simulation, &params, seed, episodes)?;
+    let (evaluation, trajectories) =
+        evaluate_episodes(&simulation, &params, seed, episodes, &OwnThreads::all())?;
     if let Some(path) = &request.map {
         if cfg.train.policy != PolicyKind::Meta {
             return Err(Error::invalid(

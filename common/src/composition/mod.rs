@@ -18,9 +18,7 @@ pub mod voting;
 use crate::Result;
 use crate::domains::{Action, Domain};
 use crate::episode::{self, EpisodeResult};
-use crate::evaluation::{
-    EvaluationSummary, available_threads, evaluation_episode_seed, run_parallel_with,
-};
+use crate::evaluation::{EvaluationSummary, Threads, evaluation_episode_seed, run_parallel_with};
 use crate::policies::{Memory, Policy};
 use crate::seed::{self, SimRng};
 
@@ -61,17 +59,18 @@ pub fn run_episode(
     })
 }
 
-/// Evaluates `rule` over `episodes` seeded episodes, on every core.
+/// Evaluates `rule` over `episodes` seeded episodes, on `threads`.
 pub fn evaluate(
     domain: &dyn Domain,
     basis: &[&dyn Policy],
     rule: &dyn CompositionRule,
     episodes: usize,
     base_seed: u64,
+    threads: &dyn Threads,
 ) -> Result<EvaluationSummary> {
     let results = run_parallel_with(
         episodes,
-        available_threads(),
+        threads,
         || domain.box_clone(),
         |d, i| {
             run_episode(

@@ -15,7 +15,9 @@ use std::time::Instant;
 
 use metapolicy_common::config::ExperimentConfig;
 use metapolicy_common::domains::BasisMap;
-use metapolicy_common::evaluation::{EvaluationSummary, evaluate, evaluate_region_matched};
+use metapolicy_common::evaluation::{
+    EvaluationSummary, OwnThreads, evaluate, evaluate_region_matched,
+};
 use metapolicy_common::policies::Policy;
 use metapolicy_common::policies::file::PolicyFile;
 use metapolicy_common::seed::{self, stream};
@@ -142,7 +144,13 @@ fn train(
         let task = mixed.map.build()?;
         let mixed_seed = seed::derive(cfg.seed, &[stream::EVALUATION, 0]);
         for (m, target) in made.iter_mut().zip(&recipe.policies) {
-            let alone = evaluate(task.as_ref(), m.policy.as_ref(), n, mixed_seed)?;
+            let alone = evaluate(
+                task.as_ref(),
+                m.policy.as_ref(),
+                n,
+                mixed_seed,
+                &OwnThreads::all(),
+            )?;
             criteria.push(Criterion::at_least(
                 target.own_map_claim.clone(),
                 m.report.own_map.success_rate,
@@ -160,7 +168,8 @@ fn train(
             .take(mixed.composed)
             .map(|m| m.policy.as_ref())
             .collect();
-        let composed = evaluate_region_matched(task.as_ref(), &refs, n, mixed_seed)?;
+        let composed =
+            evaluate_region_matched(task.as_ref(), &refs, n, mixed_seed, &OwnThreads::all())?;
         criteria.push(Criterion::at_least(
             mixed.composed_claim.clone(),
             composed.success_rate,

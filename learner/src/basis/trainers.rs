@@ -19,7 +19,7 @@ use metapolicy_common::config::{
     TrainConfig, TrpoConfig,
 };
 use metapolicy_common::domains::{BasisMap, Domain, LqrTarget};
-use metapolicy_common::evaluation::evaluate;
+use metapolicy_common::evaluation::{OwnThreads, evaluate};
 use metapolicy_common::policies::file::{PolicyFile, PolicyParameters};
 use metapolicy_common::policies::lqr::{LqrPolicy, discrete_lqr};
 use metapolicy_common::policies::q_lambda;
@@ -194,6 +194,7 @@ fn measure_on_own_map(
         policy.as_ref(),
         cfg.basis.evaluation_episodes,
         seed::derive(cfg.seed, &[stream::EVALUATION, salt]),
+        &OwnThreads::all(),
     )?;
     let report = BasisReport {
         file: format!("{name}.policy.json"),
@@ -234,6 +235,7 @@ fn make_lqr(cfg: &ExperimentConfig, target: &BasisMap, lqr: &LqrTarget) -> Resul
         &policy,
         cfg.basis.evaluation_episodes,
         seed::derive(cfg.seed, &[stream::EVALUATION, target.salt]),
+        &OwnThreads::all(),
     )?;
     let report = BasisReport {
         name: target.name.clone(),

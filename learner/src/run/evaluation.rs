@@ -1,12 +1,13 @@
 //! The final evaluation of a run: the trained policy, acting as it was trained
-//! (sampling), over `train.evaluation_episodes` fresh seeded episodes on every core,
-//! and the fixed composition baselines on the same episodes.
+//! (sampling), over `train.evaluation_episodes` fresh seeded episodes on the run's
+//! threads (its compute pool: no threads beside them), and the fixed composition
+//! baselines on the same episodes.
 
 use std::sync::Arc;
 
 use metapolicy_common::config::{ExperimentConfig, PolicyKind};
 use metapolicy_common::evaluation::{
-    EvaluationSummary, available_threads, evaluation_episode_seed, run_parallel_with,
+    EvaluationSummary, Threads, evaluation_episode_seed, run_parallel_with,
 };
 use metapolicy_common::policies::EpisodeResult;
 use metapolicy_common::rollout::Trajectory;
@@ -25,9 +26,15 @@ pub fn evaluate_policy(
     cfg: &ExperimentConfig,
     simulation: &Simulation,
     params: &[f64],
+    threads: &dyn Threads,
 ) -> Result<(EvaluationSummary, Vec<Trajectory>)> {
-    let (summary, trajectories) =
-        evaluate_episodes(simulation, params, cfg.seed, cfg.train.evaluation_episodes)?;
+    let (summary, trajectories) = evaluate_episodes(
+        simulation,
+        params,
+        cfg.seed,
+        cfg.train.evaluation_episodes,
+        threads,
+    )?;
     let map = trajectories.into_iter().take(MAP_ROLLOUTS).collect();
     Ok((summary, map))
 }
@@ -39,12 +46,13 @@ pub fn evaluate_episodes(
     params: &[f64],
     seed: u64,
     episodes: usize,
+    threads: &dyn Threads,
 ) -> Result<(EvaluationSummary, Vec<Trajectory>)> {
     let base = seed::derive(seed, &[stream::EVALUATION]);
     let weights = simulation.prepare(Arc::new(params.to_vec()))?;
     let trajectories = run_parallel_with(
         episodes,
-        available_threads(),
+        threads,
         || simulation.fork(),
         |fork, i| fork.episode(&weights, evaluation_episode_seed(base, i)),
     )?;
@@ -67,6 +75,7 @@ pub fn baselines(
     cfg: &ExperimentConfig,
     simulation: &Simulation,
     basis_names: &[String],
+    threads: &dyn Threads,
 ) -> Result<Option<Baselines>> {
     if !(cfg.compare.baselines && cfg.train.policy == PolicyKind::Meta) {
         return Ok(None);
@@ -77,6 +86,7 @@ pub fn baselines(
         simulation.basis(),
         basis_names,
         cfg.train.evaluation_episodes,
+        threads,
     )
     .map(Some)
 }

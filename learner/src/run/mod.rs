@@ -277,7 +277,7 @@ fn run_from(
         if cfg.train.policy != PolicyKind::Meta {
             return Ok(());
         }
-        let (_, map) = evaluation::evaluate_policy(cfg, &simulation, params)?;
+        let (_, map) = evaluation::evaluate_policy(cfg, &simulation, params, &pool)?;
         figures::write_snapshot(cfg, dir, &title, iteration, &map, &basis_names)
     };
     let label = options
@@ -348,9 +348,9 @@ fn run_from(
     // the run its policy.
     let mut final_map = None;
     if finished {
-        let (e, map) = evaluation::evaluate_policy(cfg, &simulation, &state.params)?;
+        let (e, map) = evaluation::evaluate_policy(cfg, &simulation, &state.params, &pool)?;
         summary.evaluation = Some(e);
-        summary.baselines = evaluation::baselines(cfg, &simulation, &basis_names)?;
+        summary.baselines = evaluation::baselines(cfg, &simulation, &basis_names, &pool)?;
         final_map = Some(map);
     }
 

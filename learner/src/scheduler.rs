@@ -62,9 +62,10 @@ struct Iteration {
     batch_size: usize,
     next_episode: u64,
     in_flight: BTreeMap<u64, InFlight>,
-    /// No deadline in `in_flight` is earlier (a bound, exact after each scan): until
-    /// it passes nothing can be overdue, so handing out an episode does not scan
-    /// the episodes in flight (thousands, with a thousand workers).
+    /// No deadline in `in_flight` is earlier (a lower bound: each scan makes it the
+    /// minimum, each hand-out may lower it): until it passes nothing can be overdue,
+    /// so handing out an episode does not scan the episodes in flight (thousands,
+    /// with a thousand workers).
     earliest_deadline: Option<Instant>,
     results: BTreeMap<u64, Trajectory>,
     complete: bool,

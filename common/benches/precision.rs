@@ -21,12 +21,16 @@ const WIDTH: usize = 32;
 /// Rows in a register block, as the kernel's `gemm_block`.
 const R: usize = 4;
 
-/// The kernel's blocking for any float type: R rows x `L` columns of sums in
-/// registers while k runs; `fused` adds each product with one rounding.
+/// The kernel's blocking for any float type, compiled for `$features`: R rows x `L`
+/// columns of sums in registers while k runs; `fused` adds each product with one
+/// rounding.
 macro_rules! blocked {
-    ($name:ident, $t:ty, $lanes:expr, $fused:expr) => {
-        #[inline(always)]
-        fn $name(out: &mut [$t], a: &[$t], kdim: usize, m: &[$t], width: usize) {
+    ($name:ident, $t:ty, $lanes:expr, $fused:expr, $features:literal) => {
+        /// # Safety
+        /// The CPU must have the target features.
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $features)]
+        unsafe fn $name(out: &mut [$t], a: &[$t], kdim: usize, m: &[$t], width: usize) {
             const L: usize = $lanes;
             let rows = out.len() / width;
             for r in (0..rows / R * R).step_by(R) {
@@ -57,30 +61,10 @@ macro_rules! blocked {
     };
 }
 
-blocked!(f64_unfused, f64, 8, false);
-blocked!(f64_fused, f64, 8, true);
-blocked!(f32_unfused, f32, 16, false);
-blocked!(f32_fused, f32, 16, true);
-
-#[cfg(target_arch = "x86_64")]
-mod avx2 {
-    #[target_feature(enable = "avx2")]
-    pub unsafe fn f64_unfused(o: &mut [f64], a: &[f64], k: usize, m: &[f64], w: usize) {
-        super::f64_unfused(o, a, k, m, w)
-    }
-    #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn f64_fused(o: &mut [f64], a: &[f64], k: usize, m: &[f64], w: usize) {
-        super::f64_fused(o, a, k, m, w)
-    }
-    #[target_feature(enable = "avx2")]
-    pub unsafe fn f32_unfused(o: &mut [f32], a: &[f32], k: usize, m: &[f32], w: usize) {
-        super::f32_unfused(o, a, k, m, w)
-    }
-    #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn f32_fused(o: &mut [f32], a: &[f32], k: usize, m: &[f32], w: usize) {
-        super::f32_fused(o, a, k, m, w)
-    }
-}
+blocked!(f64_unfused, f64, 8, false, "avx2");
+blocked!(f64_fused, f64, 8, true, "avx2,fma");
+blocked!(f32_unfused, f32, 16, false, "avx2");
+blocked!(f32_fused, f32, 16, true, "avx2,fma");
 
 fn random(n: usize, s: u64) -> Vec<f64> {
     let mut rng = seed::rng(s);
@@ -108,7 +92,7 @@ fn product(c: &mut Criterion) {
         // something else.
         let (mut mine, mut theirs) = (out.clone(), out.clone());
         // SAFETY: AVX2 and FMA were detected just above.
-        unsafe { avx2::f64_unfused(&mut mine, &a, K, &m, WIDTH) };
+        unsafe { f64_unfused(&mut mine, &a, K, &m, WIDTH) };
         kernels::gemm_acc_with(Level::Avx2, &mut theirs, &a, K, &m, WIDTH);
         assert!(
             mine.iter()
@@ -117,17 +101,17 @@ fn product(c: &mut Criterion) {
         );
         let mut o = out.clone();
         group.bench_function(format!("{name}/f64 prototype (avx2, unfused)"), |b| {
-            b.iter(|| unsafe { avx2::f64_unfused(&mut o, &a, K, &m, WIDTH) })
+            b.iter(|| unsafe { f64_unfused(&mut o, &a, K, &m, WIDTH) })
         });
         group.bench_function(format!("{name}/f64 fused (avx2+fma)"), |b| {
-            b.iter(|| unsafe { avx2::f64_fused(&mut o, &a, K, &m, WIDTH) })
+            b.iter(|| unsafe { f64_fused(&mut o, &a, K, &m, WIDTH) })
         });
         let mut o32 = single(&out);
         group.bench_function(format!("{name}/f32 (avx2, unfused)"), |b| {
-            b.iter(|| unsafe { avx2::f32_unfused(&mut o32, &a32, K, &m32, WIDTH) })
+            b.iter(|| unsafe { f32_unfused(&mut o32, &a32, K, &m32, WIDTH) })
         });
         group.bench_function(format!("{name}/f32 fused (avx2+fma)"), |b| {
-            b.iter(|| unsafe { avx2::f32_fused(&mut o32, &a32, K, &m32, WIDTH) })
+            b.iter(|| unsafe { f32_fused(&mut o32, &a32, K, &m32, WIDTH) })
         });
     }
     group.finish();

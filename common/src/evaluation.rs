@@ -111,19 +111,11 @@ impl Threads for OwnThreads {
 }
 
 /// Runs `episodes` episodes of `run` (one per seed) on `threads` and returns the
-/// results in episode order.
-pub fn run_parallel<T, F>(episodes: usize, threads: &dyn Threads, run: F) -> Result<Vec<T>>
-where
-    T: Send,
-    F: Fn(usize) -> Result<T> + Sync,
-{
-    run_parallel_with(episodes, threads, || (), |_, i| run(i))
-}
-
-/// [`run_parallel`] with a state each thread makes once (`init`) and its episodes
-/// share: a domain of its own, so an external domain starts one server per thread,
-/// not one per episode. Every episode resets from its own seed, so the results are
-/// those of a fresh state per episode, however the episodes are cut into chunks.
+/// results in episode order, with a state each thread makes once (`init`) and its
+/// episodes share: a domain of its own, so an external domain starts one server per
+/// thread, not one per episode. Every episode resets from its own seed, so the
+/// results are those of a fresh state per episode, however the episodes are cut
+/// into chunks.
 pub fn run_parallel_with<S, T, I, F>(
     episodes: usize,
     threads: &dyn Threads,

@@ -1,7 +1,8 @@
 //! One worker's session after it registered: a dispatcher task hands it episodes
-//! (one per free slot, with each weight version's message encoded once for all), the session task reads its messages (trajectories, checked
-//! before they reach the scheduler; heartbeats; failures), sends heartbeats, and says
-//! goodbye when the learner stops. However it ends, its episodes go back to the
+//! (one per free slot, with each weight version's message encoded once for all),
+//! the session task reads its messages (trajectories, checked before they reach the
+//! scheduler; heartbeats; failures), sends heartbeats, and says goodbye when the
+//! learner stops. However it ends, its episodes go back to the
 //! scheduler and its slot is freed.
 
 use std::collections::HashMap;

@@ -12,6 +12,12 @@
 //! reported lost, goes to the next worker that asks (lowest index first). If the
 //! first holder answers after all, the first result in wins; both are the same
 //! trajectory anyway, since an episode is a function of its seed and the weights.
+//!
+//! Remote workers get new episodes only while the batch may still need them (an
+//! estimate from the mean episode length, with some to spare): a thousand workers
+//! with four slots each would otherwise simulate twice a 2,000-episode batch, and
+//! the learner decode every result only to drop half. The estimate decides how
+//! many episodes go out, never which ones are in the batch.
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Condvar, Mutex};
@@ -48,6 +54,10 @@ pub enum Submission {
 #[error("{0}")]
 pub struct BatchFailed(pub String);
 
+/// New episodes a remote worker may get beyond the batch's estimated need: a
+/// quarter more, and these, so the batch's tail does not wait on its last few.
+const SPARE_EPISODES: u64 = 8;
+
 /// An episode out with a worker.
 struct InFlight {
     worker: WorkerId,
@@ -68,6 +78,11 @@ struct Iteration {
     /// with a thousand workers).
     earliest_deadline: Option<Instant>,
     results: BTreeMap<u64, Trajectory>,
+    /// Episodes 0..prefix_len are all in `results`, with `prefix_steps` steps.
+    prefix_len: u64,
+    prefix_steps: usize,
+    /// Steps of every result in `results` (for the mean episode length).
+    result_steps: usize,
     complete: bool,
 }
 
@@ -91,20 +106,49 @@ impl Iteration {
         self.earliest_deadline = Some(self.earliest_deadline.map_or(deadline, |e| e.min(deadline)));
     }
 
-    /// Whether the contiguous prefix 0..m of results holds `batch_size` steps.
-    fn prefix_complete(&self) -> bool {
-        let mut steps = 0;
-        for (i, (&e, t)) in self.results.iter().enumerate() {
-            if e != i as u64 {
-                return false;
-            }
-            steps += t.len();
-            if steps >= self.batch_size {
-                return true;
-            }
+    /// Takes in the result of `episode` and extends the contiguous prefix of results;
+    /// the batch is complete once that prefix holds `batch_size` steps.
+    fn record(&mut self, episode: u64, trajectory: Trajectory) {
+        self.in_flight.remove(&episode);
+        self.result_steps += trajectory.len();
+        self.results.insert(episode, trajectory);
+        while self.prefix_steps < self.batch_size {
+            let Some(t) = self.results.get(&self.prefix_len) else {
+                break;
+            };
+            self.prefix_steps += t.len();
+            self.prefix_len += 1;
         }
-        false
+        self.complete = self.prefix_steps >= self.batch_size;
     }
+
+    /// The mean steps of this iteration's results so far, if any are in.
+    fn mean_steps(&self) -> Option<f64> {
+        (!self.results.is_empty()).then(|| self.result_steps as f64 / self.results.len() as f64)
+    }
+
+    /// Whether a new episode may go to a remote worker: the episodes handed out
+    /// beyond the complete prefix (in flight or back) are fewer than the steps still
+    /// missing need at `mean_steps` an episode, plus a quarter and
+    /// [`SPARE_EPISODES`]. Without a mean there is no limit.
+    fn room_for_new(&self, mean_steps: Option<f64>) -> bool {
+        let Some(mean) = mean_steps.filter(|m| *m >= 1.0) else {
+            return true;
+        };
+        let missing = self.batch_size.saturating_sub(self.prefix_steps) as f64;
+        let needed = (missing / mean).ceil() as u64;
+        let beyond_prefix = self.next_episode - self.prefix_len;
+        beyond_prefix < needed + needed / 4 + SPARE_EPISODES
+    }
+}
+
+/// Whether an assignment may be a new episode beyond the batch's estimated need.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum NewEpisodes {
+    /// Local workers: as many threads as cores, so they can overshoot by a few only.
+    Unlimited,
+    /// Remote workers: only while [`Iteration::room_for_new`] says so.
+    WhileNeeded,
 }
 
 #[derive(Default)]
@@ -117,6 +161,9 @@ struct State {
     failure: Option<String>,
     /// Episodes handed out again after their holder timed out or was lost.
     reassigned: u64,
+    /// The mean episode length of the last complete batch: the estimate of the next
+    /// iteration's need until its own results come in.
+    last_mean_steps: Option<f64>,
 }
 
 /// What the scheduler holds now, for the metrics endpoint.
@@ -137,6 +184,9 @@ pub struct EpisodeScheduler {
     /// Counts the same changes for remote sessions waiting between iterations, which
     /// are tasks on the runtime: a thousand of them must not be a thousand threads.
     generation: tokio::sync::watch::Sender<u64>,
+    /// Wakes one remote session waiting for room for a new episode (each result
+    /// makes room for about one).
+    room: tokio::sync::Notify,
     timeout: Duration,
 }
 
@@ -147,6 +197,7 @@ impl EpisodeScheduler {
             state: Mutex::default(),
             changed: Condvar::new(),
             generation: tokio::sync::watch::Sender::new(0),
+            room: tokio::sync::Notify::new(),
             timeout,
         })
     }
@@ -177,26 +228,61 @@ impl EpisodeScheduler {
         self.announce();
     }
 
-    /// The next episode for `worker`: an overdue one first, else the next index.
-    /// Waits while there is none (between iterations: within one there always is);
-    /// `None` once the scheduler is closed or `worker` was reported lost.
+    /// The next episode for a remote `worker`: an overdue one first, else the next
+    /// index while the batch may need it. Waits while there is none (between
+    /// iterations, or for a result or a deadline to make room); `None` once the
+    /// scheduler is closed or `worker` was reported lost.
     pub async fn next_assignment(&self, worker: WorkerId) -> Option<EpisodeAssignment> {
         let mut changes = self.generation.subscribe();
         loop {
             // Seen before looking, so a change made after the look wakes the wait.
             changes.borrow_and_update();
-            {
+            let waiting_for_room = {
                 let mut s = self.state.lock().expect("scheduler lock");
                 if s.closed || s.departed.contains(&worker) {
                     return None;
                 }
-                if let Some(a) = self.take(&mut s, worker) {
+                if let Some(a) = self.take(&mut s, worker, NewEpisodes::WhileNeeded) {
+                    // Room for more than this one: pass the wake-up on.
+                    if self.room_for_new(&s) {
+                        self.room.notify_one();
+                    }
                     return Some(a);
                 }
-            }
+                // In an iteration that needs no new episode now: until a result makes
+                // room, or the earliest deadline could make one overdue.
+                s.current
+                    .as_ref()
+                    .filter(|it| !it.complete)
+                    .map(|it| it.earliest_deadline)
+            };
             // The sender lives as long as `self`.
-            let _ = changes.changed().await;
+            match waiting_for_room {
+                None => {
+                    let _ = changes.changed().await;
+                }
+                Some(deadline) => {
+                    let overdue = async {
+                        match deadline {
+                            Some(at) => tokio::time::sleep_until(at.into()).await,
+                            None => std::future::pending().await,
+                        }
+                    };
+                    tokio::select! {
+                        _ = self.room.notified() => {}
+                        _ = changes.changed() => {}
+                        _ = overdue => {}
+                    }
+                }
+            }
         }
+    }
+
+    /// Whether the current iteration has room for a new remote episode.
+    fn room_for_new(&self, s: &State) -> bool {
+        s.current.as_ref().is_some_and(|it| {
+            !it.complete && it.room_for_new(it.mean_steps().or(s.last_mean_steps))
+        })
     }
 
     /// The next episode of the current iteration for an in-process `worker`, never
@@ -212,11 +298,11 @@ impl EpisodeScheduler {
         if s.closed || s.departed.contains(&worker) || s.failure.is_some() || stop() {
             return None;
         }
-        self.take(&mut s, worker)
+        self.take(&mut s, worker, NewEpisodes::Unlimited)
     }
 
-    /// Another episode of the same iteration as `like`, without waiting: `None` when
-    /// that iteration needs no more.
+    /// Another episode of the same iteration as `like` for a remote `worker`, without
+    /// waiting: `None` when that iteration needs no more now.
     pub fn try_next_assignment(
         &self,
         worker: WorkerId,
@@ -231,22 +317,29 @@ impl EpisodeScheduler {
             .as_ref()
             .is_some_and(|it| (it.iteration, it.version) == (like.iteration, like.version));
         if same {
-            self.take(&mut s, worker)
+            self.take(&mut s, worker, NewEpisodes::WhileNeeded)
         } else {
             None
         }
     }
 
     /// Hands `worker` an episode of the current iteration, if it needs more.
-    fn take(&self, s: &mut State, worker: WorkerId) -> Option<EpisodeAssignment> {
+    fn take(&self, s: &mut State, worker: WorkerId, new: NewEpisodes) -> Option<EpisodeAssignment> {
         let State {
             current,
             reassigned,
+            last_mean_steps,
             ..
         } = s;
         let it = current.as_mut().filter(|it| !it.complete)?;
         let now = Instant::now();
         let overdue = it.overdue(now);
+        if overdue.is_none()
+            && new == NewEpisodes::WhileNeeded
+            && !it.room_for_new(it.mean_steps().or(*last_mean_steps))
+        {
+            return None;
+        }
         let episode = overdue.unwrap_or_else(|| {
             it.next_episode += 1;
             it.next_episode - 1
@@ -275,11 +368,12 @@ impl EpisodeScheduler {
         if it.results.contains_key(&assignment.episode) {
             return Submission::Duplicate;
         }
-        it.in_flight.remove(&assignment.episode);
-        it.results.insert(assignment.episode, trajectory);
-        if it.prefix_complete() {
-            it.complete = true;
+        it.record(assignment.episode, trajectory);
+        if it.complete {
+            s.last_mean_steps = it.mean_steps();
             self.announce();
+        } else {
+            self.room.notify_one();
         }
         Submission::Accepted
     }

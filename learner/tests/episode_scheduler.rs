@@ -236,3 +236,75 @@ fn a_thousand_sessions_wait_between_iterations_on_one_thread() {
         assert_eq!(episodes, (0..1000).collect::<Vec<u64>>());
     });
 }
+
+/// Completes an iteration of episodes of `len` steps (so the scheduler knows the
+/// mean length), then begins iteration 1 asking for `episodes` of them.
+fn second_iteration_of(s: &EpisodeScheduler, len: usize, episodes: usize) {
+    s.begin_iteration(0, 0, Arc::new(vec![]), len);
+    let a = s.next_assignment_for_batch(0, &|| false).unwrap();
+    s.submit(&a, traj(0, len));
+    s.wait_for_batch(&|| false).unwrap().unwrap();
+    s.begin_iteration(1, 1, Arc::new(vec![]), len * episodes);
+}
+
+#[test]
+fn remote_workers_get_no_more_new_episodes_than_the_batch_may_need() {
+    let s = EpisodeScheduler::new(Duration::from_secs(60));
+    // 40 episodes needed: 40 + 10 + 8 spare may go out, not one more.
+    second_iteration_of(&s, 10, 40);
+    let out: Vec<_> = (0..58).map(|w| next(&s, w).unwrap()).collect();
+    assert_eq!(out.last().unwrap().episode, 57);
+    assert!(
+        s.try_next_assignment(99, &out[0]).is_none(),
+        "the limit holds"
+    );
+    // A local worker is not limited (it has a thread, not a queue).
+    assert_eq!(
+        s.next_assignment_for_batch(0, &|| false).unwrap().episode,
+        58
+    );
+    // Episodes 0..10 back: 30 more needed, 59 beyond the prefix out already.
+    for a in &out[..10] {
+        s.submit(a, traj(a.episode, 10));
+    }
+    assert!(s.try_next_assignment(99, &out[0]).is_none());
+    // The batch is exactly the first 40, however many went out.
+    for a in &out[10..40] {
+        s.submit(a, traj(a.episode, 10));
+    }
+    let batch = s.wait_for_batch(&|| false).unwrap().unwrap();
+    assert_eq!(tags(&batch), (0..40).collect::<Vec<u64>>());
+}
+
+#[test]
+fn a_worker_waiting_for_room_is_woken_by_a_result() {
+    let s = EpisodeScheduler::new(Duration::from_secs(60));
+    // Two episodes needed: 2 + 0 + 8 may go out.
+    second_iteration_of(&s, 10, 2);
+    let out: Vec<_> = (0..10).map(|w| next(&s, w).unwrap()).collect();
+    let waiter = {
+        let s = s.clone();
+        std::thread::spawn(move || next(&s, 50))
+    };
+    std::thread::sleep(Duration::from_millis(30));
+    assert!(!waiter.is_finished(), "no room: it waits");
+    // Episode 5 back: the prefix is still empty, two episodes still needed.
+    s.submit(&out[5], traj(5, 10));
+    std::thread::sleep(Duration::from_millis(30));
+    assert!(!waiter.is_finished(), "still no room");
+    // Episode 0 back with 5 steps: 15 missing at a mean of 7.5 is two episodes,
+    // and 9 are out beyond the prefix for 2 + 8.
+    s.submit(&out[0], traj(0, 5));
+    assert_eq!(waiter.join().unwrap().unwrap().episode, 10);
+}
+
+#[test]
+fn a_worker_waiting_for_room_takes_an_episode_whose_holder_is_late() {
+    let s = EpisodeScheduler::new(Duration::from_millis(50));
+    second_iteration_of(&s, 10, 1);
+    let out: Vec<_> = (0..9).map(|w| next(&s, w).unwrap()).collect();
+    // Nothing comes back: once the deadline passes, the waiter gets episode 0.
+    let again = next(&s, 50).unwrap();
+    assert_eq!(again.episode, out[0].episode);
+    assert_eq!(s.counts().reassigned, 1);
+}

@@ -110,7 +110,7 @@ pub fn exp_fast(x: f64) -> f64 {
 /// and 2^m by a logical shift (k + 1023 * 64 >= 0 there). The same operations on the
 /// same values, so the same bits as `exp_fast` (a test checks).
 #[inline(always)]
-fn exp_lanes(x: f64) -> f64 {
+pub(crate) fn exp_lanes(x: f64) -> f64 {
     let y = x * EXP_INV_STEP + EXP_ROUND;
     let kf = y - EXP_ROUND;
     let bits = y.to_bits();

@@ -91,3 +91,27 @@ fn the_grid_finds_exactly_the_kernels_within_the_cutoff() {
         "too few active kernels to test anything: {total}"
     );
 }
+
+#[test]
+fn every_vector_level_gives_the_same_features_in_the_same_order() {
+    use metapolicy_common::networks::kernels::{Level, available_levels};
+    use metapolicy_common::policies::rbf_q::active_features_with;
+    let mut rng = seed::rng(9);
+    let centres = centres(&mut rng);
+    let states = states(&mut rng);
+    // A cutoff past exp_lanes's range takes the one-at-a-time exponential.
+    for (normalized, cutoff) in [(true, CUTOFF), (false, CUTOFF), (true, 40.0)] {
+        let features = RbfFeatures::new(&centres, &WIDTHS, &ANGULAR, normalized, cutoff);
+        let (mut portable, mut other) = (Vec::new(), Vec::new());
+        let mut total = 0;
+        for s in states.iter().step_by(7) {
+            active_features_with(Level::Portable, &features, s, &mut portable);
+            total += portable.len();
+            for level in available_levels() {
+                active_features_with(level, &features, s, &mut other);
+                assert_eq!(bits(&other), bits(&portable), "{level:?} at {s:?}");
+            }
+        }
+        assert!(total > 400 * 10, "too few active kernels: {total}");
+    }
+}

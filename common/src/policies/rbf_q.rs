@@ -11,8 +11,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::{InvalidParameters, Memory, Policy};
+use crate::cpu::dispatched;
 use crate::domains::{Action, ActionSpace};
-use crate::math::{PI, exp_fast};
+use crate::math::{PI, exp_fast, exp_lanes};
 use crate::seed::SimRng;
 
 /// What an `rbf-q` policy file holds.
@@ -174,10 +175,13 @@ impl KernelGrid {
         ((x - self.origin[j]) * self.inv_cell[j]).floor() as isize
     }
 
-    /// Calls `f(from, to)` for every run `order[from..to]` of kernels in cells that come
-    /// within the cutoff radius of `s` in the grid's dimensions.
-    #[inline]
-    fn for_each_near(&self, s: &[f64], cutoff: f64, mut f: impl FnMut(usize, usize)) {
+    /// The runs `order[from..to]` of kernels in cells that come within the cutoff
+    /// radius of `s` in the grid's dimensions, column by column. (An iterator, not a
+    /// callback: its loop body is then compiled into each vector level's copy of
+    /// [`active_features`], where a closure was compiled once, for the portable
+    /// level.)
+    #[inline(always)]
+    fn near(&self, s: &[f64], cutoff: f64) -> NearRuns<'_> {
         let fx = (s[0] - self.origin[0]) * self.inv_cell[0];
         let fy = if self.dims > 1 {
             (s[1] - self.origin[1]) * self.inv_cell[1]
@@ -187,39 +191,74 @@ impl KernelGrid {
         // The radius in cells.
         let cutoff = 2.0 * cutoff;
         let (cx, cy) = (fx.floor() as isize, fy.floor() as isize);
-        let ry = if self.dims > 1 { self.reach } else { 0 };
-        let (x0, x1) = (
-            (cx - self.reach).max(0),
-            (cx + self.reach).min(self.shape[0] - 1),
-        );
-        let cutoff_sq = cutoff * cutoff;
-        for x in x0..=x1 {
+        NearRuns {
+            grid: self,
+            fx,
+            fy,
+            cx,
+            cy,
+            ry: if self.dims > 1 { self.reach } else { 0 },
+            x: (cx - self.reach).max(0),
+            x1: (cx + self.reach).min(self.shape[0] - 1),
+            cutoff_sq: cutoff * cutoff,
+        }
+    }
+}
+
+/// [`KernelGrid::near`]'s runs: column `x` next, up to column `x1`.
+struct NearRuns<'a> {
+    grid: &'a KernelGrid,
+    /// The query in cells, and its cell.
+    fx: f64,
+    fy: f64,
+    cx: isize,
+    cy: isize,
+    /// Rows reached from the query's row.
+    ry: isize,
+    x: isize,
+    x1: isize,
+    /// The squared radius in cells.
+    cutoff_sq: f64,
+}
+
+impl Iterator for NearRuns<'_> {
+    type Item = (usize, usize);
+
+    #[inline(always)]
+    fn next(&mut self) -> Option<(usize, usize)> {
+        let grid = self.grid;
+        while self.x <= self.x1 {
+            let x = self.x;
+            self.x += 1;
             // Distance (in widths) from s to the nearest point of column x.
-            let gap_x = if x < cx {
-                fx - (x + 1) as f64
-            } else if x > cx {
-                x as f64 - fx
+            let gap_x = if x < self.cx {
+                self.fx - (x + 1) as f64
+            } else if x > self.cx {
+                x as f64 - self.fx
             } else {
                 0.0
             };
-            let rest = cutoff_sq - gap_x * gap_x;
+            let rest = self.cutoff_sq - gap_x * gap_x;
             if rest < 0.0 {
                 continue;
             }
             // The rows of this column that come within the radius.
-            let span = if self.dims > 1 { rest.sqrt() } else { 0.0 };
-            let y0 = ((fy - span).floor() as isize).max(cy - ry).max(0);
-            let y1 = ((fy + span).floor() as isize)
-                .min(cy + ry)
-                .min(self.shape[1] - 1);
+            let span = if grid.dims > 1 { rest.sqrt() } else { 0.0 };
+            let y0 = ((self.fy - span).floor() as isize)
+                .max(self.cy - self.ry)
+                .max(0);
+            let y1 = ((self.fy + span).floor() as isize)
+                .min(self.cy + self.ry)
+                .min(grid.shape[1] - 1);
             if y0 > y1 {
                 continue;
             }
-            let row = x * self.shape[1];
-            let from = self.cell_start[(row + y0) as usize] as usize;
-            let to = self.cell_start[(row + y1) as usize + 1] as usize;
-            f(from, to);
+            let row = x * grid.shape[1];
+            let from = grid.cell_start[(row + y0) as usize] as usize;
+            let to = grid.cell_start[(row + y1) as usize + 1] as usize;
+            return Some((from, to));
         }
+        None
     }
 }
 
@@ -234,6 +273,9 @@ pub struct RbfFeatures {
     normalized: bool,
     cutoff: f64,
     cutoff_sq: f64,
+    /// Whether every feature's exponent lies where `exp_lanes` gives `exp_fast`'s
+    /// bits (-1/2 cutoff^2 >= -708).
+    lanes_exp: bool,
     grid: KernelGrid,
 }
 
@@ -266,6 +308,7 @@ impl RbfFeatures {
             normalized,
             cutoff,
             cutoff_sq: cutoff * cutoff,
+            lanes_exp: 0.5 * cutoff * cutoff <= 708.0,
         }
     }
 
@@ -277,59 +320,91 @@ impl RbfFeatures {
         self.dim
     }
 
-    /// Writes the non-negligible features of `s` into `out` as (kernel, value).
+    /// Writes the non-negligible features of `s` into `out` as (kernel, value), in
+    /// the grid's order of kernels (the order of every sum over them).
     pub fn active(&self, s: &[f64], out: &mut Vec<(u32, f64)>) {
-        const CHUNK: usize = 64;
-        out.clear();
-        let grid = &self.grid;
-        let cutoff_sq = self.cutoff_sq;
-        let mut sum = 0.0;
-        let mut r2 = [0.0f64; CHUNK];
-        grid.for_each_near(s, self.cutoff, |from, to| {
-            for start in (from..to).step_by(CHUNK) {
-                let n = (to - start).min(CHUNK);
-                let r2 = &mut r2[..n];
-                r2.iter_mut().for_each(|r| *r = 0.0);
-                // Squared scaled distances of a chunk, one dimension at a time (this is
-                // the loop that vectorises).
-                for (j, column) in grid.scaled.iter().enumerate() {
-                    let q = s[j] * self.inv_widths[j];
-                    let (period, half) = (self.periods[j], 0.5 * self.periods[j]);
-                    let column = &column[start..start + n];
-                    if period > 0.0 {
-                        for (r, &c) in r2.iter_mut().zip(column) {
-                            // Both lie within one period, so one correction wraps.
-                            let z = q - c;
-                            let z = if z > half {
-                                z - period
-                            } else if z < -half {
-                                z + period
-                            } else {
-                                z
-                            };
-                            *r += z * z;
-                        }
-                    } else {
-                        for (r, &c) in r2.iter_mut().zip(column) {
-                            let z = q - c;
-                            *r += z * z;
-                        }
+        active_features(self, s, out)
+    }
+}
+
+dispatched! {
+    /// [`RbfFeatures::active`], compiled for each vector level: the distances are
+    /// computed lane by lane with the same operations, so every level gives the same
+    /// features.
+    pub fn active_features / active_features_with(features: &RbfFeatures, s: &[f64], out: &mut Vec<(u32, f64)>) => active_portable
+}
+
+#[inline(always)]
+fn active_portable(features: &RbfFeatures, s: &[f64], out: &mut Vec<(u32, f64)>) {
+    const CHUNK: usize = 64;
+    out.clear();
+    let grid = &features.grid;
+    let cutoff_sq = features.cutoff_sq;
+    let mut sum = 0.0;
+    let mut r2 = [0.0f64; CHUNK];
+    let (mut within, mut packed) = ([0u32; CHUNK], [0.0f64; CHUNK]);
+    for (from, to) in grid.near(s, features.cutoff) {
+        for start in (from..to).step_by(CHUNK) {
+            let n = (to - start).min(CHUNK);
+            let r2 = &mut r2[..n];
+            // Squared scaled distances of a chunk, one dimension at a time (this is
+            // the loop that vectorises). The first dimension's square is stored, not
+            // added to zero: the same bits (a square is never -0), one pass fewer.
+            for (j, column) in grid.scaled.iter().enumerate() {
+                let q = s[j] * features.inv_widths[j];
+                let (period, half) = (features.periods[j], 0.5 * features.periods[j]);
+                let column = &column[start..start + n];
+                let first = j == 0;
+                if period > 0.0 {
+                    for (r, &c) in r2.iter_mut().zip(column) {
+                        // Both lie within one period, so one correction wraps.
+                        let z = q - c;
+                        let z = if z > half {
+                            z - period
+                        } else if z < -half {
+                            z + period
+                        } else {
+                            z
+                        };
+                        *r = if first { z * z } else { *r + z * z };
                     }
-                }
-                for (i, &r) in r2.iter().enumerate() {
-                    if r <= cutoff_sq {
-                        let phi = exp_fast(-0.5 * r);
-                        sum += phi;
-                        out.push((grid.order[start + i], phi));
+                } else if first {
+                    for (r, &c) in r2.iter_mut().zip(column) {
+                        let z = q - c;
+                        *r = z * z;
+                    }
+                } else {
+                    for (r, &c) in r2.iter_mut().zip(column) {
+                        let z = q - c;
+                        *r += z * z;
                     }
                 }
             }
-        });
-        if self.normalized && sum > 0.0 {
-            let inv = 1.0 / sum;
-            for (_, phi) in out.iter_mut() {
-                *phi *= inv;
+            // The kernels within the cutoff, packed without a branch per kernel (a
+            // fifth of them are: a branch would mispredict often), then their values
+            // in lanes, then summed and written in the same order as one by one.
+            let mut m = 0;
+            for (i, &r) in r2.iter().enumerate() {
+                within[m] = i as u32;
+                packed[m] = r;
+                m += usize::from(r <= cutoff_sq);
             }
+            let phis = &mut packed[..m];
+            if features.lanes_exp {
+                phis.iter_mut().for_each(|r| *r = exp_lanes(-0.5 * *r));
+            } else {
+                phis.iter_mut().for_each(|r| *r = exp_fast(-0.5 * *r));
+            }
+            for (&i, &phi) in within[..m].iter().zip(phis.iter()) {
+                sum += phi;
+                out.push((grid.order[start + i as usize], phi));
+            }
+        }
+    }
+    if features.normalized && sum > 0.0 {
+        let inv = 1.0 / sum;
+        for (_, phi) in out.iter_mut() {
+            *phi *= inv;
         }
     }
 }

@@ -10,7 +10,7 @@ use metapolicy_proto::learner_message::Body as Out;
 use metapolicy_proto::rollout_server::{Rollout, RolloutServer};
 use metapolicy_proto::wire::{MAX_MESSAGE_BYTES, weights_to_message};
 use metapolicy_proto::{EpisodeAssignment, Experiment, LearnerMessage, WorkerMessage};
-use metapolicy_tests::{Reaped, car_sd_basis, free_port, workspace};
+use metapolicy_tests::{Reaped, car_sd_basis, workspace};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
@@ -91,17 +91,23 @@ fn experiment_running(command: &[String], environment: Option<&str>) -> LearnerM
 
 /// Serves `fake` on a fresh port of 127.0.0.1 from `runtime`; returns the URL.
 fn serve(runtime: &tokio::runtime::Runtime, fake: FakeLearner) -> String {
-    let port = free_port();
-    let addr = format!("127.0.0.1:{port}").parse().unwrap();
-    runtime.spawn(
+    // Bound here, not by the server task: a port picked free and bound later can be
+    // taken in between (by another test's connection), and the task's failure to bind
+    // would leave the worker retrying a refused address.
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    listener.set_nonblocking(true).unwrap();
+    let port = listener.local_addr().unwrap().port();
+    runtime.spawn(async move {
+        let listener = tokio::net::TcpListener::from_std(listener).unwrap();
         tonic::transport::Server::builder()
             .add_service(
                 RolloutServer::new(fake)
                     .max_decoding_message_size(MAX_MESSAGE_BYTES)
                     .max_encoding_message_size(MAX_MESSAGE_BYTES),
             )
-            .serve(addr),
-    );
+            .serve_with_incoming(tokio_stream::wrappers::TcpListenerStream::new(listener))
+            .await
+    });
     format!("http://127.0.0.1:{port}")
 }
 

@@ -29,6 +29,18 @@ fn next(s: &EpisodeScheduler, worker: u64) -> Option<EpisodeAssignment> {
         .block_on(s.next_assignment(worker))
 }
 
+/// As [`next`], but `None` after `limit` (so a wake-up that never comes fails the
+/// test instead of hanging it).
+fn next_within(s: &EpisodeScheduler, worker: u64, limit: Duration) -> Option<EpisodeAssignment> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(async { tokio::time::timeout(limit, s.next_assignment(worker)).await })
+        .ok()
+        .flatten()
+}
+
 fn tags(batch: &[Trajectory]) -> Vec<u64> {
     batch.iter().map(|t| t.rewards[0] as u64).collect()
 }
@@ -263,7 +275,8 @@ fn remote_workers_get_no_more_new_episodes_than_the_batch_may_need() {
         s.next_assignment_for_batch(0, &|| false).unwrap().episode,
         58
     );
-    // Episodes 0..10 back: 30 more needed, 59 beyond the prefix out already.
+    // Episodes 0..10 back: 30 more needed (so 30 + 7 + 8 may be out beyond the
+    // prefix), and 49 are.
     for a in &out[..10] {
         s.submit(a, traj(a.episode, 10));
     }
@@ -304,7 +317,38 @@ fn a_worker_waiting_for_room_takes_an_episode_whose_holder_is_late() {
     second_iteration_of(&s, 10, 1);
     let out: Vec<_> = (0..9).map(|w| next(&s, w).unwrap()).collect();
     // Nothing comes back: once the deadline passes, the waiter gets episode 0.
-    let again = next(&s, 50).unwrap();
+    let again = next_within(&s, 50, Duration::from_secs(10)).expect("woken by the deadline");
     assert_eq!(again.episode, out[0].episode);
     assert_eq!(s.counts().reassigned, 1);
+}
+
+#[test]
+fn room_for_several_wakes_several_waiters() {
+    let s = EpisodeScheduler::new(Duration::from_secs(60));
+    // Two episodes of 10 steps needed by the last batch's mean: 10 may go out.
+    second_iteration_of(&s, 10, 2);
+    let out: Vec<_> = (0..10).map(|w| next(&s, w).unwrap()).collect();
+    let waiters: Vec<_> = [50, 51]
+        .into_iter()
+        .map(|w| {
+            let s = s.clone();
+            std::thread::spawn(move || next_within(&s, w, Duration::from_secs(10)))
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(30));
+    // Episode 0 back with 1 step: this iteration's mean (not the last batch's 10)
+    // says 19 more episodes, so there is room for both waiters, though one result
+    // wakes one of them: it passes the wake-up on.
+    s.submit(&out[0], traj(0, 1));
+    let mut got: Vec<u64> = waiters
+        .into_iter()
+        .map(|w| {
+            w.join()
+                .unwrap()
+                .expect("both waiters get an episode")
+                .episode
+        })
+        .collect();
+    got.sort_unstable();
+    assert_eq!(got, vec![10, 11]);
 }

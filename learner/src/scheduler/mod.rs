@@ -19,11 +19,13 @@
 //! the learner decode every result only to drop half. The estimate decides how
 //! many episodes go out, never which ones are in the batch.
 
-use std::collections::BTreeMap;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use metapolicy_common::rollout::Trajectory;
+
+mod iteration;
+use iteration::Iteration;
 
 /// Who asks for work: local workers and remote sessions each have an id.
 pub type WorkerId = u64;
@@ -53,94 +55,6 @@ pub enum Submission {
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("{0}")]
 pub struct BatchFailed(pub String);
-
-/// New episodes a remote worker may get beyond the batch's estimated need: a
-/// quarter more, and these, so the batch's tail does not wait on its last few.
-const SPARE_EPISODES: u64 = 8;
-
-/// An episode out with a worker.
-struct InFlight {
-    worker: WorkerId,
-    deadline: Instant,
-}
-
-#[derive(Default)]
-struct Iteration {
-    iteration: u64,
-    version: u64,
-    params: Arc<Vec<f64>>,
-    batch_size: usize,
-    next_episode: u64,
-    in_flight: BTreeMap<u64, InFlight>,
-    /// No deadline in `in_flight` is earlier (a lower bound: each scan makes it the
-    /// minimum, each hand-out may lower it): until it passes nothing can be overdue,
-    /// so handing out an episode does not scan the episodes in flight (thousands,
-    /// with a thousand workers).
-    earliest_deadline: Option<Instant>,
-    results: BTreeMap<u64, Trajectory>,
-    /// Episodes 0..prefix_len are all in `results`, with `prefix_steps` steps.
-    prefix_len: u64,
-    prefix_steps: usize,
-    /// Steps of every result in `results` (for the mean episode length).
-    result_steps: usize,
-    complete: bool,
-}
-
-impl Iteration {
-    /// The lowest episode whose holder timed out or was lost, if any.
-    fn overdue(&mut self, now: Instant) -> Option<u64> {
-        if self.earliest_deadline.is_none_or(|earliest| now < earliest) {
-            return None;
-        }
-        self.earliest_deadline = self.in_flight.values().map(|f| f.deadline).min();
-        self.in_flight
-            .iter()
-            .find(|(_, f)| f.deadline <= now)
-            .map(|(&e, _)| e)
-    }
-
-    /// Records that `episode` is out with `worker` until `deadline`.
-    fn hand_out(&mut self, episode: u64, worker: WorkerId, deadline: Instant) {
-        self.in_flight
-            .insert(episode, InFlight { worker, deadline });
-        self.earliest_deadline = Some(self.earliest_deadline.map_or(deadline, |e| e.min(deadline)));
-    }
-
-    /// Takes in the result of `episode` and extends the contiguous prefix of results;
-    /// the batch is complete once that prefix holds `batch_size` steps.
-    fn record(&mut self, episode: u64, trajectory: Trajectory) {
-        self.in_flight.remove(&episode);
-        self.result_steps += trajectory.len();
-        self.results.insert(episode, trajectory);
-        while self.prefix_steps < self.batch_size {
-            let Some(t) = self.results.get(&self.prefix_len) else {
-                break;
-            };
-            self.prefix_steps += t.len();
-            self.prefix_len += 1;
-        }
-        self.complete = self.prefix_steps >= self.batch_size;
-    }
-
-    /// The mean steps of this iteration's results so far, if any are in.
-    fn mean_steps(&self) -> Option<f64> {
-        (!self.results.is_empty()).then(|| self.result_steps as f64 / self.results.len() as f64)
-    }
-
-    /// Whether a new episode may go to a remote worker: the episodes handed out
-    /// beyond the complete prefix (in flight or back) are fewer than the steps still
-    /// missing need at `mean_steps` an episode, plus a quarter and
-    /// [`SPARE_EPISODES`]. Without a mean there is no limit.
-    fn room_for_new(&self, mean_steps: Option<f64>) -> bool {
-        let Some(mean) = mean_steps.filter(|m| *m >= 1.0) else {
-            return true;
-        };
-        let missing = self.batch_size.saturating_sub(self.prefix_steps) as f64;
-        let needed = (missing / mean).ceil() as u64;
-        let beyond_prefix = self.next_episode - self.prefix_len;
-        beyond_prefix < needed + needed / 4 + SPARE_EPISODES
-    }
-}
 
 /// Whether an assignment may be a new episode beyond the batch's estimated need.
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -240,6 +154,11 @@ impl EpisodeScheduler {
             let waiting_for_room = {
                 let mut s = self.state.lock().expect("scheduler lock");
                 if s.closed || s.departed.contains(&worker) {
+                    // The wake-up that brought it here may have been meant for room:
+                    // a session that leaves passes it on.
+                    if self.room_for_new(&s) {
+                        self.room.notify_one();
+                    }
                     return None;
                 }
                 if let Some(a) = self.take(&mut s, worker, NewEpisodes::WhileNeeded) {

@@ -130,20 +130,22 @@ fn gemm_block<const R: usize>(
     }
 }
 
-/// at[k * 8 + i] = a[i * kdim + k] for the 8 rows of `a`: in 8 x 8 tiles, each row's
-/// piece read whole, so the compiler can shuffle in registers instead of scattering.
+/// at[k * 8 + i] = a[i * kdim + k] for the 8 rows of `a`: in 4 x 4 tiles, each row's
+/// piece read whole, so the compiler can shuffle in registers instead of scattering
+/// (an 8 x 8 tile needs every vector register and spills).
 #[inline(always)]
 fn transpose_rows(a: &[f64], kdim: usize, at: &mut [f64]) {
-    let full = kdim / L * L;
-    for kb in (0..full).step_by(L) {
-        let mut tile = [[0.0f64; L]; L];
-        for (i, row) in tile.iter_mut().enumerate() {
-            row.copy_from_slice(&a[i * kdim + kb..i * kdim + kb + L]);
-        }
-        let out: &mut [f64; L * L] = (&mut at[kb * L..(kb + L) * L]).try_into().expect("a tile");
-        for kk in 0..L {
-            for i in 0..L {
-                out[kk * L + i] = tile[i][kk];
+    const Q: usize = 4;
+    let full = kdim / Q * Q;
+    for kb in (0..full).step_by(Q) {
+        for ib in (0..L).step_by(Q) {
+            let mut tile = [[0.0f64; Q]; Q];
+            for (i, row) in tile.iter_mut().enumerate() {
+                row.copy_from_slice(&a[(ib + i) * kdim + kb..(ib + i) * kdim + kb + Q]);
+            }
+            for kk in 0..Q {
+                let column: [f64; Q] = [tile[0][kk], tile[1][kk], tile[2][kk], tile[3][kk]];
+                at[(kb + kk) * L + ib..(kb + kk) * L + ib + Q].copy_from_slice(&column);
             }
         }
     }

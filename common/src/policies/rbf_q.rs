@@ -273,9 +273,6 @@ pub struct RbfFeatures {
     normalized: bool,
     cutoff: f64,
     cutoff_sq: f64,
-    /// Whether every feature's exponent lies where `exp_lanes` gives `exp_fast`'s
-    /// bits (-1/2 cutoff^2 >= -708).
-    lanes_exp: bool,
     grid: KernelGrid,
 }
 
@@ -308,7 +305,6 @@ impl RbfFeatures {
             normalized,
             cutoff,
             cutoff_sq: cutoff * cutoff,
-            lanes_exp: 0.5 * cutoff * cutoff <= 708.0,
         }
     }
 
@@ -390,7 +386,9 @@ fn active_portable(features: &RbfFeatures, s: &[f64], out: &mut Vec<(u32, f64)>)
                 m += usize::from(r <= cutoff_sq);
             }
             let phis = &mut packed[..m];
-            if features.lanes_exp {
+            // exp_lanes gives exp_fast's bits while every exponent, -1/2 r^2 with
+            // r within the cutoff, is at least -708.
+            if 0.5 * cutoff_sq <= 708.0 {
                 phis.iter_mut().for_each(|r| *r = exp_lanes(-0.5 * *r));
             } else {
                 phis.iter_mut().for_each(|r| *r = exp_fast(-0.5 * *r));

@@ -86,11 +86,16 @@ impl Iteration {
         (!self.results.is_empty()).then(|| self.result_steps as f64 / self.results.len() as f64)
     }
 
-    /// Whether a new episode may go to a remote worker: the episodes handed out
-    /// beyond the complete prefix (in flight or back) are fewer than the steps still
-    /// missing need at `mean_steps` an episode, plus a quarter and
-    /// [`SPARE_EPISODES`]. Without a mean there is no limit.
-    pub(super) fn room_for_new(&self, mean_steps: Option<f64>) -> bool {
+    /// Whether a new episode may go to a remote worker: the batch is incomplete and
+    /// the episodes handed out beyond the complete prefix (in flight or back) are
+    /// fewer than the steps still missing need at the mean episode length (this
+    /// iteration's, else `last_mean_steps`), plus a quarter and [`SPARE_EPISODES`].
+    /// Without a mean there is no limit.
+    pub(super) fn room_for_new(&self, last_mean_steps: Option<f64>) -> bool {
+        if self.complete {
+            return false;
+        }
+        let mean_steps = self.mean_steps().or(last_mean_steps);
         let Some(mean) = mean_steps.filter(|m| *m >= 1.0) else {
             return true;
         };

@@ -199,9 +199,9 @@ impl EpisodeScheduler {
 
     /// Whether the current iteration has room for a new remote episode.
     fn room_for_new(&self, s: &State) -> bool {
-        s.current.as_ref().is_some_and(|it| {
-            !it.complete && it.room_for_new(it.mean_steps().or(s.last_mean_steps))
-        })
+        s.current
+            .as_ref()
+            .is_some_and(|it| it.room_for_new(s.last_mean_steps))
     }
 
     /// The next episode of the current iteration for an in-process `worker`, never
@@ -255,7 +255,7 @@ impl EpisodeScheduler {
         let overdue = it.overdue(now);
         if overdue.is_none()
             && new == NewEpisodes::WhileNeeded
-            && !it.room_for_new(it.mean_steps().or(*last_mean_steps))
+            && !it.room_for_new(*last_mean_steps)
         {
             return None;
         }
